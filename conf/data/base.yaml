@@ -1,0 +1,23 @@
+# Reader settings shared by every dataset config (included through `defaults`; not a
+# dataset by itself). Values fixed by the evaluation protocol (DESIGN.md sections 1, 4).
+_target_: symlit.data.SymmetryDataModule
+classes: ${.root}/classes.txt
+symmetries: ${.root}/symmetries.txt
+models_root: ${.root}/models
+num_points: 1000             # N points per sample (the paper's)
+min_valid_pixels: 50         # instances with fewer labelled pixels with depth are skipped
+visibility_tolerance: 0.01   # m: a posed model point is visible if the depth agrees this well
+circumference_band: 0.004    # m: model points this close to a plane make up its cut
+crop_size: null              # null: DenseFusion crops, padded per batch; int: resize to square
+batch_size: 8
+num_workers: 2
+seed: 0
+skip_bad_frames: true        # log and skip unreadable frames instead of stopping the run
+cache_dir: ${oc.env:SYMLIT_CACHE_DIR,'~/.cache/symlit'}   # index (and rendered data) cache
+augmentation:                # training split only
+  brightness: 0.2
+  contrast: 0.2
+  saturation: 0.2
+  hue: 0.05
+  depth_noise: 0.001         # m, Gaussian, per point
+  translation_noise: 0.03    # m, uniform per axis, whole cloud (DenseFusion's)

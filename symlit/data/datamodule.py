@@ -1,0 +1,170 @@
+"""`SymmetryDataModule`: train/val/test instance datasets over a YCB-Video-layout root."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import torch
+from torch.utils.data import DataLoader
+
+from symlit.data.augment import Augmentation
+from symlit.data.collate import collate_samples
+from symlit.data.dataset import SymmetryDataset
+from symlit.data.objects import ObjectLibrary
+from symlit.data.samples import SampleConfig
+from symlit.data.ycb import MissingFileError, read_frame_list
+
+
+def resolve_list(root: Path, list_file: str | Path) -> Path:
+    """A frame list path: absolute as given, else under ``root``, else from the cwd."""
+    path = Path(list_file).expanduser()
+    if path.is_absolute():
+        candidates = [path]
+    else:
+        candidates = [root / path, path]
+    for candidate in candidates:
+        if candidate.is_file():
+            return candidate
+    tried = " or ".join(str(c) for c in candidates)
+    raise MissingFileError(f"frame list {list_file!s} not found (looked for {tried})")
+
+
+class SymmetryDataModule(L.LightningDataModule):
+    """Object-instance samples for training, validation and testing.
+
+    Batches come from :func:`symlit.data.collate.collate_samples`: crops zero-padded to
+    the batch's largest (or all resized to ``crop_size``), planes padded to K_max = 3 with
+    ``plane_mask``.
+
+    Args:
+        root: dataset root in the YCB-Video layout.
+        train_list, val_list, test_list: frame lists (under ``root`` or paths); None skips
+            that split.
+        classes, symmetries, models_root: ``classes.txt``, ``symmetries.txt`` and the
+            ``models/`` folder.
+        num_points: points per sample.
+        min_valid_pixels: instances with fewer valid pixels are skipped.
+        visibility_tolerance: depth tolerance of a visible model point, metres.
+        circumference_band: near-plane band of a plane's cut, metres.
+        crop_size: None keeps DenseFusion crops; an int resizes crops to that square size.
+        batch_size: samples per batch.
+        num_workers: DataLoader worker processes.
+        augmentation: training-time perturbations (see :class:`Augmentation`); None for none.
+        seed: seeds point choice, augmentation and shuffling.
+        skip_bad_frames: log and skip unreadable frames instead of raising.
+        cache_dir: where the instance index is cached (``index/`` inside), or None.
+    """
+
+    def __init__(
+        self,
+        root: str | Path,
+        train_list: str | Path | None,
+        val_list: str | Path | None,
+        test_list: str | Path | None,
+        classes: str | Path,
+        symmetries: str | Path,
+        models_root: str | Path,
+        num_points: int,
+        min_valid_pixels: int,
+        visibility_tolerance: float,
+        circumference_band: float,
+        crop_size: int | None = None,
+        batch_size: int = 8,
+        num_workers: int = 0,
+        augmentation: Augmentation | Mapping[str, float] | None = None,
+        seed: int = 0,
+        skip_bad_frames: bool = True,
+        cache_dir: str | Path | None = None,
+    ) -> None:
+        super().__init__()
+        self.root = Path(root).expanduser()
+        self.lists = {"fit": train_list, "validate": val_list, "test": test_list}
+        self.classes = Path(classes).expanduser()
+        self.symmetries = Path(symmetries).expanduser()
+        self.models_root = Path(models_root).expanduser()
+        self.circumference_band = circumference_band
+        self.sample_config = SampleConfig(
+            num_points=num_points,
+            min_valid_pixels=min_valid_pixels,
+            visibility_tolerance=visibility_tolerance,
+            crop_size=crop_size,
+        )
+        if isinstance(augmentation, Mapping):
+            augmentation = Augmentation(**augmentation)
+        self.augmentation = augmentation
+        self.batch_size = batch_size
+        self.num_workers = num_workers
+        self.seed = seed
+        self.skip_bad_frames = skip_bad_frames
+        self.cache_dir = None if cache_dir is None else Path(cache_dir).expanduser() / "index"
+        self.objects: ObjectLibrary | None = None
+        self.datasets: dict[str, SymmetryDataset] = {}
+        self._shuffle_generator = torch.Generator().manual_seed(seed)
+
+    def _dataset(self, split: str) -> SymmetryDataset:
+        if split not in self.datasets:
+            list_file = self.lists[split]
+            if list_file is None:
+                raise ValueError(f"no frame list configured for the {split!r} split")
+            if self.objects is None:
+                self.objects = ObjectLibrary(
+                    self.classes, self.symmetries, self.models_root, self.circumference_band
+                )
+            frames = read_frame_list(resolve_list(self.root, list_file))
+            self.datasets[split] = SymmetryDataset(
+                self.root,
+                frames,
+                self.objects,
+                self.sample_config,
+                augmentation=self.augmentation if split == "fit" else None,
+                seed=self.seed,
+                skip_bad_frames=self.skip_bad_frames,
+                cache_dir=self.cache_dir,
+            )
+        return self.datasets[split]
+
+    def setup(self, stage: str | None = None) -> None:
+        """Build the splits a stage needs (all configured ones when ``stage`` is None)."""
+        stages = {
+            "fit": ["fit", "validate"],
+            "validate": ["validate"],
+            "test": ["test"],
+            "predict": ["test"],
+            None: ["fit", "validate", "test"],
+        }[stage]
+        for split in stages:
+            if self.lists[split] is not None:
+                self._dataset(split)
+
+    def _loader(self, split: str, shuffle: bool) -> DataLoader:
+        return DataLoader(
+            self._dataset(split),
+            batch_size=self.batch_size,
+            shuffle=shuffle,
+            num_workers=self.num_workers,
+            collate_fn=collate_samples,
+            generator=self._shuffle_generator if shuffle else None,
+            persistent_workers=self.num_workers > 0,
+            drop_last=False,
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        return self._loader("fit", shuffle=True)
+
+    def val_dataloader(self) -> DataLoader | list:
+        return self._loader("validate", shuffle=False) if self.lists["validate"] else []
+
+    def test_dataloader(self) -> DataLoader:
+        return self._loader("test", shuffle=False)
+
+    def predict_dataloader(self) -> DataLoader:
+        return self.test_dataloader()
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"shuffle_generator": self._shuffle_generator.get_state()}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self._shuffle_generator.set_state(state_dict["shuffle_generator"])

@@ -1,0 +1,175 @@
+"""A map-style dataset of object instances over frame lists in the YCB-Video layout."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from rich.progress import track
+from torch.utils.data import Dataset
+
+from symlit.data.augment import Augmentation
+from symlit.data.objects import ObjectLibrary
+from symlit.data.samples import Sample, SampleConfig, build_sample, valid_pixel_mask
+from symlit.data.ycb import DatasetError, Frame, frame_path, read_frame
+
+log = logging.getLogger(__name__)
+
+#: Bump when the index layout changes, so stale cache files are not reused.
+_INDEX_VERSION = 1
+
+
+@dataclass(frozen=True)
+class InstanceRef:
+    """Where one instance lives: its frame, its row in the meta file, its class and size."""
+
+    frame: str
+    instance: int
+    class_id: int
+    valid_pixels: int
+
+
+def index_frame(
+    root: Path, frame_id: str, objects: ObjectLibrary, min_valid_pixels: int
+) -> list[InstanceRef]:
+    """The instances of one frame with at least ``min_valid_pixels`` valid pixels."""
+    frame = read_frame(root, frame_id, objects.num_classes, load_color=False)
+    refs = []
+    for instance, class_id in enumerate(frame.meta.class_ids.tolist()):
+        count = int(valid_pixel_mask(frame, class_id).sum())
+        if count >= min_valid_pixels:
+            refs.append(InstanceRef(frame_id, instance, class_id, count))
+    return refs
+
+
+def _index_key(root: Path, frames: Sequence[str], min_valid_pixels: int) -> str:
+    digest = hashlib.sha1()
+    digest.update(f"{_INDEX_VERSION}|{root.resolve()}|{min_valid_pixels}".encode())
+    for frame_id in frames:
+        meta = frame_path(root, frame_id, "meta.mat")
+        label = frame_path(root, frame_id, "label.png")
+        stamps = [p.stat().st_mtime_ns if p.exists() else -1 for p in (meta, label)]
+        digest.update(f"|{frame_id}:{stamps[0]}:{stamps[1]}".encode())
+    return digest.hexdigest()
+
+
+def build_index(
+    root: Path,
+    frames: Sequence[str],
+    objects: ObjectLibrary,
+    min_valid_pixels: int,
+    skip_bad_frames: bool,
+    cache_dir: Path | None = None,
+    description: str = "Indexing frames",
+) -> list[InstanceRef]:
+    """Scan frames for instances; optionally cache the result keyed by files and mtimes.
+
+    A frame that cannot be read raises, or is logged and left out when ``skip_bad_frames``.
+    """
+    cache_file = None
+    if cache_dir is not None:
+        cache_file = Path(cache_dir) / f"index-{_index_key(root, frames, min_valid_pixels)}.json"
+        if cache_file.is_file():
+            return [InstanceRef(**entry) for entry in json.loads(cache_file.read_text())]
+    refs: list[InstanceRef] = []
+    iterator: Iterable[str] = frames
+    if len(frames) > 200:
+        iterator = track(frames, description=description, transient=True)
+    bad = 0
+    for frame_id in iterator:
+        try:
+            refs.extend(index_frame(root, frame_id, objects, min_valid_pixels))
+        except DatasetError as error:
+            if not skip_bad_frames:
+                raise
+            bad += 1
+            log.warning("skipping frame %s: %s", frame_id, error)
+    if bad:
+        log.warning("%d of %d frames under %s could not be read and were skipped",
+                    bad, len(frames), root)
+    if cache_file is not None and not bad:
+        cache_file.parent.mkdir(parents=True, exist_ok=True)
+        tmp = cache_file.with_suffix(".tmp")
+        tmp.write_text(json.dumps([ref.__dict__ for ref in refs]))
+        tmp.replace(cache_file)
+    return refs
+
+
+class SymmetryDataset(Dataset):
+    """One item per object instance with at least ``min_valid_pixels`` valid pixels.
+
+    Args:
+        root: dataset root in the YCB-Video layout.
+        frames: root-relative frame ids.
+        objects: the dataset's class models.
+        config: sampling options.
+        augmentation: training-time perturbations, or None for evaluation.
+        seed: base seed; without augmentation, item ``i`` is the same on every call.
+        skip_bad_frames: log and skip unreadable frames (``__getitem__`` then returns
+            None, which :func:`symlit.data.collate.collate_samples` drops) instead of raising.
+        cache_dir: where to cache the instance index, or None.
+    """
+
+    def __init__(
+        self,
+        root: str | Path,
+        frames: Sequence[str],
+        objects: ObjectLibrary,
+        config: SampleConfig,
+        augmentation: Augmentation | None = None,
+        seed: int = 0,
+        skip_bad_frames: bool = False,
+        cache_dir: str | Path | None = None,
+    ) -> None:
+        self.root = Path(root)
+        self.objects = objects
+        self.config = config
+        self.augmentation = augmentation
+        self.seed = seed
+        self.skip_bad_frames = skip_bad_frames
+        self.instances = build_index(
+            self.root,
+            list(frames),
+            objects,
+            config.min_valid_pixels,
+            skip_bad_frames,
+            None if cache_dir is None else Path(cache_dir),
+        )
+        self._frame_cache: tuple[str, Frame] | None = None
+
+    def __len__(self) -> int:
+        return len(self.instances)
+
+    def _frame(self, frame_id: str) -> Frame:
+        # Consecutive items of one frame (evaluation order) decode its images once.
+        if self._frame_cache is None or self._frame_cache[0] != frame_id:
+            frame = read_frame(self.root, frame_id, self.objects.num_classes)
+            self._frame_cache = (frame_id, frame)
+        return self._frame_cache[1]
+
+    def _rng(self, index: int) -> np.random.Generator:
+        if self.augmentation is None:
+            return np.random.default_rng([self.seed, index])
+        # Training: a fresh draw from torch's generator, which DataLoader seeds per worker.
+        return np.random.default_rng([self.seed, index, int(torch.randint(2**62, ()))])
+
+    def __getitem__(self, index: int) -> Sample | None:
+        ref = self.instances[index]
+        try:
+            frame = self._frame(ref.frame)
+            model = self.objects[ref.class_id]
+            return build_sample(
+                frame, ref.instance, model, self.config, self._rng(index), self.augmentation
+            )
+        except DatasetError as error:
+            if not self.skip_bad_frames:
+                raise
+            log.warning("skipping instance %d of frame %s: %s", ref.instance, ref.frame, error)
+            return None
+

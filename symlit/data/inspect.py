@@ -1,0 +1,83 @@
+"""Print the ground truth of every instance of a frame list as JSON.
+
+    python -m symlit.data.inspect root=DIR frames=LISTFILE
+
+One entry per instance with at least `data.min_valid_pixels` valid pixels: `frame`,
+`class_id`, `class_name`, `instance`, `valid_points`, `occlusion` and `planes`, each with
+`normal`, `point` (camera frame, metres), `circumference` and `visible_circumference`
+(metres).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import hydra
+from omegaconf import DictConfig
+
+from symlit.data.datamodule import resolve_list
+from symlit.data.dataset import build_index
+from symlit.data.objects import ObjectLibrary
+from symlit.data.samples import annotate_instance
+from symlit.data.ycb import DatasetError, read_frame, read_frame_list
+from symlit.paths import CONFIG_DIR
+
+
+def _round(values, digits: int = 6) -> list[float]:
+    return [round(float(v), digits) for v in values]
+
+
+def inspect_frames(cfg: DictConfig) -> list[dict[str, Any]]:
+    """The JSON-ready ground truth of every indexed instance of ``cfg.frames``."""
+    root = Path(cfg.data.root).expanduser()
+    objects = ObjectLibrary(
+        cfg.data.classes, cfg.data.symmetries, cfg.data.models_root, cfg.data.circumference_band
+    )
+    frames = read_frame_list(resolve_list(root, cfg.frames))
+    refs = build_index(root, frames, objects, cfg.data.min_valid_pixels, cfg.data.skip_bad_frames)
+    entries = []
+    frame = None
+    for ref in refs:
+        if frame is None or frame.frame_id != ref.frame:
+            frame = read_frame(root, ref.frame, objects.num_classes, load_color=False)
+        model = objects[ref.class_id]
+        gt = annotate_instance(frame, ref.instance, model, cfg.data.visibility_tolerance)
+        planes = [
+            {
+                "normal": _round(gt.plane_normals[k]),
+                "point": _round(gt.plane_points[k]),
+                "circumference": round(float(gt.circumference[k]), 6),
+                "visible_circumference": round(float(gt.visible_circumference[k]), 6),
+            }
+            for k in range(model.num_planes)
+        ]
+        entries.append(
+            {
+                "frame": ref.frame,
+                "class_id": ref.class_id,
+                "class_name": model.name,
+                "instance": ref.instance,
+                "valid_points": gt.valid_pixels,
+                "occlusion": round(gt.occlusion, 6),
+                "planes": planes,
+            }
+        )
+    return entries
+
+
+@hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="inspect")
+def main(cfg: DictConfig) -> None:
+    try:
+        entries = inspect_frames(cfg)
+    except DatasetError as error:
+        print(f"error: {error}", file=sys.stderr)
+        sys.exit(1)
+    json.dump(entries, sys.stdout, indent=cfg.indent)
+    sys.stdout.write("\n")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,134 @@
+"""The object classes of a dataset: names, model points and symmetry planes.
+
+Everything here is in the object (model) frame and independent of any frame's pose, so it
+is computed once per class and cached: model points, the reflective planes of
+``symmetries.txt``, each plane's circumference and which model points lie near it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from torch import Tensor
+
+from symlit.data.ycb import (
+    DatasetError,
+    SymmetryAnnotation,
+    read_classes,
+    read_model_points,
+    read_symmetries,
+)
+from symlit.geometry import near_plane_mask, plane_circumference, plane_from_normal_point
+
+
+@dataclass(frozen=True)
+class ObjectModel:
+    """One class's model, object frame.
+
+    Attributes:
+        class_id: 1-based class id.
+        name: class folder name.
+        points: (M, 3) float32 surface points, metres.
+        plane_normals: (K, 3) unit normals of the K reflective planes (K may be 0).
+        plane_points: (K, 3) a point on each plane, metres.
+        axis: (3,) unit rotation axis through the plane point, or None.
+        circumference: (K,) length of each plane's cut through the surface, metres.
+        near_plane: (K, M) bool, the model points within the circumference band of each plane.
+    """
+
+    class_id: int
+    name: str
+    points: Tensor
+    plane_normals: Tensor
+    plane_points: Tensor
+    axis: Tensor | None
+    circumference: Tensor
+    near_plane: Tensor
+
+    @property
+    def num_planes(self) -> int:
+        return int(self.plane_normals.shape[0])
+
+
+def build_object_model(
+    class_id: int,
+    name: str,
+    points: Tensor,
+    symmetry: SymmetryAnnotation,
+    circumference_band: float,
+) -> ObjectModel:
+    """Derive an :class:`ObjectModel` from model points and a symmetry annotation.
+
+    Args:
+        class_id: 1-based class id.
+        name: class name.
+        points: (M, 3) model points, metres.
+        symmetry: the class's annotation.
+        circumference_band: half-width of the near-plane band, metres.
+    """
+    normals = torch.as_tensor(symmetry.normals, dtype=torch.float32).reshape(-1, 3)
+    center = torch.as_tensor(symmetry.center, dtype=torch.float32)
+    plane_points = center.expand(normals.shape[0], 3).clone()
+    planes = plane_from_normal_point(normals, plane_points)  # (K, 4)
+    expanded = points.expand(normals.shape[0], *points.shape)
+    return ObjectModel(
+        class_id=class_id,
+        name=name,
+        points=points,
+        plane_normals=normals,
+        plane_points=plane_points,
+        axis=None if symmetry.axis is None else torch.as_tensor(symmetry.axis),
+        circumference=plane_circumference(expanded, planes, circumference_band),
+        near_plane=near_plane_mask(expanded, planes, circumference_band),
+    )
+
+
+class ObjectLibrary:
+    """Lazily loaded class models of a dataset in the YCB-Video layout.
+
+    Args:
+        classes_file: ``classes.txt``, one class folder name per line.
+        symmetries_file: ``symmetries.txt`` with one block per class.
+        models_dir: folder holding ``<class>/points.xyz``.
+        circumference_band: half-width of the band of model points that defines a plane's
+            cut through the surface, metres (DESIGN.md section 4).
+    """
+
+    def __init__(
+        self,
+        classes_file: str | Path,
+        symmetries_file: str | Path,
+        models_dir: str | Path,
+        circumference_band: float,
+    ) -> None:
+        self.classes_file = Path(classes_file)
+        self.symmetries_file = Path(symmetries_file)
+        self.models_dir = Path(models_dir)
+        self.circumference_band = circumference_band
+        self.names = read_classes(self.classes_file)
+        self.symmetries = read_symmetries(self.symmetries_file, num_classes=len(self.names))
+        self._models: dict[int, ObjectModel] = {}
+
+    @property
+    def num_classes(self) -> int:
+        return len(self.names)
+
+    def check_class_id(self, class_id: int, source: str | Path) -> None:
+        """Raise a :class:`DatasetError` naming ``source`` if ``class_id`` is unknown."""
+        if not 1 <= class_id <= self.num_classes:
+            raise DatasetError(
+                f"{source}: class id {class_id} is not in {self.classes_file} "
+                f"(expected 1..{self.num_classes})"
+            )
+
+    def __getitem__(self, class_id: int) -> ObjectModel:
+        if class_id not in self._models:
+            self.check_class_id(class_id, self.classes_file)
+            name = self.names[class_id - 1]
+            points = torch.from_numpy(read_model_points(self.models_dir / name / "points.xyz"))
+            self._models[class_id] = build_object_model(
+                class_id, name, points, self.symmetries[class_id - 1], self.circumference_band
+            )
+        return self._models[class_id]

@@ -1,0 +1,274 @@
+"""From a frame to per-instance ground truth and network samples (DESIGN.md section 1).
+
+One sample is one object instance in one frame: N pixels of the object (label == class
+and depth > 0) back-projected with the frame's own intrinsics, a DenseFusion-style colour
+crop with the indices (``choose``) of those pixels inside it, and the instance's
+ground-truth planes, occlusion degree and plane circumferences in the camera frame.
+YCB-Video labels hold class ids, so a frame has at most one instance per class.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TypedDict
+
+import cv2
+import numpy as np
+import torch
+from torch import Tensor
+
+from symlit.data.augment import Augmentation
+from symlit.data.objects import ObjectModel
+from symlit.data.ycb import MAX_PLANES, Frame
+from symlit.geometry import (
+    backproject,
+    occlusion_degree,
+    pose_planes,
+    transform_points,
+    visible_circumference,
+    visible_points,
+)
+
+#: DenseFusion's crop sizes: a box side is grown to the next size of this ladder (pixels).
+CROP_LADDER = (40, 80, 120, 160, 200, 240, 280, 320, 360, 400, 440, 480, 520, 560, 600, 640, 680)
+#: Colour normalisation of the CNN input (ImageNet statistics, RGB in [0, 1]).
+IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
+IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
+
+
+@dataclass(frozen=True)
+class SampleConfig:
+    """How samples are cut from frames.
+
+    Attributes:
+        num_points: N, points per sample (wrapped when the object has fewer pixels).
+        min_valid_pixels: instances with fewer valid pixels are skipped.
+        visibility_tolerance: a posed model point is visible when the measured depth at its
+            pixel is within this distance of its own depth, metres.
+        crop_size: None keeps DenseFusion's crop (side from :data:`CROP_LADDER`); an integer
+            resizes every crop to ``crop_size x crop_size`` pixels.
+    """
+
+    num_points: int
+    min_valid_pixels: int
+    visibility_tolerance: float
+    crop_size: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.num_points < 1:
+            raise ValueError(f"num_points must be >= 1, got {self.num_points}")
+        if self.crop_size is not None and self.crop_size < 8:
+            raise ValueError(f"crop_size must be None or >= 8 pixels, got {self.crop_size}")
+
+
+class Sample(TypedDict):
+    """One instance, camera frame, metres. K_max = :data:`MAX_PLANES` planes, padded."""
+
+    points: Tensor  # (N, 3) float32
+    rgb: Tensor  # (3, h, w) float32, ImageNet-normalised crop
+    choose: Tensor  # (N,) int64 index of each point's pixel in the flattened crop
+    class_id: Tensor  # () int64, 1-based
+    plane_normals: Tensor  # (K_max, 3) float32 unit, zeros where padded
+    plane_points: Tensor  # (K_max, 3) float32
+    plane_mask: Tensor  # (K_max,) bool, True for real planes
+    circumference: Tensor  # (K_max,) float32 metres
+    visible_circumference: Tensor  # (K_max,) float32 metres
+    axis: Tensor  # (3,) float32 unit rotation axis, zeros if none
+    has_axis: Tensor  # () bool
+    occlusion: Tensor  # () float32 in [0, 1]
+    valid_points: Tensor  # () int64 number of valid pixels of the instance
+    frame: str  # root-relative frame id
+    instance: int  # index of the instance in the frame's meta file
+
+
+@dataclass
+class InstanceAnnotation:
+    """Ground truth of one instance, camera frame.
+
+    Attributes:
+        class_id: 1-based class id.
+        valid_pixels: pixels with the instance's label and a depth reading.
+        occlusion: share of the model's points the camera does not see, [0, 1].
+        plane_normals: (K, 3) unit normals ``R n``.
+        plane_points: (K, 3) points ``R c + t``, metres.
+        circumference: (K,) full cut of each plane through the model, metres.
+        visible_circumference: (K,) the seen part of that cut, metres.
+        axis: (3,) rotation axis ``R a``, or None.
+    """
+
+    class_id: int
+    valid_pixels: int
+    occlusion: float
+    plane_normals: Tensor
+    plane_points: Tensor
+    circumference: Tensor
+    visible_circumference: Tensor
+    axis: Tensor | None
+
+
+def valid_pixel_mask(frame: Frame, class_id: int) -> np.ndarray:
+    """(H, W) bool: pixels labelled ``class_id`` with a depth reading."""
+    return (frame.label == class_id) & (frame.depth > 0)
+
+
+def annotate_instance(
+    frame: Frame, instance: int, model: ObjectModel, visibility_tolerance: float
+) -> InstanceAnnotation:
+    """Pose the model's planes into the frame and measure the instance's visibility.
+
+    Args:
+        frame: the frame (colour not needed).
+        instance: index of the instance in ``frame.meta``.
+        model: the instance's class model.
+        visibility_tolerance: depth tolerance of a visible model point, metres.
+    """
+    class_id = int(frame.meta.class_ids[instance])
+    pose = torch.as_tensor(frame.meta.poses[instance], dtype=torch.float32)
+    rotation, translation = pose[:, :3], pose[:, 3]
+    posed_model = transform_points(model.points, rotation, translation)
+    visible = visible_points(
+        posed_model[None],
+        torch.from_numpy(frame.label),
+        torch.from_numpy(frame.depth),
+        torch.tensor([class_id]),
+        torch.as_tensor(frame.meta.intrinsics),
+        visibility_tolerance,
+    )[0]
+    normals, points = pose_planes(model.plane_normals, model.plane_points, rotation, translation)
+    return InstanceAnnotation(
+        class_id=class_id,
+        valid_pixels=int(valid_pixel_mask(frame, class_id).sum()),
+        occlusion=float(occlusion_degree(visible)),
+        plane_normals=normals,
+        plane_points=points,
+        circumference=model.circumference,
+        visible_circumference=visible_circumference(
+            model.circumference, model.near_plane, visible.expand_as(model.near_plane)
+        ),
+        axis=None if model.axis is None else rotation @ model.axis,
+    )
+
+
+def densefusion_bbox(
+    mask: np.ndarray, ladder: tuple[int, ...] = CROP_LADDER
+) -> tuple[int, int, int, int]:
+    """DenseFusion's crop box around a mask: each side grown to the next ladder size.
+
+    The box is centred on the mask's bounding box and shifted back inside the image.
+
+    Args:
+        mask: (H, W) bool, at least one True pixel.
+        ladder: increasing allowed side lengths, pixels.
+
+    Returns:
+        ``(row_min, row_max, col_min, col_max)``, half-open.
+    """
+    rows = np.flatnonzero(mask.any(axis=1))
+    cols = np.flatnonzero(mask.any(axis=0))
+    if rows.size == 0:
+        raise ValueError("densefusion_bbox needs a mask with at least one pixel")
+    height, width = mask.shape
+    boxes = []
+    for low, high, size in ((rows[0], rows[-1] + 1, height), (cols[0], cols[-1] + 1, width)):
+        side = min(next((step for step in ladder if step >= high - low), ladder[-1]), size)
+        start = (int(low) + int(high)) // 2 - side // 2
+        start = min(max(start, 0), size - side)
+        boxes.append((start, start + side))
+    (row_min, row_max), (col_min, col_max) = boxes
+    return row_min, row_max, col_min, col_max
+
+
+def choose_indices(num_valid: int, num_points: int, rng: np.random.Generator) -> np.ndarray:
+    """Pick ``num_points`` of ``num_valid`` items: distinct at random, or all, wrapped.
+
+    Returns:
+        (num_points,) int64 indices into the valid items.
+    """
+    if num_valid < 1:
+        raise ValueError("choose_indices needs at least one valid item")
+    if num_valid >= num_points:
+        return np.sort(rng.choice(num_valid, size=num_points, replace=False)).astype(np.int64)
+    return np.resize(np.arange(num_valid, dtype=np.int64), num_points)
+
+
+def _pad_planes(values: Tensor, fill_shape: tuple[int, ...]) -> Tensor:
+    padded = torch.zeros((MAX_PLANES, *fill_shape), dtype=torch.float32)
+    padded[: values.shape[0]] = values
+    return padded
+
+
+def build_sample(
+    frame: Frame,
+    instance: int,
+    model: ObjectModel,
+    config: SampleConfig,
+    rng: np.random.Generator,
+    augmentation: Augmentation | None = None,
+) -> Sample:
+    """Cut one instance's training sample from a frame (colour must be loaded).
+
+    Args:
+        frame: the frame.
+        instance: index of the instance in ``frame.meta``.
+        model: the instance's class model.
+        config: sampling options.
+        rng: source of randomness for point choice and augmentation.
+        augmentation: training-time perturbations, or None.
+    """
+    if frame.color is None:
+        raise ValueError(f"{frame.frame_id}: build_sample needs the colour image")
+    annotation = annotate_instance(frame, instance, model, config.visibility_tolerance)
+    class_id = annotation.class_id
+    valid = valid_pixel_mask(frame, class_id)
+    if annotation.valid_pixels == 0:
+        raise ValueError(f"{frame.frame_id}: instance {instance} (class {class_id}) has no pixels")
+    row_min, row_max, col_min, col_max = densefusion_bbox(frame.label == class_id)
+    crop_height, crop_width = row_max - row_min, col_max - col_min
+    crop_choose = np.flatnonzero(valid[row_min:row_max, col_min:col_max])
+    crop_choose = crop_choose[choose_indices(crop_choose.size, config.num_points, rng)]
+    crop_rows, crop_cols = np.divmod(crop_choose, crop_width)
+    rows, cols = crop_rows + row_min, crop_cols + col_min
+
+    depth = frame.depth[rows, cols]
+    crop = frame.color[row_min:row_max, col_min:col_max]
+    translation = np.zeros(3, dtype=np.float32)
+    if augmentation is not None:
+        depth = augmentation.perturb_depth(depth, rng)
+        crop = augmentation.jitter_color(crop, rng)
+        translation = augmentation.draw_translation(rng)
+    points = backproject(
+        torch.from_numpy(cols.astype(np.float32)),
+        torch.from_numpy(rows.astype(np.float32)),
+        torch.from_numpy(depth.astype(np.float32)),
+        torch.as_tensor(frame.meta.intrinsics, dtype=torch.float32),
+    ) + torch.from_numpy(translation)
+
+    if config.crop_size is not None:
+        size = config.crop_size
+        crop = cv2.resize(crop, (size, size), interpolation=cv2.INTER_LINEAR)
+        crop_rows = crop_rows * size // crop_height
+        crop_cols = crop_cols * size // crop_width
+        crop_choose = crop_rows * size + crop_cols
+    rgb = (crop.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
+
+    num_planes = annotation.plane_normals.shape[0]
+    plane_mask = torch.zeros(MAX_PLANES, dtype=torch.bool)
+    plane_mask[:num_planes] = True
+    has_axis = annotation.axis is not None
+    return Sample(
+        points=points.to(torch.float32),
+        rgb=torch.from_numpy(np.ascontiguousarray(rgb.transpose(2, 0, 1))),
+        choose=torch.from_numpy(crop_choose.astype(np.int64)),
+        class_id=torch.tensor(class_id, dtype=torch.int64),
+        plane_normals=_pad_planes(annotation.plane_normals, (3,)),
+        plane_points=_pad_planes(annotation.plane_points + torch.from_numpy(translation), (3,)),
+        plane_mask=plane_mask,
+        circumference=_pad_planes(annotation.circumference, ()),
+        visible_circumference=_pad_planes(annotation.visible_circumference, ()),
+        axis=annotation.axis.to(torch.float32) if has_axis else torch.zeros(3),
+        has_axis=torch.tensor(has_axis),
+        occlusion=torch.tensor(annotation.occlusion, dtype=torch.float32),
+        valid_points=torch.tensor(annotation.valid_pixels, dtype=torch.int64),
+        frame=frame.frame_id,
+        instance=instance,
+    )

@@ -1,0 +1,293 @@
+"""Readers for files in the YCB-Video layout.
+
+A dataset root holds ``classes.txt``, ``symmetries.txt``, ``models/<class>/points.xyz``,
+frame lists under ``image_sets/`` and frames ``data/<video>/<frame>-{color,depth,label}.png``
+with ``-meta.mat`` (see ``../shared/ycb/README.md``). Every reader raises
+:class:`DatasetError` naming the file and what was expected when a file is missing,
+unreadable or malformed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import scipy.io
+
+#: Most reflective planes an object carries in ``symmetries.txt`` (rows 2 to 4 of a block).
+MAX_PLANES = 3
+#: Fields every ``-meta.mat`` must hold.
+META_FIELDS = ("cls_indexes", "poses", "intrinsic_matrix", "factor_depth")
+
+
+class DatasetError(RuntimeError):
+    """A dataset file is missing, unreadable or not in the expected format."""
+
+
+class MissingFileError(DatasetError, FileNotFoundError):
+    """A file the dataset layout requires does not exist."""
+
+
+def _require_file(path: Path, what: str) -> Path:
+    if not path.is_file():
+        raise MissingFileError(f"{path}: file not found (expected {what})")
+    return path
+
+
+def _read_text(path: Path, what: str) -> str:
+    _require_file(path, what)
+    try:
+        return path.read_text()
+    except (OSError, UnicodeDecodeError) as error:
+        raise DatasetError(f"{path}: cannot be read as text ({what}): {error}") from error
+
+
+def read_classes(path: str | Path) -> list[str]:
+    """Class folder names; line k (1-based) of the file is class id k."""
+    path = Path(path)
+    names = [line.strip() for line in _read_text(path, "one class name per line").splitlines()]
+    names = [name for name in names if name]
+    if not names:
+        raise DatasetError(f"{path}: no class names found (expected one class name per line)")
+    return names
+
+
+@dataclass(frozen=True)
+class SymmetryAnnotation:
+    """One object's symmetry annotation, object frame.
+
+    Attributes:
+        center: (3,) a point on every reflective plane, metres.
+        normals: (K, 3) unit normals of the K <= 3 reflective planes.
+        axis: (3,) unit rotation-symmetry axis through ``center``, or None.
+    """
+
+    center: np.ndarray
+    normals: np.ndarray
+    axis: np.ndarray | None
+
+
+def read_symmetries(path: str | Path, num_classes: int | None = None) -> list[SymmetryAnnotation]:
+    """Parse ``symmetries.txt``: one block of 5 rows of 3 numbers per class.
+
+    Rows: a point ``c`` on every plane, up to three plane normals (zero rows mean none),
+    and a rotation axis (zeros mean none). Blocks are separated by blank lines.
+
+    Args:
+        path: the file.
+        num_classes: if given, the number of blocks the file must hold.
+
+    Returns:
+        One annotation per class, in class-id order (index 0 is class id 1).
+    """
+    path = Path(path)
+    text = _read_text(path, "blocks of 5 rows 'x y z' separated by blank lines")
+    blocks: list[list[tuple[int, list[float]]]] = [[]]
+    for line_number, line in enumerate(text.splitlines(), start=1):
+        if not line.strip():
+            if blocks[-1]:
+                blocks.append([])
+            continue
+        try:
+            values = [float(token) for token in line.split()]
+        except ValueError as error:
+            raise DatasetError(
+                f"{path}:{line_number}: expected 3 numbers, got {line.strip()!r}"
+            ) from error
+        if len(values) != 3:
+            raise DatasetError(f"{path}:{line_number}: expected 3 numbers, got {len(values)}")
+        blocks[-1].append((line_number, values))
+    blocks = [block for block in blocks if block]
+    if num_classes is not None and len(blocks) != num_classes:
+        raise DatasetError(
+            f"{path}: expected {num_classes} blocks (one per class), found {len(blocks)}"
+        )
+    annotations = []
+    for block in blocks:
+        if len(block) != 2 + MAX_PLANES:
+            raise DatasetError(
+                f"{path}:{block[0][0]}: expected a block of {2 + MAX_PLANES} rows, got {len(block)}"
+            )
+        rows = np.array([values for _, values in block], dtype=np.float64)
+        lengths = np.linalg.norm(rows, axis=1)
+        plane_rows = [k for k in range(1, 1 + MAX_PLANES) if lengths[k] > 1e-9]
+        normals = rows[plane_rows] / lengths[plane_rows, None]
+        axis = rows[-1] / lengths[-1] if lengths[-1] > 1e-9 else None
+        annotations.append(
+            SymmetryAnnotation(
+                center=rows[0].astype(np.float32),
+                normals=normals.astype(np.float32).reshape(-1, 3),
+                axis=None if axis is None else axis.astype(np.float32),
+            )
+        )
+    return annotations
+
+
+def read_model_points(path: str | Path) -> np.ndarray:
+    """A model's surface points: (M, 3) float32, metres, object frame."""
+    path = Path(path)
+    _require_file(path, "model points, 'x y z' per line")
+    try:
+        points = np.loadtxt(path, dtype=np.float32, ndmin=2)
+    except ValueError as error:
+        raise DatasetError(f"{path}: expected 'x y z' per line: {error}") from error
+    if points.shape[1] != 3 or len(points) == 0:
+        raise DatasetError(f"{path}: expected M x 3 model points, got shape {points.shape}")
+    return points
+
+
+def normalise_frame_id(entry: str) -> str:
+    """A frame id relative to the dataset root, without suffix.
+
+    Accepts both conventions: relative to the root (``data/0048/000001``,
+    ``data_syn/000123``) and relative to ``data/`` (``0048/000001``, the dataset's own
+    ``image_sets/`` convention).
+    """
+    entry = entry.strip().strip("/")
+    first = entry.split("/", 1)[0]
+    if first == "data" or first.startswith("data_"):
+        return entry
+    return f"data/{entry}"
+
+
+def read_frame_list(path: str | Path) -> list[str]:
+    """Frame ids of a list file, normalised to the root-relative form; ``#`` starts a comment."""
+    path = Path(path)
+    lines = _read_text(path, "one frame id per line").splitlines()
+    frames = [normalise_frame_id(line.split("#", 1)[0]) for line in lines]
+    return [frame for frame in frames if frame != "data/"]
+
+
+@dataclass
+class FrameMeta:
+    """The annotation of one frame, from its ``-meta.mat``.
+
+    Attributes:
+        class_ids: (N,) int64 class id of each instance.
+        poses: (N, 3, 4) float64 object-to-camera ``[R|t]``, metres.
+        intrinsics: (3, 3) float64 camera matrix.
+        depth_factor: depth PNG units per metre.
+    """
+
+    class_ids: np.ndarray
+    poses: np.ndarray
+    intrinsics: np.ndarray
+    depth_factor: float
+
+
+@dataclass
+class Frame:
+    """One RGB-D frame with its annotation.
+
+    Attributes:
+        frame_id: id relative to the dataset root (``data/0048/000001``).
+        color: (H, W, 3) uint8 RGB, or None when not loaded.
+        depth: (H, W) float32 metres, 0 where missing.
+        label: (H, W) integer class ids, 0 = background.
+        meta: the frame's annotation.
+    """
+
+    frame_id: str
+    color: np.ndarray | None
+    depth: np.ndarray
+    label: np.ndarray
+    meta: FrameMeta
+
+
+def read_meta(path: str | Path, num_classes: int | None = None) -> FrameMeta:
+    """Read a ``-meta.mat`` file (without its large ``vertmap``)."""
+    path = Path(path)
+    _require_file(path, f"MATLAB meta file with {', '.join(META_FIELDS)}")
+    try:
+        mat = scipy.io.loadmat(path, variable_names=META_FIELDS)
+    except Exception as error:  # scipy raises several types for corrupt files
+        raise DatasetError(f"{path}: cannot be read as a MATLAB file: {error}") from error
+    missing = [field for field in META_FIELDS if field not in mat]
+    if missing:
+        raise DatasetError(
+            f"{path}: missing field(s) {', '.join(missing)} (expected {', '.join(META_FIELDS)})"
+        )
+    class_ids = np.asarray(mat["cls_indexes"]).reshape(-1).astype(np.int64)
+    poses = np.asarray(mat["poses"], dtype=np.float64)
+    if poses.ndim == 2:  # MATLAB drops the trailing singleton dimension of a 3x4x1 array
+        poses = poses[:, :, None]
+    if poses.shape[:2] != (3, 4) or poses.shape[2] != len(class_ids):
+        raise DatasetError(
+            f"{path}: field 'poses' has shape {poses.shape}, expected (3, 4, {len(class_ids)}) "
+            "for the instances of 'cls_indexes'"
+        )
+    intrinsics = np.asarray(mat["intrinsic_matrix"], dtype=np.float64)
+    if intrinsics.shape != (3, 3):
+        raise DatasetError(
+            f"{path}: field 'intrinsic_matrix' has shape {intrinsics.shape}, expected (3, 3)"
+        )
+    depth_factor = float(np.asarray(mat["factor_depth"]).reshape(-1)[0])
+    if not depth_factor > 0:
+        raise DatasetError(f"{path}: field 'factor_depth' is {depth_factor}, expected > 0")
+    if num_classes is not None:
+        unknown = sorted({int(c) for c in class_ids if not 1 <= c <= num_classes})
+        if unknown:
+            raise DatasetError(
+                f"{path}: class id(s) {unknown} in 'cls_indexes' are not in the classes file "
+                f"(expected ids 1..{num_classes})"
+            )
+    return FrameMeta(
+        class_ids=class_ids,
+        poses=np.ascontiguousarray(poses.transpose(2, 0, 1)),
+        intrinsics=intrinsics,
+        depth_factor=depth_factor,
+    )
+
+
+def _read_image(path: Path, flags: int, what: str) -> np.ndarray:
+    _require_file(path, what)
+    image = cv2.imread(str(path), flags)
+    if image is None:
+        raise DatasetError(f"{path}: cannot be decoded as an image (expected {what})")
+    return image
+
+
+def frame_path(root: str | Path, frame_id: str, suffix: str) -> Path:
+    """Path of one of a frame's files, e.g. ``suffix='depth.png'``."""
+    return Path(root) / f"{frame_id}-{suffix}"
+
+
+def read_frame(
+    root: str | Path, frame_id: str, num_classes: int | None = None, load_color: bool = True
+) -> Frame:
+    """Read a frame's colour, depth, label and meta files.
+
+    Args:
+        root: dataset root.
+        frame_id: root-relative id (see :func:`normalise_frame_id`).
+        num_classes: if given, class ids in the meta file must lie in 1..num_classes.
+        load_color: skip decoding the colour image when False.
+    """
+    meta = read_meta(frame_path(root, frame_id, "meta.mat"), num_classes)
+    depth_path = frame_path(root, frame_id, "depth.png")
+    depth_raw = _read_image(depth_path, cv2.IMREAD_UNCHANGED, "16-bit depth PNG")
+    if depth_raw.ndim != 2 or depth_raw.dtype != np.uint16:
+        raise DatasetError(
+            f"{depth_path}: expected a single-channel 16-bit depth PNG, got "
+            f"{depth_raw.dtype} with shape {depth_raw.shape}"
+        )
+    label_path = frame_path(root, frame_id, "label.png")
+    label = _read_image(label_path, cv2.IMREAD_UNCHANGED, "single-channel label PNG")
+    if label.ndim != 2 or label.shape != depth_raw.shape:
+        raise DatasetError(
+            f"{label_path}: expected a single-channel label of shape {depth_raw.shape}, "
+            f"got {label.shape}"
+        )
+    color = None
+    if load_color:
+        color_path = frame_path(root, frame_id, "color.png")
+        bgr = _read_image(color_path, cv2.IMREAD_COLOR, "colour PNG")
+        if bgr.shape[:2] != depth_raw.shape:
+            raise DatasetError(
+                f"{color_path}: expected size {depth_raw.shape}, got {bgr.shape[:2]}"
+            )
+        color = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    depth = depth_raw.astype(np.float32) / np.float32(meta.depth_factor)
+    return Frame(frame_id=frame_id, color=color, depth=depth, label=label, meta=meta)

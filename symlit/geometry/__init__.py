@@ -1,0 +1,40 @@
+"""Pure, batched geometry on torch tensors (metres, degrees)."""
+
+from symlit.geometry.camera import backproject, project
+from symlit.geometry.planes import (
+    normal_angle_deg,
+    plane_from_normal_point,
+    plane_normal_point,
+    pose_planes,
+    reflect_points,
+    signed_distance,
+    transform_points,
+)
+from symlit.geometry.visibility import (
+    convex_hull_perimeter,
+    near_plane_mask,
+    occlusion_degree,
+    plane_basis,
+    plane_circumference,
+    visible_circumference,
+    visible_points,
+)
+
+__all__ = [
+    "backproject",
+    "convex_hull_perimeter",
+    "near_plane_mask",
+    "normal_angle_deg",
+    "occlusion_degree",
+    "plane_basis",
+    "plane_circumference",
+    "plane_from_normal_point",
+    "plane_normal_point",
+    "pose_planes",
+    "project",
+    "reflect_points",
+    "signed_distance",
+    "transform_points",
+    "visible_circumference",
+    "visible_points",
+]

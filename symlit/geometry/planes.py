@@ -1,0 +1,137 @@
+"""Planes in 3D: construction, distances, reflections, angles and posing.
+
+A plane is stored as a homogeneous 4-vector ``(n, d)`` with unit normal ``n`` and offset
+``d = -n . p`` for any point ``p`` on it, so that ``{x : n . x + d = 0}``. Lengths are in
+metres, angles in degrees. All functions broadcast over leading batch dimensions ``*``.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+
+def _check_last_dim(name: str, tensor: Tensor, size: int) -> None:
+    if tensor.shape[-1] != size:
+        raise ValueError(f"{name} must have shape (*, {size}), got {tuple(tensor.shape)}")
+
+
+def plane_from_normal_point(normals: Tensor, points: Tensor, eps: float = 1e-12) -> Tensor:
+    """Homogeneous plane through ``points`` with normal direction ``normals``.
+
+    Args:
+        normals: (*, 3) plane normals, any non-zero length (normalised here).
+        points: (*, 3) a point on each plane, metres.
+
+    Returns:
+        (*, 4) planes ``(n, d)`` with ``|n| = 1`` and ``d = -n . p``.
+    """
+    _check_last_dim("normals", normals, 3)
+    _check_last_dim("points", points, 3)
+    unit = normals / normals.norm(dim=-1, keepdim=True).clamp_min(eps)
+    unit, points = torch.broadcast_tensors(unit, points)
+    offset = -(unit * points).sum(dim=-1, keepdim=True)
+    return torch.cat([unit, offset], dim=-1)
+
+
+def plane_normal_point(planes: Tensor) -> tuple[Tensor, Tensor]:
+    """Split planes into unit normals and the plane point closest to the origin.
+
+    Args:
+        planes: (*, 4) planes ``(n, d)`` with unit ``n``.
+
+    Returns:
+        normals (*, 3) and points (*, 3) with ``p = -d n``, metres.
+    """
+    _check_last_dim("planes", planes, 4)
+    normals = planes[..., :3]
+    return normals, -planes[..., 3:] * normals
+
+
+def signed_distance(points: Tensor, planes: Tensor) -> Tensor:
+    """Signed distance ``n . x + d`` of points to planes, metres.
+
+    Args:
+        points: (*, N, 3) points.
+        planes: (*, 4) one plane per batch item, unit normals.
+
+    Returns:
+        (*, N) signed distances, positive on the side the normal points to.
+    """
+    _check_last_dim("points", points, 3)
+    _check_last_dim("planes", planes, 4)
+    return (points * planes[..., None, :3]).sum(dim=-1) + planes[..., None, 3]
+
+
+def reflect_points(points: Tensor, planes: Tensor) -> Tensor:
+    """Mirror points about planes: ``x' = x - 2 (n . x + d) n``.
+
+    Args:
+        points: (*, N, 3) points, metres.
+        planes: (*, 4) one plane per batch item, unit normals.
+
+    Returns:
+        (*, N, 3) reflected points.
+    """
+    distance = signed_distance(points, planes)
+    return points - 2.0 * distance[..., None] * planes[..., None, :3]
+
+
+def normal_angle_deg(normals_a: Tensor, normals_b: Tensor, eps: float = 1e-12) -> Tensor:
+    """Angle between plane normals up to sign, degrees in [0, 90].
+
+    A normal and its negative describe the same plane, so ``angle(n, -n) = 0``.
+
+    Args:
+        normals_a: (*, 3) normals, any non-zero length.
+        normals_b: (*, 3) normals, broadcastable to ``normals_a``.
+
+    Returns:
+        (*,) ``acos(|a . b| / (|a| |b|))`` in degrees.
+    """
+    _check_last_dim("normals_a", normals_a, 3)
+    _check_last_dim("normals_b", normals_b, 3)
+    cosine = (normals_a * normals_b).sum(dim=-1).abs()
+    cosine = cosine / (normals_a.norm(dim=-1) * normals_b.norm(dim=-1)).clamp_min(eps)
+    return torch.rad2deg(torch.arccos(cosine.clamp(max=1.0)))
+
+
+def pose_planes(
+    normals: Tensor, points: Tensor, rotations: Tensor, translations: Tensor
+) -> tuple[Tensor, Tensor]:
+    """Move model-frame planes ``(c, n)`` into the camera frame with pose ``[R|t]``.
+
+    The posed plane has normal ``R n`` and passes through ``R c + t``.
+
+    Args:
+        normals: (*, K, 3) model-frame unit normals.
+        points: (*, K, 3) model-frame plane points, metres.
+        rotations: (*, 3, 3) object-to-camera rotations.
+        translations: (*, 3) object-to-camera translations, metres.
+
+    Returns:
+        camera-frame normals (*, K, 3) and points (*, K, 3).
+    """
+    _check_last_dim("normals", normals, 3)
+    _check_last_dim("points", points, 3)
+    if rotations.shape[-2:] != (3, 3):
+        raise ValueError(f"rotations must have shape (*, 3, 3), got {tuple(rotations.shape)}")
+    _check_last_dim("translations", translations, 3)
+    posed_normals = normals @ rotations.transpose(-1, -2)
+    posed_points = points @ rotations.transpose(-1, -2) + translations[..., None, :]
+    return posed_normals, posed_points
+
+
+def transform_points(points: Tensor, rotations: Tensor, translations: Tensor) -> Tensor:
+    """Apply ``x' = R x + t``.
+
+    Args:
+        points: (*, N, 3) points, metres.
+        rotations: (*, 3, 3) rotations.
+        translations: (*, 3) translations, metres.
+
+    Returns:
+        (*, N, 3) transformed points.
+    """
+    _check_last_dim("points", points, 3)
+    return points @ rotations.transpose(-1, -2) + translations[..., None, :]

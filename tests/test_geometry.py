@@ -1,0 +1,208 @@
+"""Geometry against closed-form cases."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from symlit.geometry import (
+    backproject,
+    convex_hull_perimeter,
+    normal_angle_deg,
+    occlusion_degree,
+    plane_circumference,
+    plane_from_normal_point,
+    plane_normal_point,
+    pose_planes,
+    project,
+    reflect_points,
+    signed_distance,
+    transform_points,
+    visible_circumference,
+    visible_points,
+)
+
+
+def random_rotation(generator: torch.Generator) -> torch.Tensor:
+    q, r = torch.linalg.qr(torch.randn(3, 3, generator=generator, dtype=torch.float64))
+    q = q * torch.sign(torch.diagonal(r))
+    return q if torch.det(q) > 0 else -q
+
+
+def box_surface(size: tuple[float, float, float], step: float) -> torch.Tensor:
+    """Points on the surface of an axis-aligned box centred at the origin."""
+    half = torch.tensor(size, dtype=torch.float64) / 2
+    faces = []
+    for axis in range(3):
+        others = [a for a in range(3) if a != axis]
+        u = torch.arange(-half[others[0]], half[others[0]] + 1e-9, step, dtype=torch.float64)
+        v = torch.arange(-half[others[1]], half[others[1]] + 1e-9, step, dtype=torch.float64)
+        grid_u, grid_v = torch.meshgrid(u, v, indexing="ij")
+        for sign in (-1.0, 1.0):
+            face = torch.zeros(grid_u.numel(), 3, dtype=torch.float64)
+            face[:, others[0]] = grid_u.reshape(-1)
+            face[:, others[1]] = grid_v.reshape(-1)
+            face[:, axis] = sign * half[axis]
+            faces.append(face)
+    return torch.cat(faces)
+
+
+def test_plane_from_normal_point_normalises_and_offsets():
+    plane = plane_from_normal_point(torch.tensor([0.0, 0.0, 2.0]), torch.tensor([1.0, 2.0, 3.0]))
+    torch.testing.assert_close(plane, torch.tensor([0.0, 0.0, 1.0, -3.0]))
+    normal, point = plane_normal_point(plane)
+    torch.testing.assert_close(point, torch.tensor([0.0, 0.0, 3.0]))
+    torch.testing.assert_close(normal, torch.tensor([0.0, 0.0, 1.0]))
+
+
+def test_plane_from_normal_point_broadcasts_batches():
+    normals = torch.tensor([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    planes = plane_from_normal_point(normals, torch.tensor([0.5, 0.25, 0.0]))
+    torch.testing.assert_close(planes[:, 3], torch.tensor([-0.5, -0.25]))
+
+
+def test_signed_distance_closed_form():
+    plane = plane_from_normal_point(torch.tensor([1.0, 1.0, 0.0]), torch.tensor([1.0, 0.0, 0.0]))
+    points = torch.tensor([[1.0, 0.0, 5.0], [2.0, 1.0, 0.0], [0.0, 0.0, 0.0]])
+    expected = torch.tensor([0.0, 2.0 / math.sqrt(2.0), -1.0 / math.sqrt(2.0)])
+    torch.testing.assert_close(signed_distance(points, plane), expected)
+
+
+def test_reflect_points_mirrors_and_is_an_involution():
+    plane = plane_from_normal_point(torch.tensor([1.0, 0.0, 0.0]), torch.tensor([0.5, 0.0, 0.0]))
+    points = torch.tensor([[0.0, 1.0, 2.0], [0.5, -1.0, 3.0]])
+    mirrored = reflect_points(points, plane)
+    torch.testing.assert_close(mirrored, torch.tensor([[1.0, 1.0, 2.0], [0.5, -1.0, 3.0]]))
+    generator = torch.Generator().manual_seed(0)
+    cloud = torch.randn(4, 50, 3, generator=generator)
+    planes = plane_from_normal_point(
+        torch.randn(4, 3, generator=generator), torch.randn(4, 3, generator=generator)
+    )
+    torch.testing.assert_close(reflect_points(reflect_points(cloud, planes), planes), cloud)
+    # Reflection keeps distances to the plane's points and flips the signed distance.
+    torch.testing.assert_close(
+        signed_distance(reflect_points(cloud, planes), planes), -signed_distance(cloud, planes)
+    )
+
+
+def test_normal_angle_is_sign_invariant():
+    a = torch.tensor([[1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 3.0]])
+    b = torch.tensor([[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-1.0, -1.0, 0.0], [0.0, 0.0, -0.5]])
+    torch.testing.assert_close(normal_angle_deg(a, b), torch.tensor([0.0, 90.0, 45.0, 0.0]))
+
+
+def test_pose_planes_maps_plane_points_with_the_pose():
+    generator = torch.Generator().manual_seed(1)
+    rotation = random_rotation(generator)
+    translation = torch.tensor([0.1, -0.2, 0.9], dtype=torch.float64)
+    normal = torch.tensor([[0.0, 0.6, 0.8]], dtype=torch.float64)
+    center = torch.tensor([[0.01, 0.02, 0.03]], dtype=torch.float64)
+    # Points on the model-frame plane stay on the posed plane, points off it keep distance.
+    on_plane = center + torch.tensor([[0.0, 0.8, -0.6], [1.0, 0.0, 0.0]], dtype=torch.float64)
+    off_plane = center + 0.05 * normal
+    posed_normal, posed_point = pose_planes(normal, center, rotation, translation)
+    posed_plane = plane_from_normal_point(posed_normal[0], posed_point[0])
+    moved = transform_points(torch.cat([on_plane, off_plane]), rotation, translation)
+    torch.testing.assert_close(
+        signed_distance(moved, posed_plane), torch.tensor([0.0, 0.0, 0.05], dtype=torch.float64)
+    )
+    torch.testing.assert_close(posed_point[0], rotation @ center[0] + translation)
+
+
+def test_backproject_inverts_project():
+    intrinsics = torch.tensor([[1066.8, 0.0, 313.0], [0.0, 1067.5, 241.3], [0.0, 0.0, 1.0]])
+    points = torch.tensor([[0.1, -0.05, 0.8], [-0.2, 0.1, 1.2]])
+    pixels = project(points, intrinsics)
+    restored = backproject(pixels[:, 0], pixels[:, 1], points[:, 2], intrinsics)
+    torch.testing.assert_close(restored, points)
+    # The principal point lies on the optical axis.
+    centre = backproject(
+        torch.tensor([313.0]), torch.tensor([241.3]), torch.tensor([2.0]), intrinsics
+    )
+    torch.testing.assert_close(centre, torch.tensor([[0.0, 0.0, 2.0]]))
+
+
+def test_convex_hull_perimeter_of_square_and_circle():
+    normal = torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64)
+    square = torch.tensor(
+        [[0, 0, 0], [0.2, 0, 0], [0.2, 0.2, 0], [0, 0.2, 0], [0.1, 0.1, 0]], dtype=torch.float64
+    )
+    mask = torch.ones(5, dtype=torch.bool)
+    torch.testing.assert_close(
+        convex_hull_perimeter(square, normal, mask),
+        torch.tensor(0.8, dtype=torch.float64),
+        rtol=2e-6,
+        atol=0,
+    )
+    angles = torch.linspace(0, 2 * math.pi, 4001, dtype=torch.float64)[:-1]
+    circle = torch.stack([0.05 * angles.cos(), 0.05 * angles.sin(), torch.zeros_like(angles)], 1)
+    perimeter = convex_hull_perimeter(circle, normal, torch.ones(4000, dtype=torch.bool))
+    assert abs(float(perimeter) - 2 * math.pi * 0.05) < 1e-5
+    # Masked-out points do not count; fewer than two points give zero.
+    far = torch.cat([square, torch.tensor([[5.0, 5.0, 0.0]], dtype=torch.float64)])
+    keep = torch.tensor([True] * 5 + [False])
+    torch.testing.assert_close(
+        convex_hull_perimeter(far, normal, keep),
+        torch.tensor(0.8, dtype=torch.float64),
+        rtol=2e-6,
+        atol=0,
+    )
+    assert float(convex_hull_perimeter(far, normal, torch.zeros(6, dtype=torch.bool))) == 0.0
+
+
+def test_plane_circumference_of_a_box_is_its_cross_section_perimeter():
+    size = (0.2, 0.1, 0.06)
+    surface = box_surface(size, step=0.002)
+    normals = torch.eye(3, dtype=torch.float64)
+    planes = plane_from_normal_point(normals, torch.zeros(3, 3, dtype=torch.float64))
+    circumference = plane_circumference(surface.expand(3, -1, -1), planes, band=0.004)
+    expected = torch.tensor(
+        [2 * (size[1] + size[2]), 2 * (size[0] + size[2]), 2 * (size[0] + size[1])],
+        dtype=torch.float64,
+    )
+    torch.testing.assert_close(circumference, expected, atol=1e-4, rtol=0)
+
+
+def test_occlusion_degree_of_a_constructed_frame():
+    """A 10 x 10 grid of model points facing the camera at 1 m, one per pixel.
+
+    The label covers the left 6 columns of the grid (60 points); the measured depth there
+    agrees for the top 5 rows only (30 points) and is 5 cm in front for the rest (an
+    occluder of the same class would be labelled, but its depth would not match).
+    Hand value: 1 - 30 / 100 = 0.7.
+    """
+    focal, size = 100.0, 10
+    intrinsics = torch.tensor([[focal, 0.0, 0.0], [0.0, focal, 0.0], [0.0, 0.0, 1.0]])
+    rows, cols = torch.meshgrid(torch.arange(size), torch.arange(size), indexing="ij")
+    points = backproject(
+        cols.reshape(-1).float(), rows.reshape(-1).float(), torch.ones(size * size), intrinsics
+    )
+    label = torch.zeros(size, size, dtype=torch.uint8)
+    label[:, :6] = 7
+    depth = torch.full((size, size), 1.0)
+    depth[5:, :] = 0.95
+    visible = visible_points(points[None], label, depth, torch.tensor([7]), intrinsics, 0.01)
+    assert int(visible.sum()) == 30
+    torch.testing.assert_close(occlusion_degree(visible), torch.tensor([0.7]))
+    # Points outside the image or behind the camera are never visible.
+    outside = torch.tensor([[[-0.5, 0.0, 1.0], [0.0, 0.0, -1.0]]])
+    assert not visible_points(outside, label, depth, torch.tensor([7]), intrinsics, 0.01).any()
+
+
+def test_visible_circumference_scales_by_visible_share():
+    near = torch.tensor([[True, True, True, True, False]])
+    seen = torch.tensor([[True, False, True, False, True]])
+    torch.testing.assert_close(
+        visible_circumference(torch.tensor([0.4]), near, seen), torch.tensor([0.2])
+    )
+    no_cut = visible_circumference(torch.tensor([0.0]), torch.zeros(1, 5, dtype=torch.bool), seen)
+    torch.testing.assert_close(no_cut, torch.tensor([0.0]))
+
+
+def test_shape_guards_name_the_argument():
+    with pytest.raises(ValueError, match="normals"):
+        plane_from_normal_point(torch.zeros(2), torch.zeros(3))
+    with pytest.raises(ValueError, match="intrinsics"):
+        project(torch.zeros(4, 3), torch.eye(4))
