@@ -67,8 +67,9 @@ def test_sample_frame_is_read_with_its_own_meta(sample_frame):
 
 
 def test_backprojected_points_lie_on_the_posed_models(sample_frame, objects, data_cfg):
-    config = SampleConfig(data_cfg.num_points, data_cfg.min_valid_pixels,
-                          data_cfg.visibility_tolerance)
+    config = SampleConfig(
+        data_cfg.num_points, data_cfg.min_valid_pixels, data_cfg.visibility_tolerance
+    )
     for instance, class_id in enumerate(sample_frame.meta.class_ids.tolist()):
         sample = build_sample(
             sample_frame, instance, objects[class_id], config, np.random.default_rng(0)
@@ -140,12 +141,15 @@ def test_frame_lists_accept_both_conventions(tmp_path):
 def test_single_instance_meta_with_dropped_singleton_dimension(tmp_path, ycb_root):
     meta = scipy.io.loadmat(ycb_root / "data/sample/000002-meta.mat")
     path = tmp_path / "one-meta.mat"
-    scipy.io.savemat(path, {
-        "cls_indexes": meta["cls_indexes"][:1],
-        "poses": meta["poses"][:, :, 0],  # 3 x 4, as MATLAB stores a 3 x 4 x 1 array
-        "intrinsic_matrix": meta["intrinsic_matrix"],
-        "factor_depth": meta["factor_depth"],
-    })
+    scipy.io.savemat(
+        path,
+        {
+            "cls_indexes": meta["cls_indexes"][:1],
+            "poses": meta["poses"][:, :, 0],  # 3 x 4, as MATLAB stores a 3 x 4 x 1 array
+            "intrinsic_matrix": meta["intrinsic_matrix"],
+            "factor_depth": meta["factor_depth"],
+        },
+    )
     parsed = read_meta(path, num_classes=21)
     assert parsed.poses.shape == (1, 3, 4)
     np.testing.assert_allclose(parsed.poses[0], meta["poses"][:, :, 0])
@@ -231,9 +235,17 @@ def test_malformed_annotation_files_name_the_file_and_line(tmp_path, ycb_root):
 
 def test_inspect_command_prints_the_ground_truth(ycb_root):
     result = subprocess.run(
-        [sys.executable, "-m", "symlit.data.inspect", f"root={ycb_root}",
-         "frames=image_sets/sample.txt"],
-        capture_output=True, text=True, cwd=REPO_ROOT, check=True,
+        [
+            sys.executable,
+            "-m",
+            "symlit.data.inspect",
+            f"root={ycb_root}",
+            "frames=image_sets/sample.txt",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=REPO_ROOT,
+        check=True,
     )
     entries = json.loads(result.stdout)
     assert [e["class_id"] for e in entries] == [1, 3, 9, 11]
@@ -251,7 +263,9 @@ def test_inspect_command_prints_the_ground_truth(ycb_root):
 def test_inspect_command_reports_a_missing_list(ycb_root):
     result = subprocess.run(
         [sys.executable, "-m", "symlit.data.inspect", f"root={ycb_root}", "frames=missing.txt"],
-        capture_output=True, text=True, cwd=REPO_ROOT,
+        capture_output=True,
+        text=True,
+        cwd=REPO_ROOT,
     )
     assert result.returncode == 1
     assert "missing.txt not found" in result.stderr

@@ -52,7 +52,7 @@ class Augmentation:
         image = np.clip(image, 0, 255).astype(np.uint8)
         if self.hue:
             hsv = cv2.cvtColor(image, cv2.COLOR_RGB2HSV)  # OpenCV hue runs over 0..179
-            shift = int(round(rng.uniform(-self.hue, self.hue) * 180))
+            shift = round(rng.uniform(-self.hue, self.hue) * 180)
             hsv[..., 0] = ((hsv[..., 0].astype(np.int32) + shift) % 180).astype(np.uint8)
             image = cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)
         return image

@@ -21,10 +21,7 @@ from symlit.data.ycb import MissingFileError, read_frame_list
 def resolve_list(root: Path, list_file: str | Path) -> Path:
     """A frame list path: absolute as given, else under ``root``, else from the cwd."""
     path = Path(list_file).expanduser()
-    if path.is_absolute():
-        candidates = [path]
-    else:
-        candidates = [root / path, path]
+    candidates = [path] if path.is_absolute() else [root / path, path]
     for candidate in candidates:
         if candidate.is_file():
             return candidate

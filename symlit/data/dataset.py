@@ -91,8 +91,9 @@ def build_index(
             bad += 1
             log.warning("skipping frame %s: %s", frame_id, error)
     if bad:
-        log.warning("%d of %d frames under %s could not be read and were skipped",
-                    bad, len(frames), root)
+        log.warning(
+            "%d of %d frames under %s could not be read and were skipped", bad, len(frames), root
+        )
     if cache_file is not None and not bad:
         cache_file.parent.mkdir(parents=True, exist_ok=True)
         tmp = cache_file.with_suffix(".tmp")
@@ -172,4 +173,3 @@ class SymmetryDataset(Dataset):
                 raise
             log.warning("skipping instance %d of frame %s: %s", ref.instance, ref.frame, error)
             return None
-

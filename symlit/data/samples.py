@@ -230,7 +230,7 @@ def build_sample(
     rows, cols = crop_rows + row_min, crop_cols + col_min
 
     depth = frame.depth[rows, cols]
-    crop = frame.color[row_min:row_max, col_min:col_max]
+    crop = np.ascontiguousarray(frame.color[row_min:row_max, col_min:col_max])
     translation = np.zeros(3, dtype=np.float32)
     if augmentation is not None:
         depth = augmentation.perturb_depth(depth, rng)

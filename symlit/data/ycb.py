@@ -288,6 +288,6 @@ def read_frame(
             raise DatasetError(
                 f"{color_path}: expected size {depth_raw.shape}, got {bgr.shape[:2]}"
             )
-        color = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        color = bgr[..., ::-1]  # RGB view: crops are copied later, the full frame never is
     depth = depth_raw.astype(np.float32) / np.float32(meta.depth_factor)
     return Frame(frame_id=frame_id, color=color, depth=depth, label=label, meta=meta)

@@ -117,7 +117,7 @@ def convex_hull_perimeter(
         (*,) perimeters; 0 where fewer than two points are selected.
     """
     first, second = plane_basis(normals)
-    angles = (torch.arange(num_directions, dtype=points.dtype, device=points.device) + 0.5)
+    angles = torch.arange(num_directions, dtype=points.dtype, device=points.device) + 0.5
     angles = angles * (math.pi / num_directions)
     # (*, D, 3) in-plane unit directions.
     directions = (

@@ -1,0 +1,60 @@
+"""Time reading and sampling one instance (issue: at most 20 ms on a 2-core CPU).
+
+    python benchmarks/bench_reader.py [--root ../shared/ycb] [--repeats 50]
+
+Each measurement reads a frame from disk (colour, depth, label, meta; no cache) and builds
+one instance's sample: DenseFusion crop, 1000 points, posed planes, occlusion degree and
+visible circumferences. Training-time augmentation is on, as in a training epoch.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from symlit.data import Augmentation, ObjectLibrary, SampleConfig, build_sample, read_frame
+from symlit.data.ycb import read_frame_list
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--root", type=Path, default=Path(__file__).parents[1] / "../shared/ycb")
+    parser.add_argument("--frames", default="image_sets/sample.txt")
+    parser.add_argument("--repeats", type=int, default=50)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (a worker's view)")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    root = args.root.resolve()
+    objects = ObjectLibrary(root / "classes.txt", root / "symmetries.txt", root / "models", 0.004)
+    config = SampleConfig(num_points=1000, min_valid_pixels=50, visibility_tolerance=0.01)
+    augmentation = Augmentation(0.2, 0.2, 0.2, 0.05, 0.001, 0.03)
+    rng = np.random.default_rng(0)
+    frame_ids = read_frame_list(root / args.frames)
+    # Warm the class models (loaded once per worker in a real run).
+    first = read_frame(root, frame_ids[0], objects.num_classes)
+    for class_id in first.meta.class_ids:
+        objects[int(class_id)]
+    timings = []
+    for _ in range(args.repeats):
+        for frame_id in frame_ids:
+            for instance in range(len(first.meta.class_ids)):
+                start = time.perf_counter()
+                frame = read_frame(root, frame_id, objects.num_classes)
+                model = objects[int(frame.meta.class_ids[instance])]
+                build_sample(frame, instance, model, config, rng, augmentation)
+                timings.append(time.perf_counter() - start)
+    ms = np.array(timings) * 1e3
+    print(f"read + sample one instance, {len(ms)} runs, {args.threads} torch thread(s):")
+    print(
+        f"  median {statistics.median(ms):.2f} ms, mean {ms.mean():.2f} ms, "
+        f"p90 {np.percentile(ms, 90):.2f} ms, max {ms.max():.2f} ms"
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,177 @@
+"""SymmetryDataModule built from the real `conf/data/ycb.yaml` on the real sample."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import hydra
+import pytest
+import torch
+
+from symlit.data import DatasetError, SymmetryDataModule
+
+from .conftest import compose_data_config
+
+
+def make_datamodule(root: Path, *overrides: str) -> SymmetryDataModule:
+    return hydra.utils.instantiate(compose_data_config(root, *overrides))
+
+
+def gather_point_colours(batch: dict) -> torch.Tensor:
+    """(B, N, 3) colour of each point's pixel, gathered from the padded crops."""
+    rgb = batch["rgb"].flatten(2)  # (B, 3, H * W)
+    index = batch["choose"][:, None, :].expand(-1, 3, -1)
+    return rgb.gather(2, index).transpose(1, 2)
+
+
+def test_batches_of_documented_shapes_with_two_workers(ycb_root):
+    datamodule = make_datamodule(ycb_root, "data.batch_size=2", "data.num_workers=2")
+    datamodule.setup("fit")
+    batches = list(datamodule.train_dataloader())
+    assert len(batches) == 2  # the sample frame's 4 instances
+    for batch in batches:
+        batch_size, num_points = 2, 1000
+        _, _, height, width = batch["rgb"].shape
+        assert batch["points"].shape == (batch_size, num_points, 3)
+        assert batch["points"].dtype == torch.float32
+        assert batch["rgb"].shape[:2] == (batch_size, 3)
+        assert batch["choose"].shape == (batch_size, num_points)
+        assert batch["choose"].dtype == torch.int64
+        assert int(batch["choose"].max()) < height * width
+        assert batch["crop_size"].shape == (batch_size, 2)
+        assert torch.all(batch["crop_size"] <= torch.tensor([height, width]))
+        assert batch["plane_normals"].shape == (batch_size, 3, 3)
+        assert batch["plane_points"].shape == (batch_size, 3, 3)
+        assert batch["plane_mask"].shape == (batch_size, 3)
+        assert batch["plane_mask"].dtype == torch.bool
+        assert batch["circumference"].shape == (batch_size, 3)
+        assert batch["visible_circumference"].shape == (batch_size, 3)
+        assert batch["class_id"].shape == (batch_size,)
+        assert batch["occlusion"].shape == (batch_size,)
+        assert batch["axis"].shape == (batch_size, 3)
+        assert len(batch["frame"]) == batch_size
+        # Real planes are unit, padded ones zero.
+        norms = batch["plane_normals"].norm(dim=-1)
+        real = norms[batch["plane_mask"]]
+        torch.testing.assert_close(real, torch.ones_like(real))
+        assert torch.all(norms[~batch["plane_mask"]] == 0)
+    classes = sorted(int(c) for batch in batches for c in batch["class_id"])
+    assert classes == [1, 3, 9, 11]
+    plane_counts = {
+        int(class_id): int(mask.sum())
+        for batch in batches
+        for class_id, mask in zip(batch["class_id"], batch["plane_mask"], strict=True)
+    }
+    assert plane_counts == {1: 1, 3: 3, 9: 3, 11: 1}
+
+
+def test_choose_gathers_each_points_own_pixel_after_padding(ycb_root):
+    datamodule = make_datamodule(ycb_root, "data.batch_size=4", "data.num_workers=0")
+    datamodule.setup("test")
+    dataset = datamodule.datasets["test"]
+    batch = next(iter(datamodule.test_dataloader()))
+    assert len({tuple(s.tolist()) for s in batch["crop_size"]}) > 1  # crops really differ
+    colours = gather_point_colours(batch)
+    for b in range(4):
+        sample = dataset[b]
+        width = sample["rgb"].shape[2]
+        own = sample["rgb"].flatten(1)[:, sample["choose"]].T
+        torch.testing.assert_close(colours[b], own)
+        assert sample["rgb"].shape[1:] == tuple(batch["crop_size"][b].tolist())
+        assert int(sample["choose"].max()) < sample["rgb"].shape[1] * width
+
+
+def test_resized_crops_share_one_size(ycb_root):
+    datamodule = make_datamodule(
+        ycb_root, "data.batch_size=4", "data.num_workers=0", "data.crop_size=64"
+    )
+    datamodule.setup("test")
+    batch = next(iter(datamodule.test_dataloader()))
+    assert batch["rgb"].shape == (4, 3, 64, 64)
+    assert int(batch["choose"].max()) < 64 * 64
+
+
+def test_evaluation_samples_are_deterministic_and_training_ones_seeded(ycb_root):
+    first = make_datamodule(ycb_root, "data.num_workers=0")
+    first.setup()
+    test_set = first.datasets["test"]
+    torch.testing.assert_close(test_set[0]["points"], test_set[0]["points"])
+
+    def training_points(seed: int) -> torch.Tensor:
+        datamodule = make_datamodule(ycb_root, "data.num_workers=0", f"data.seed={seed}")
+        datamodule.setup("fit")
+        torch.manual_seed(seed)
+        return torch.cat([batch["points"] for batch in datamodule.train_dataloader()])
+
+    torch.testing.assert_close(training_points(3), training_points(3))
+    assert not torch.allclose(training_points(3), training_points(4))
+    # Augmented training points differ from the clean evaluation points of an instance.
+    train_set = first.datasets["fit"]
+    assert not torch.allclose(train_set[0]["points"], test_set[0]["points"])
+
+
+def test_translation_noise_moves_the_planes_with_the_points(ycb_root):
+    clean = make_datamodule(ycb_root, "data.num_workers=0", "data.augmentation=null")
+    clean.setup("fit")
+    noisy = make_datamodule(
+        ycb_root,
+        "data.num_workers=0",
+        "data.augmentation.depth_noise=0",
+        "data.augmentation.translation_noise=0.05",
+    )
+    noisy.setup("fit")
+    for index in range(4):
+        a, b = clean.datasets["fit"][index], noisy.datasets["fit"][index]
+        shift = (b["plane_points"] - a["plane_points"])[a["plane_mask"]]
+        assert float(shift.norm(dim=-1).max()) > 0  # really moved
+        # The planes moved by the same vector as every point (same pixels chosen).
+        torch.testing.assert_close(shift, shift[:1].expand_as(shift))
+
+
+def test_bad_frames_are_skipped_or_raised_by_the_switch(ycb_copy, caplog):
+    (ycb_copy / "data/broken").mkdir()
+    (ycb_copy / "data/broken/000001-meta.mat").write_bytes(b"junk")
+    (ycb_copy / "image_sets/mixed.txt").write_text("broken/000001\nsample/000002\n")
+    lists = ["data.train_list=image_sets/mixed.txt", "data.num_workers=0"]
+    with caplog.at_level(logging.WARNING):
+        datamodule = make_datamodule(ycb_copy, *lists, "data.skip_bad_frames=true")
+        datamodule.setup("fit")
+    assert len(datamodule.datasets["fit"]) == 4
+    assert "broken/000001" in caplog.text
+    strict = make_datamodule(ycb_copy, *lists, "data.skip_bad_frames=false")
+    with pytest.raises(DatasetError, match=r"broken/000001-meta\.mat"):
+        strict.setup("fit")
+
+
+def test_frame_that_breaks_after_indexing_is_dropped_from_its_batch(ycb_copy, caplog):
+    datamodule = make_datamodule(ycb_copy, "data.num_workers=0", "data.batch_size=4")
+    datamodule.setup("test")
+    (ycb_copy / "data/sample/000002-color.png").write_bytes(b"broken after indexing")
+    with caplog.at_level(logging.WARNING):
+        batches = list(datamodule.test_dataloader())
+    assert batches == [None]
+    assert "000002-color.png" in caplog.text
+
+
+def test_small_instances_are_skipped(ycb_root):
+    datamodule = make_datamodule(ycb_root, "data.num_workers=0", "data.min_valid_pixels=20000")
+    datamodule.setup("test")
+    kept = {ref.class_id: ref.valid_pixels for ref in datamodule.datasets["test"].instances}
+    assert set(kept) == {1, 3, 11}  # 010_potted_meat_can has 15810 valid pixels
+    assert all(count >= 20000 for count in kept.values())
+
+
+def test_instance_index_is_cached_and_reused(ycb_root, tmp_path, monkeypatch):
+    overrides = ("data.num_workers=0", f"data.cache_dir={tmp_path}")
+    make_datamodule(ycb_root, *overrides).setup("test")
+    cached = list((tmp_path / "index").glob("index-*.json"))
+    assert len(cached) == 1
+
+    def fail(*args, **kwargs):
+        raise AssertionError("frames were re-read despite a cached index")
+
+    monkeypatch.setattr("symlit.data.dataset.index_frame", fail)
+    again = make_datamodule(ycb_root, *overrides)
+    again.setup("test")
+    assert len(again.datasets["test"]) == 4
