@@ -3,6 +3,9 @@
 defaults:
   - base
 root: ???
+classes: ${.root}/classes.txt
+symmetries: ${.root}/symmetries.txt
+models_root: ${.root}/models
 train_list: image_sets/train.txt
 val_list: image_sets/val.txt
 test_list: image_sets/test.txt

@@ -1,0 +1,16 @@
+# Synthetic scenes: layout, camera and sensor (symlit.synth.scene.SceneConfig).
+width: 640
+height: 480
+objects_per_scene: [3, 6]    # inclusive
+spread: 0.18                 # m: objects dropped within this radius, footprints never overlap
+distance: [0.5, 1.2]         # m: camera to look-at point
+elevation_deg: [8.0, 55.0]   # camera elevation above the table
+target_jitter: 0.1           # m: look-at point around the objects (objects may leave the view)
+table_size: 1.2              # m
+render_spacing: 0.002        # m: surfel spacing of procedural shapes
+noise: true                  # sensor-like depth and colour degradation
+depth_noise: 0.0015          # m at 1 m depth, grows with depth squared
+edge_threshold: 0.02         # m: depth jump that marks an edge
+edge_dropout: 0.7            # probability an edge pixel loses its depth
+color_noise: 3.0             # 8-bit levels
+depth_factor: 10000          # depth PNG units per metre (YCB-Video's)

@@ -1,0 +1,21 @@
+# python -m symlit.synth out=DIR scenes=N frames_per_scene=K seed=S [models_root=DIR symmetries=FILE]
+defaults:
+  - data@reader: base        # the reader's settings (visibility tolerance)
+  - scene: default
+  - _self_
+
+out: ???                     # dataset root to write (YCB-Video layout)
+scenes: 10                   # object layouts
+frames_per_scene: 5          # camera views of each layout
+seed: 0
+models_root: null            # render these models (<class>/points.xyz) instead of procedural ones
+symmetries: null             # their symmetries.txt (needed with models_root)
+classes: null                # their classes.txt (default: beside models_root, else folder names)
+workers: 2                   # rendering processes (the output does not depend on it)
+scene:
+  visibility_tolerance: ${reader.visibility_tolerance}
+
+hydra:
+  run:
+    dir: .
+  output_subdir: null

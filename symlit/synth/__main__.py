@@ -1,0 +1,40 @@
+"""Render a synthetic dataset in the YCB-Video layout.
+
+    python -m symlit.synth out=DIR scenes=N frames_per_scene=K seed=S \
+        [models_root=DIR symmetries=FILE] [scene.noise=false] [workers=2]
+"""
+
+from __future__ import annotations
+
+import sys
+
+import hydra
+from omegaconf import DictConfig
+
+from symlit.data.ycb import DatasetError
+from symlit.paths import CONFIG_DIR
+from symlit.synth import generate_dataset, scene_config
+
+
+@hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="synth")
+def main(cfg: DictConfig) -> None:
+    try:
+        stats = generate_dataset(
+            cfg.out,
+            cfg.scenes,
+            cfg.frames_per_scene,
+            cfg.seed,
+            scene_config(cfg.scene),
+            models_root=cfg.models_root,
+            symmetries=cfg.symmetries,
+            classes_file=cfg.classes,
+            workers=cfg.workers,
+        )
+    except (DatasetError, ValueError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        sys.exit(1)
+    print(f"wrote {cfg.scenes * cfg.frames_per_scene} frames, {len(stats)} instances to {cfg.out}")
+
+
+if __name__ == "__main__":
+    main()

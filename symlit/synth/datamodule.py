@@ -1,0 +1,140 @@
+"""`SyntheticDataModule`: render a seeded dataset once into a cache, then read it as YCB."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import shutil
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from symlit.data.datamodule import SymmetryDataModule
+from symlit.synth import scene_config
+from symlit.synth.generate import GENERATOR_VERSION, generate_dataset
+from symlit.synth.scene import SceneConfig
+
+log = logging.getLogger(__name__)
+
+_COMPLETE = ".complete"
+
+
+def _source_stamp(path: str | Path | None) -> Any:
+    """Identify a source file or folder by path and modification times."""
+    if path is None:
+        return None
+    path = Path(path).expanduser().resolve()
+    files = sorted(path.rglob("*")) if path.is_dir() else [path]
+    return [str(path), [(str(f), f.stat().st_mtime_ns) for f in files if f.is_file()]]
+
+
+def synth_cache_key(
+    scenes: int,
+    frames_per_scene: int,
+    seed: int,
+    scene: SceneConfig,
+    models_root: str | Path | None,
+    symmetries: str | Path | None,
+    classes: str | Path | None,
+) -> str:
+    """Hash of everything the rendered dataset depends on."""
+    description = {
+        "generator_version": GENERATOR_VERSION,
+        "scenes": scenes,
+        "frames_per_scene": frames_per_scene,
+        "seed": seed,
+        "scene": repr(scene),
+        "models_root": _source_stamp(models_root),
+        "symmetries": _source_stamp(symmetries),
+        "classes": _source_stamp(classes),
+    }
+    return hashlib.sha1(json.dumps(description, sort_keys=True).encode()).hexdigest()[:16]
+
+
+class SyntheticDataModule(SymmetryDataModule):
+    """Rendered scenes in the YCB-Video layout, read by the same reader as real data.
+
+    On first use (``prepare_data``) the dataset is rendered into
+    ``<cache_dir>/synth/<hash of the generator's parameters>`` with a progress bar; later
+    runs with the same parameters reuse it, changed parameters render a new one. An
+    interrupted render is discarded and redone.
+
+    Args:
+        scenes, frames_per_scene, generator_seed: dataset size and seed.
+        scene: layout, camera and sensor settings (:class:`SceneConfig` fields).
+        models_root, symmetries, classes: render these real models instead of the
+            procedural library (``symmetries`` is required with ``models_root``).
+        render_workers: processes used for rendering.
+        cache_dir: cache root (``synth/`` and ``index/`` inside); required.
+        **reader: the :class:`SymmetryDataModule` reader and loader settings.
+    """
+
+    def __init__(
+        self,
+        scenes: int,
+        frames_per_scene: int,
+        generator_seed: int,
+        scene: SceneConfig | Mapping[str, Any],
+        cache_dir: str | Path,
+        models_root: str | Path | None = None,
+        symmetries: str | Path | None = None,
+        classes: str | Path | None = None,
+        render_workers: int = 2,
+        **reader: Any,
+    ) -> None:
+        if cache_dir is None:
+            raise ValueError("the synthetic dataset needs data.cache_dir to render into")
+        if models_root is not None and symmetries is None:
+            raise ValueError("data.models_root needs data.symmetries (the models' planes)")
+        if not isinstance(scene, SceneConfig):
+            scene = scene_config(scene)
+        key = synth_cache_key(
+            scenes, frames_per_scene, generator_seed, scene, models_root, symmetries, classes
+        )
+        root = Path(cache_dir).expanduser() / "synth" / key
+        super().__init__(
+            root=root,
+            train_list="image_sets/train.txt",
+            val_list="image_sets/val.txt",
+            test_list="image_sets/test.txt",
+            classes=root / "classes.txt",
+            symmetries=root / "symmetries.txt",
+            models_root=root / "models",
+            cache_dir=cache_dir,
+            **reader,
+        )
+        self.generator = {
+            "scenes": scenes,
+            "frames_per_scene": frames_per_scene,
+            "seed": generator_seed,
+            "config": scene,
+            "models_root": models_root,
+            "symmetries": symmetries,
+            "classes_file": classes,
+            "workers": render_workers,
+        }
+
+    @property
+    def is_rendered(self) -> bool:
+        return (self.root / _COMPLETE).is_file()
+
+    def prepare_data(self) -> None:
+        """Render the dataset unless the cache already holds it (runs on one process)."""
+        if self.is_rendered:
+            log.info("using the cached synthetic dataset %s", self.root)
+            return
+        if self.root.exists():
+            log.warning("discarding an incomplete synthetic dataset at %s", self.root)
+            shutil.rmtree(self.root)
+        log.info("rendering the synthetic dataset into %s", self.root)
+        partial = self.root.with_name(self.root.name + ".partial")
+        shutil.rmtree(partial, ignore_errors=True)
+        generate_dataset(partial, **self.generator)
+        (partial / _COMPLETE).write_text("")
+        partial.rename(self.root)
+
+    def setup(self, stage: str | None = None) -> None:
+        if not self.is_rendered:  # e.g. used without a Trainer
+            self.prepare_data()
+        super().setup(stage)

@@ -1,0 +1,283 @@
+"""Write a synthetic dataset in exactly the YCB-Video layout.
+
+    out/
+      classes.txt  symmetries.txt  models/<class>/points.xyz
+      data/<scene>/<frame>-{color,depth,label}.png  data/<scene>/<frame>-meta.mat
+      image_sets/{train,val,test}.txt   (split by scene, relative to data/)
+      synth.json                        (the generator's parameters)
+
+The same arguments give byte-identical files: every scene draws from its own seeded
+generator, and the MATLAB header's creation date is replaced by a fixed text.
+"""
+
+from __future__ import annotations
+
+import colorsys
+import io
+import json
+import math
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import scipy.io
+from rich.progress import Progress
+
+from symlit.data.ycb import (
+    DatasetError,
+    SymmetryAnnotation,
+    read_classes,
+    read_model_points,
+    read_symmetries,
+)
+from symlit.synth.scene import (
+    ObjectClass,
+    SceneConfig,
+    render_frame,
+    sample_camera,
+    sample_layout,
+)
+from symlit.synth.shapes import PointModel, procedural_library
+
+#: Bump when the generator's output changes for the same parameters (invalidates caches).
+GENERATOR_VERSION = 1
+#: Model points written per procedural class (about YCB-Video's 2620).
+MODEL_POINTS = 2600
+_MAT_HEADER = b"MATLAB 5.0 MAT-file, written by symlit.synth"
+
+
+def _palette(count: int) -> list[np.ndarray]:
+    """Distinct, fairly saturated colours, the same for the same count."""
+    return [
+        np.array(colorsys.hsv_to_rgb((k * 0.618034) % 1.0, 0.65, 0.85)) for k in range(count)
+    ]
+
+
+def procedural_classes(render_spacing: float) -> list[ObjectClass]:
+    """The procedural library as renderable classes (ids 1..n in library order)."""
+    classes = []
+    for class_id, shape in enumerate(procedural_library(), start=1):
+        surfels = shape.sample(render_spacing)
+        area = len(surfels.points) * render_spacing**2
+        model = shape.sample(math.sqrt(area / MODEL_POINTS))
+        classes.append(ObjectClass(
+            class_id=class_id, name=shape.name, shape=shape, surfels=surfels,
+            model_points=model.points, symmetry=shape.symmetry,
+            color=np.asarray(shape.color), rest_axes=shape.rest_axes,
+        ))
+    return classes
+
+
+def model_classes(
+    models_root: str | Path, symmetries: str | Path, classes_file: str | Path | None = None
+) -> list[ObjectClass]:
+    """Real model point sets as renderable classes.
+
+    Class names come from ``classes_file``, else from ``classes.txt`` beside
+    ``models_root``, else from the sorted folder names under ``models_root``.
+    """
+    models_root = Path(models_root)
+    if classes_file is None and (models_root.parent / "classes.txt").is_file():
+        classes_file = models_root.parent / "classes.txt"
+    if classes_file is not None:
+        names = read_classes(classes_file)
+    else:
+        names = sorted(p.name for p in models_root.iterdir() if (p / "points.xyz").is_file())
+        if not names:
+            raise DatasetError(f"{models_root}: no <class>/points.xyz model folders found")
+    annotations = read_symmetries(symmetries, num_classes=len(names))
+    classes = []
+    for class_id, (name, symmetry, color) in enumerate(
+        zip(names, annotations, _palette(len(names)), strict=True), start=1
+    ):
+        points = read_model_points(models_root / name / "points.xyz").astype(np.float64)
+        shape = PointModel(name=name, points=points, symmetry=symmetry, color=tuple(color))
+        classes.append(ObjectClass(
+            class_id=class_id, name=name, shape=shape, surfels=shape.sample(),
+            model_points=points, symmetry=symmetry, color=color, rest_axes=shape.rest_axes,
+        ))
+    return classes
+
+
+def _format_row(values) -> str:
+    return " ".join(f"{float(v):.9g}" for v in values)
+
+
+def write_annotation(out: Path, classes: list[ObjectClass]) -> None:
+    """``classes.txt``, ``symmetries.txt`` and ``models/<class>/points.xyz``."""
+    (out / "classes.txt").write_text("".join(f"{c.name}\n" for c in classes))
+    blocks = []
+    for item in classes:
+        symmetry: SymmetryAnnotation = item.symmetry
+        rows = [symmetry.center]
+        rows += [symmetry.normals[k] if k < len(symmetry.normals) else np.zeros(3)
+                 for k in range(3)]
+        rows.append(np.zeros(3) if symmetry.axis is None else symmetry.axis)
+        blocks.append("\n".join(_format_row(row) for row in rows))
+    (out / "symmetries.txt").write_text("\n\n".join(blocks) + "\n")
+    for item in classes:
+        folder = out / "models" / item.name
+        folder.mkdir(parents=True, exist_ok=True)
+        lines = "".join(f"{x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in item.model_points)
+        (folder / "points.xyz").write_text(lines)
+
+
+def write_meta(path: Path, fields: dict[str, np.ndarray]) -> None:
+    """A ``-meta.mat`` whose bytes depend on the fields alone (no creation date)."""
+    buffer = io.BytesIO()
+    scipy.io.savemat(buffer, fields, do_compression=False)
+    data = bytearray(buffer.getvalue())
+    data[:116] = _MAT_HEADER.ljust(116, b" ")
+    path.write_bytes(bytes(data))
+
+
+def _write_png(path: Path, image: np.ndarray) -> None:
+    if not cv2.imwrite(str(path), image):
+        raise OSError(f"{path}: could not write image")
+
+
+@dataclass(frozen=True)
+class SceneJob:
+    out: Path
+    scene: int
+    frames: int
+    seed: int
+
+
+def render_scene(job: SceneJob, classes: list[ObjectClass], config: SceneConfig) -> list[dict]:
+    """Render and write every frame of one scene; returns per-instance statistics."""
+    rng = np.random.default_rng([job.seed, job.scene])
+    layout = sample_layout(classes, config, rng)
+    intrinsics = np.array(config.cameras[int(rng.integers(len(config.cameras)))], dtype=float)
+    folder = job.out / "data" / f"{job.scene:04d}"
+    folder.mkdir(parents=True, exist_ok=True)
+    stats = []
+    for frame_number in range(1, job.frames + 1):
+        world_to_camera, translation = sample_camera(layout, config, rng)
+        frame = render_frame(
+            classes, layout, world_to_camera, translation, intrinsics, config, rng
+        )
+        stem = folder / f"{frame_number:06d}"
+        _write_png(Path(f"{stem}-color.png"), frame.color)
+        _write_png(Path(f"{stem}-depth.png"), frame.depth)
+        _write_png(Path(f"{stem}-label.png"), frame.label)
+        centres = frame.poses[:, :, 3] @ intrinsics.T
+        write_meta(Path(f"{stem}-meta.mat"), {
+            "cls_indexes": frame.class_ids.reshape(-1, 1).astype(np.float64),
+            "poses": frame.poses.transpose(1, 2, 0),
+            "intrinsic_matrix": intrinsics,
+            "factor_depth": np.array([[config.depth_factor]], dtype=np.float64),
+            "center": centres[:, :2] / centres[:, 2:],
+            "occlusion": frame.occlusion.reshape(-1, 1),
+        })
+        frame_id = f"{job.scene:04d}/{frame_number:06d}"
+        stats.extend(
+            {"frame": frame_id, "class_id": int(c), "occlusion": float(o)}
+            for c, o in zip(frame.class_ids, frame.occlusion, strict=True)
+        )
+    return stats
+
+
+# Worker processes get the classes once, not with every scene.
+_WORKER_STATE: tuple[list[ObjectClass], SceneConfig] | None = None
+
+
+def _init_worker(classes: list[ObjectClass], config: SceneConfig) -> None:
+    global _WORKER_STATE
+    _WORKER_STATE = (classes, config)
+
+
+def _render_in_worker(job: SceneJob) -> list[dict]:
+    assert _WORKER_STATE is not None
+    return render_scene(job, *_WORKER_STATE)
+
+
+def split_scenes(scenes: int, seed: int, fractions=(0.8, 0.1, 0.1)) -> dict[str, list[int]]:
+    """Assign whole scenes to train/val/test (no scene in two splits)."""
+    order = np.random.default_rng([seed, 2**31]).permutation(scenes).tolist()
+    n_val = max(1, round(scenes * fractions[1])) if scenes >= 3 else 0
+    n_test = max(1, round(scenes * fractions[2])) if scenes >= 3 else 0
+    n_train = scenes - n_val - n_test
+    return {
+        "train": sorted(order[:n_train]),
+        "val": sorted(order[n_train:n_train + n_val]),
+        "test": sorted(order[n_train + n_val:]),
+    }
+
+
+def generate_dataset(
+    out: str | Path,
+    scenes: int,
+    frames_per_scene: int,
+    seed: int,
+    config: SceneConfig,
+    models_root: str | Path | None = None,
+    symmetries: str | Path | None = None,
+    classes_file: str | Path | None = None,
+    workers: int = 1,
+    progress: bool = True,
+) -> list[dict]:
+    """Render ``scenes x frames_per_scene`` frames into ``out`` (YCB-Video layout).
+
+    Args:
+        out: dataset root to write.
+        scenes: number of object layouts.
+        frames_per_scene: camera views of each layout.
+        seed: seeds everything; the same arguments give byte-identical files.
+        config: scene, camera and sensor settings.
+        models_root: render these real models (``<class>/points.xyz``) instead of the
+            procedural library; needs ``symmetries``.
+        symmetries: ``symmetries.txt`` of the real models.
+        classes_file: class order of the real models (default: see :func:`model_classes`).
+        workers: processes rendering scenes in parallel (output does not depend on it).
+        progress: show a progress bar.
+
+    Returns:
+        One dict per rendered instance: ``frame``, ``class_id``, ``occlusion`` (the
+        renderer's own).
+    """
+    if scenes < 1 or frames_per_scene < 1:
+        raise ValueError(f"scenes and frames_per_scene must be >= 1, got {scenes}, "
+                         f"{frames_per_scene}")
+    out = Path(out)
+    if models_root is not None:
+        if symmetries is None:
+            raise ValueError("rendering real models needs their symmetries file too")
+        classes = model_classes(models_root, symmetries, classes_file)
+    else:
+        classes = procedural_classes(config.render_spacing)
+    out.mkdir(parents=True, exist_ok=True)
+    write_annotation(out, classes)
+    jobs = [SceneJob(out, scene, frames_per_scene, seed) for scene in range(scenes)]
+    stats: list[dict] = []
+    with Progress(disable=not progress, transient=False) as bar:
+        task = bar.add_task(f"Rendering {scenes * frames_per_scene} frames", total=scenes)
+        if workers > 1:
+            with ProcessPoolExecutor(workers, initializer=_init_worker,
+                                     initargs=(classes, config)) as pool:
+                for scene_stats in pool.map(_render_in_worker, jobs):
+                    stats.extend(scene_stats)
+                    bar.advance(task)
+        else:
+            for job in jobs:
+                stats.extend(render_scene(job, classes, config))
+                bar.advance(task)
+    image_sets = out / "image_sets"
+    image_sets.mkdir(exist_ok=True)
+    for split, members in split_scenes(scenes, seed).items():
+        lines = [f"{scene:04d}/{frame:06d}\n" for scene in members
+                 for frame in range(1, frames_per_scene + 1)]
+        (image_sets / f"{split}.txt").write_text("".join(lines))
+    parameters = {
+        "generator_version": GENERATOR_VERSION,
+        "scenes": scenes,
+        "frames_per_scene": frames_per_scene,
+        "seed": seed,
+        "models_root": None if models_root is None else str(models_root),
+        "symmetries": None if symmetries is None else str(symmetries),
+        "scene": asdict(config),
+    }
+    (out / "synth.json").write_text(json.dumps(parameters, indent=2, sort_keys=True) + "\n")
+    return stats
