@@ -10,6 +10,7 @@ circumference), as the evaluation does (DESIGN.md section 4).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from itertools import pairwise
 
 import hydra
 import numpy as np
@@ -26,7 +27,7 @@ from symlit.paths import CONFIG_DIR
 def bin_labels(edges: Sequence[float], unit: float, suffix: str) -> list[str]:
     """Names of the bins split at ``edges``: ``< a``, ``a-b``, ``>= b``."""
     values = [f"{edge * unit:g}" for edge in edges]
-    middle = [f"{a}-{b}{suffix}" for a, b in zip(values[:-1], values[1:], strict=True)]
+    middle = [f"{a}-{b}{suffix}" for a, b in pairwise(values)]
     return [f"< {values[0]}{suffix}", *middle, f">= {values[-1]}{suffix}"]
 
 
@@ -39,7 +40,9 @@ def split_statistics(datamodule: SymmetryDataModule, split: str) -> dict[str, np
         if frame is None or frame.frame_id != ref.frame:
             frame = read_frame(dataset.root, ref.frame, dataset.objects.num_classes, False)
         gt = annotate_instance(
-            frame, ref.instance, dataset.objects[ref.class_id],
+            frame,
+            ref.instance,
+            dataset.objects[ref.class_id],
             datamodule.sample_config.visibility_tolerance,
         )
         occlusion.append(gt.occlusion)
@@ -54,8 +57,10 @@ def main(cfg: DictConfig) -> None:
     datamodule.setup()
     occlusion_names = bin_labels(cfg.bins.occlusion, 100, " %")
     circumference_names = bin_labels(cfg.bins.circumference, 100, " cm")
-    table = Table(title=f"instances per occlusion bin, GT planes per visible circumference "
-                        f"bin ({datamodule.root})")
+    table = Table(
+        title=f"instances per occlusion bin, GT planes per visible circumference "
+        f"bin ({datamodule.root})"
+    )
     table.add_column("split")
     table.add_column("instances", justify="right")
     for name in occlusion_names:

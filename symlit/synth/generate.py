@@ -16,6 +16,7 @@ import colorsys
 import io
 import json
 import math
+import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -50,9 +51,7 @@ _MAT_HEADER = b"MATLAB 5.0 MAT-file, written by symlit.synth"
 
 def _palette(count: int) -> list[np.ndarray]:
     """Distinct, fairly saturated colours, the same for the same count."""
-    return [
-        np.array(colorsys.hsv_to_rgb((k * 0.618034) % 1.0, 0.65, 0.85)) for k in range(count)
-    ]
+    return [np.array(colorsys.hsv_to_rgb((k * 0.618034) % 1.0, 0.65, 0.85)) for k in range(count)]
 
 
 def procedural_classes(render_spacing: float) -> list[ObjectClass]:
@@ -62,11 +61,18 @@ def procedural_classes(render_spacing: float) -> list[ObjectClass]:
         surfels = shape.sample(render_spacing)
         area = len(surfels.points) * render_spacing**2
         model = shape.sample(math.sqrt(area / MODEL_POINTS))
-        classes.append(ObjectClass(
-            class_id=class_id, name=shape.name, shape=shape, surfels=surfels,
-            model_points=model.points, symmetry=shape.symmetry,
-            color=np.asarray(shape.color), rest_axes=shape.rest_axes,
-        ))
+        classes.append(
+            ObjectClass(
+                class_id=class_id,
+                name=shape.name,
+                shape=shape,
+                surfels=surfels,
+                model_points=model.points,
+                symmetry=shape.symmetry,
+                color=np.asarray(shape.color),
+                rest_axes=shape.rest_axes,
+            )
+        )
     return classes
 
 
@@ -94,10 +100,18 @@ def model_classes(
     ):
         points = read_model_points(models_root / name / "points.xyz").astype(np.float64)
         shape = PointModel(name=name, points=points, symmetry=symmetry, color=tuple(color))
-        classes.append(ObjectClass(
-            class_id=class_id, name=name, shape=shape, surfels=shape.sample(),
-            model_points=points, symmetry=symmetry, color=color, rest_axes=shape.rest_axes,
-        ))
+        classes.append(
+            ObjectClass(
+                class_id=class_id,
+                name=name,
+                shape=shape,
+                surfels=shape.sample(),
+                model_points=points,
+                symmetry=symmetry,
+                color=color,
+                rest_axes=shape.rest_axes,
+            )
+        )
     return classes
 
 
@@ -112,8 +126,9 @@ def write_annotation(out: Path, classes: list[ObjectClass]) -> None:
     for item in classes:
         symmetry: SymmetryAnnotation = item.symmetry
         rows = [symmetry.center]
-        rows += [symmetry.normals[k] if k < len(symmetry.normals) else np.zeros(3)
-                 for k in range(3)]
+        rows += [
+            symmetry.normals[k] if k < len(symmetry.normals) else np.zeros(3) for k in range(3)
+        ]
         rows.append(np.zeros(3) if symmetry.axis is None else symmetry.axis)
         blocks.append("\n".join(_format_row(row) for row in rows))
     (out / "symmetries.txt").write_text("\n\n".join(blocks) + "\n")
@@ -156,22 +171,23 @@ def render_scene(job: SceneJob, classes: list[ObjectClass], config: SceneConfig)
     stats = []
     for frame_number in range(1, job.frames + 1):
         world_to_camera, translation = sample_camera(layout, config, rng)
-        frame = render_frame(
-            classes, layout, world_to_camera, translation, intrinsics, config, rng
-        )
+        frame = render_frame(classes, layout, world_to_camera, translation, intrinsics, config, rng)
         stem = folder / f"{frame_number:06d}"
         _write_png(Path(f"{stem}-color.png"), frame.color)
         _write_png(Path(f"{stem}-depth.png"), frame.depth)
         _write_png(Path(f"{stem}-label.png"), frame.label)
         centres = frame.poses[:, :, 3] @ intrinsics.T
-        write_meta(Path(f"{stem}-meta.mat"), {
-            "cls_indexes": frame.class_ids.reshape(-1, 1).astype(np.float64),
-            "poses": frame.poses.transpose(1, 2, 0),
-            "intrinsic_matrix": intrinsics,
-            "factor_depth": np.array([[config.depth_factor]], dtype=np.float64),
-            "center": centres[:, :2] / centres[:, 2:],
-            "occlusion": frame.occlusion.reshape(-1, 1),
-        })
+        write_meta(
+            Path(f"{stem}-meta.mat"),
+            {
+                "cls_indexes": frame.class_ids.reshape(-1, 1).astype(np.float64),
+                "poses": frame.poses.transpose(1, 2, 0),
+                "intrinsic_matrix": intrinsics,
+                "factor_depth": np.array([[config.depth_factor]], dtype=np.float64),
+                "center": centres[:, :2] / centres[:, 2:],
+                "occlusion": frame.occlusion.reshape(-1, 1),
+            },
+        )
         frame_id = f"{job.scene:04d}/{frame_number:06d}"
         stats.extend(
             {"frame": frame_id, "class_id": int(c), "occlusion": float(o)}
@@ -202,8 +218,8 @@ def split_scenes(scenes: int, seed: int, fractions=(0.8, 0.1, 0.1)) -> dict[str,
     n_train = scenes - n_val - n_test
     return {
         "train": sorted(order[:n_train]),
-        "val": sorted(order[n_train:n_train + n_val]),
-        "test": sorted(order[n_train + n_val:]),
+        "val": sorted(order[n_train : n_train + n_val]),
+        "test": sorted(order[n_train + n_val :]),
     }
 
 
@@ -239,8 +255,9 @@ def generate_dataset(
         renderer's own).
     """
     if scenes < 1 or frames_per_scene < 1:
-        raise ValueError(f"scenes and frames_per_scene must be >= 1, got {scenes}, "
-                         f"{frames_per_scene}")
+        raise ValueError(
+            f"scenes and frames_per_scene must be >= 1, got {scenes}, {frames_per_scene}"
+        )
     out = Path(out)
     if models_root is not None:
         if symmetries is None:
@@ -255,8 +272,11 @@ def generate_dataset(
     with Progress(disable=not progress, transient=False) as bar:
         task = bar.add_task(f"Rendering {scenes * frames_per_scene} frames", total=scenes)
         if workers > 1:
-            with ProcessPoolExecutor(workers, initializer=_init_worker,
-                                     initargs=(classes, config)) as pool:
+            # Spawned, not forked: a fork after torch has started its thread pool deadlocks.
+            context = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(
+                workers, mp_context=context, initializer=_init_worker, initargs=(classes, config)
+            ) as pool:
                 for scene_stats in pool.map(_render_in_worker, jobs):
                     stats.extend(scene_stats)
                     bar.advance(task)
@@ -267,8 +287,11 @@ def generate_dataset(
     image_sets = out / "image_sets"
     image_sets.mkdir(exist_ok=True)
     for split, members in split_scenes(scenes, seed).items():
-        lines = [f"{scene:04d}/{frame:06d}\n" for scene in members
-                 for frame in range(1, frames_per_scene + 1)]
+        lines = [
+            f"{scene:04d}/{frame:06d}\n"
+            for scene in members
+            for frame in range(1, frames_per_scene + 1)
+        ]
         (image_sets / f"{split}.txt").write_text("".join(lines))
     parameters = {
         "generator_version": GENERATOR_VERSION,

@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 #: Largest splat radius in pixels (disks are clipped to it).
-MAX_SPLAT_RADIUS = 8
+MAX_SPLAT_RADIUS = 24
 #: Depth quantum of the z-buffer keys, metres.
 _DEPTH_QUANTUM = 1e-5
 _INDEX_BITS = 24
@@ -32,6 +32,8 @@ def _disk_offsets(radius: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 _OFFSETS, _OFFSET_DISTANCE = _disk_offsets(MAX_SPLAT_RADIUS)
+_OFFSETS_T = torch.from_numpy(_OFFSETS).int()
+_OFFSET_DISTANCE_T = torch.from_numpy(_OFFSET_DISTANCE).float()
 
 
 @dataclass
@@ -74,41 +76,46 @@ def splat(
     keep = z > 1e-3
     if cull_back_faces is not None:
         keep &= ~(cull_back_faces & ((normals * points).sum(1) > 0))
-    index = np.flatnonzero(keep)
-    p, n, r = points[index], normals[index], radii[index]
+    index = torch.from_numpy(np.flatnonzero(keep))
+    p = torch.from_numpy(points).float()[index]
+    n = torch.from_numpy(normals).float()[index]
+    r = torch.from_numpy(radii).float()[index]
     u = fx * p[:, 0] / p[:, 2] + cx
     v = fy * p[:, 1] / p[:, 2] + cy
-    radius_px = np.minimum(r * fx / p[:, 2], MAX_SPLAT_RADIUS)
+    radius_px = (r * fx / p[:, 2]).clamp(max=MAX_SPLAT_RADIUS)
     # Every surfel covers at least its own pixel; larger ones the offsets within radius.
-    counts = np.maximum(np.searchsorted(_OFFSET_DISTANCE, radius_px, side="right"), 1)
-    owner = np.repeat(np.arange(len(index)), counts)
-    starts = np.cumsum(counts) - counts
-    offset_index = np.arange(len(owner)) - np.repeat(starts, counts)
-    cols = np.rint(u)[owner].astype(np.int64) + _OFFSETS[offset_index, 0]
-    rows = np.rint(v)[owner].astype(np.int64) + _OFFSETS[offset_index, 1]
+    counts = torch.searchsorted(_OFFSET_DISTANCE_T, radius_px, right=True).clamp(min=1)
+    owner = torch.repeat_interleave(torch.arange(len(index)), counts)
+    starts = torch.cumsum(counts, 0) - counts
+    offset_index = torch.arange(len(owner)) - torch.repeat_interleave(starts, counts)
+    cols = torch.round(u).int()[owner] + _OFFSETS_T[offset_index, 0]
+    rows = torch.round(v).int()[owner] + _OFFSETS_T[offset_index, 1]
     inside = (cols >= 0) & (cols < width) & (rows >= 0) & (rows < height)
-    owner, cols, rows = owner[inside], cols[inside], rows[inside]
-    # Ray through the pixel centre, z = 1; it meets the surfel's plane at depth t.
-    rays = np.stack([(cols - cx) / fx, (rows - cy) / fy, np.ones(len(cols))], 1)
-    n_o, p_o = n[owner], p[owner]
-    facing = (n_o * rays).sum(1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (n_o * p_o).sum(1) / facing
-    hit = rays * t[:, None]
-    on_disk = (np.abs(facing) > 1e-6) & (t > 0)
-    on_disk &= ((hit - p_o) ** 2).sum(1) <= r[owner] ** 2
-    # The surfel's own pixel is always drawn (at its centre depth if the ray misses it).
-    own = offset_index[inside] == 0
-    t = np.where(on_disk, t, p_o[:, 2])
-    drawn = on_disk | own
-    owner, cols, rows, t = owner[drawn], cols[drawn], rows[drawn], t[drawn]
-
-    pixel = torch.from_numpy(rows * width + cols)
-    key = torch.from_numpy(
-        (np.rint(t / _DEPTH_QUANTUM).astype(np.int64) << _INDEX_BITS) | index[owner]
+    owner, cols, rows, offset_index = (
+        owner[inside],
+        cols[inside],
+        rows[inside],
+        offset_index[inside],
     )
+    # The ray through a pixel centre, scaled to z = 1, is (x, y, 1) with x and y linear in
+    # the pixel; it meets the surfel's plane n . (X - p) = 0 at depth t = n.p / n.ray.
+    ray_x = (cols.float() - cx) / fx
+    ray_y = (rows.float() - cy) / fy
+    n_o, p_o = n[owner], p[owner]
+    facing = n_o[:, 0] * ray_x + n_o[:, 1] * ray_y + n_o[:, 2]
+    t = (n_o * p_o).sum(1) / facing
+    offset_squared = (t * ray_x - p_o[:, 0]) ** 2 + (t * ray_y - p_o[:, 1]) ** 2
+    offset_squared = offset_squared + (t - p_o[:, 2]) ** 2
+    on_disk = (facing.abs() > 1e-6) & (t > 0) & (offset_squared <= r[owner] ** 2)
+    # The surfel's own pixel is always drawn (at its centre depth if the ray misses it).
+    drawn = on_disk | (offset_index == 0)
+    t = torch.where(on_disk, t, p_o[:, 2])[drawn]
+    owner, cols, rows = owner[drawn], cols[drawn], rows[drawn]
+
+    pixel = rows.long() * width + cols.long()
+    key = (torch.round(t.double() / _DEPTH_QUANTUM).long() << _INDEX_BITS) | index[owner]
     buffer = torch.full((height * width,), torch.iinfo(torch.int64).max, dtype=torch.int64)
-    buffer.scatter_reduce_(0, pixel, key, reduce="amin")
+    buffer.scatter_reduce_(0, pixel, key, reduce="amin", include_self=True)
     buffer = buffer.numpy().reshape(height, width)
     empty = buffer == torch.iinfo(torch.int64).max
     surfel = np.where(empty, -1, buffer & ((1 << _INDEX_BITS) - 1))

@@ -192,11 +192,13 @@ def sample_camera(
     distance = rng.uniform(*config.distance)
     elevation = math.radians(rng.uniform(*config.elevation_deg))
     azimuth = rng.uniform(0, 2 * math.pi)
-    position = target + distance * np.array([
-        math.cos(elevation) * math.cos(azimuth),
-        math.cos(elevation) * math.sin(azimuth),
-        math.sin(elevation),
-    ])
+    position = target + distance * np.array(
+        [
+            math.cos(elevation) * math.cos(azimuth),
+            math.cos(elevation) * math.sin(azimuth),
+            math.sin(elevation),
+        ]
+    )
     forward = (target - position) / np.linalg.norm(target - position)
     right = np.cross(forward, [0.0, 0.0, 1.0])
     right /= np.linalg.norm(right)
@@ -206,16 +208,21 @@ def sample_camera(
 
 
 def _table(
-    world_to_camera: np.ndarray, camera_position: np.ndarray, intrinsics: np.ndarray,
+    world_to_camera: np.ndarray,
+    camera_position: np.ndarray,
+    intrinsics: np.ndarray,
     config: SceneConfig,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Depth (inf off the table) and RGB in [0, 1] of the table plane z = 0."""
     cols, rows = np.meshgrid(np.arange(config.width), np.arange(config.height))
-    rays = np.stack([
-        (cols - intrinsics[0, 2]) / intrinsics[0, 0],
-        (rows - intrinsics[1, 2]) / intrinsics[1, 1],
-        np.ones_like(cols, dtype=np.float64),
-    ], -1)
+    rays = np.stack(
+        [
+            (cols - intrinsics[0, 2]) / intrinsics[0, 0],
+            (rows - intrinsics[1, 2]) / intrinsics[1, 1],
+            np.ones_like(cols, dtype=np.float64),
+        ],
+        -1,
+    )
     rays_world = rays @ world_to_camera  # camera-to-world rotation is the transpose
     with np.errstate(divide="ignore", invalid="ignore"):
         depth = -camera_position[2] / rays_world[..., 2]
@@ -254,7 +261,12 @@ def render_frame(
     points, normals = np.concatenate(surfel_parts), np.concatenate(normal_parts)
     owner = np.concatenate(owners)
     layer = splat(
-        points, normals, np.concatenate(radius_parts), intrinsics, height, width,
+        points,
+        normals,
+        np.concatenate(radius_parts),
+        intrinsics,
+        height,
+        width,
         cull_back_faces=np.concatenate(oriented),
     )
     camera_position = -world_to_camera.T @ camera_translation
@@ -269,9 +281,7 @@ def render_frame(
     light = np.array([-0.3, -0.5, -1.0]) / np.linalg.norm([-0.3, -0.5, -1.0])
     lambert = np.abs(surfel_normals @ light)
     base = np.stack([classes[c].color for c in layout.classes])[np.maximum(winner, 0)]
-    color = np.where(
-        object_wins[..., None], base * (0.35 + 0.65 * lambert[..., None]), table_color
-    )
+    color = np.where(object_wins[..., None], base * (0.35 + 0.65 * lambert[..., None]), table_color)
     occlusion = _own_occlusion(classes, layout, poses, winner, depth, intrinsics, config)
 
     if config.noise:

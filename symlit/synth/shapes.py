@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from itertools import pairwise
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -68,7 +69,7 @@ def revolution(profile: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndar
     angles ``(k + 1/2) 2 pi / n``: mirror-symmetric about the planes x = 0 and y = 0.
     """
     points, normals = [], []
-    for (r0, z0), (r1, z1) in zip(profile[:-1], profile[1:], strict=True):
+    for (r0, z0), (r1, z1) in pairwise(profile):
         length = math.hypot(r1 - r0, z1 - z0)
         normal_rz = np.array([z1 - z0, -(r1 - r0)]) / length
         for s in centred_grid(length, spacing) / length + 0.5:
@@ -77,8 +78,9 @@ def revolution(profile: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndar
             angles = (np.arange(count) + 0.5) * (2 * math.pi / count)
             cos, sin = np.cos(angles), np.sin(angles)
             points.append(np.stack([radius * cos, radius * sin, np.full(count, height)], 1))
-            normals.append(np.stack([normal_rz[0] * cos, normal_rz[0] * sin,
-                                     np.full(count, normal_rz[1])], 1))
+            normals.append(
+                np.stack([normal_rz[0] * cos, normal_rz[0] * sin, np.full(count, normal_rz[1])], 1)
+            )
     return np.concatenate(points), np.concatenate(normals)
 
 
@@ -92,7 +94,7 @@ def torus_segment(
     """A handle: a torus tube in the xz-plane around ``center``, over ``[-a, a]`` of its
     centre circle (angle from +x), mirror-symmetric about y = 0."""
     phis = centred_grid(2 * half_angle * major, spacing) / major
-    psis = (np.arange(max(8, 2 * round(math.pi * minor / spacing))) + 0.5)
+    psis = np.arange(max(8, 2 * round(math.pi * minor / spacing))) + 0.5
     psis = psis * (2 * math.pi / len(psis))
     phi, psi = np.meshgrid(phis, psis, indexing="ij")
     radial = np.stack([np.cos(phi), np.zeros_like(phi), np.sin(phi)], -1)
@@ -145,21 +147,38 @@ class ProceduralShape:
             points, normals = revolution(profile, spacing)
         elif self.kind == "bottle":
             r, h, rn, neck, shoulder = (
-                p["radius"], p["height"], p["neck_radius"], p["neck"], p["shoulder"]
+                p["radius"],
+                p["height"],
+                p["neck_radius"],
+                p["neck"],
+                p["shoulder"],
             )
-            profile = np.array([
-                [0, -h / 2], [r, -h / 2], [r, h / 2 - neck - shoulder],
-                [rn, h / 2 - neck], [rn, h / 2], [0, h / 2],
-            ])
+            profile = np.array(
+                [
+                    [0, -h / 2],
+                    [r, -h / 2],
+                    [r, h / 2 - neck - shoulder],
+                    [rn, h / 2 - neck],
+                    [rn, h / 2],
+                    [0, h / 2],
+                ]
+            )
             points, normals = revolution(profile, spacing)
             # Flatten the cross-section into an ellipse; normals follow the inverse transpose.
             scale = np.array([1.0, p["flatten"], 1.0])
             points, normals = points * scale, normals / scale
         elif self.kind == "mug":
             r, h, wall = p["radius"], p["height"], p["wall"]
-            profile = np.array([
-                [0, 0], [r, 0], [r, h], [r - wall, h], [r - wall, wall], [0, wall],
-            ])
+            profile = np.array(
+                [
+                    [0, 0],
+                    [r, 0],
+                    [r, h],
+                    [r - wall, h],
+                    [r - wall, wall],
+                    [0, wall],
+                ]
+            )
             body_points, body_normals = revolution(profile, spacing)
             major, minor = p["handle"], p["handle_thickness"]
             # Centre chosen so that both ends of the handle meet the outer wall.
@@ -175,8 +194,10 @@ class ProceduralShape:
             r, h, wall, foot = p["radius"], p["height"], p["wall"], p["foot"]
             angles = np.linspace(0, math.pi / 2, 7)
             outer = [[foot + (r - foot) * math.sin(a), h * (1 - math.cos(a))] for a in angles]
-            inner = [[(foot + (r - foot) * math.sin(a)) - wall,
-                      wall + (h - wall) * (1 - math.cos(a))] for a in angles[::-1]]
+            inner = [
+                [(foot + (r - foot) * math.sin(a)) - wall, wall + (h - wall) * (1 - math.cos(a))]
+                for a in angles[::-1]
+            ]
             profile = np.array([[0, 0], *outer, *inner, [0, wall]])
             points, normals = revolution(profile, spacing)
             points = points - np.array([0.0, 0.0, h / 2])
@@ -199,8 +220,10 @@ class ProceduralShape:
             # Two blocks of different sizes offset along x, y and z: no mirror plane.
             return [
                 ((0.0, 0.0, 0.0), (p["x"], p["y"], p["z"])),
-                ((0.45 * p["x"], 0.3 * p["y"], 0.35 * p["z"]),
-                 (0.6 * p["x"], 0.5 * p["y"], 0.8 * p["z"])),
+                (
+                    (0.45 * p["x"], 0.3 * p["y"], 0.35 * p["z"]),
+                    (0.6 * p["x"], 0.5 * p["y"], 0.8 * p["z"]),
+                ),
             ]
         # An L bracket with arms of different lengths, widths and heights.
         t = p["thickness"]
@@ -280,43 +303,74 @@ def procedural_library() -> list[ProceduralShape]:
     return [
         ProceduralShape("box_cereal", "box", {"x": 0.16, "y": 0.06, "z": 0.22}, (0.85, 0.2, 0.15)),
         ProceduralShape("box_sugar", "box", {"x": 0.09, "y": 0.045, "z": 0.175}, (0.9, 0.85, 0.3)),
-        ProceduralShape("box_pudding", "box", {"x": 0.11, "y": 0.09, "z": 0.035},
-                        (0.45, 0.3, 0.2)),
-        ProceduralShape("cube_block", "box", {"x": 0.085, "y": 0.085, "z": 0.085},
-                        (0.75, 0.6, 0.35)),
+        ProceduralShape("box_pudding", "box", {"x": 0.11, "y": 0.09, "z": 0.035}, (0.45, 0.3, 0.2)),
+        ProceduralShape(
+            "cube_block", "box", {"x": 0.085, "y": 0.085, "z": 0.085}, (0.75, 0.6, 0.35)
+        ),
         ProceduralShape("can_large", "can", {"radius": 0.05, "height": 0.14}, (0.2, 0.35, 0.8)),
         ProceduralShape("can_soup", "can", {"radius": 0.034, "height": 0.1}, (0.8, 0.15, 0.2)),
         ProceduralShape("can_tuna", "can", {"radius": 0.043, "height": 0.034}, (0.3, 0.6, 0.75)),
         ProceduralShape(
-            "bottle_mustard", "bottle",
-            {"radius": 0.045, "height": 0.19, "neck_radius": 0.014, "neck": 0.03,
-             "shoulder": 0.04, "flatten": 0.62},
+            "bottle_mustard",
+            "bottle",
+            {
+                "radius": 0.045,
+                "height": 0.19,
+                "neck_radius": 0.014,
+                "neck": 0.03,
+                "shoulder": 0.04,
+                "flatten": 0.62,
+            },
             (0.95, 0.8, 0.1),
         ),
         ProceduralShape(
-            "bottle_bleach", "bottle",
-            {"radius": 0.05, "height": 0.25, "neck_radius": 0.018, "neck": 0.035,
-             "shoulder": 0.06, "flatten": 0.7},
+            "bottle_bleach",
+            "bottle",
+            {
+                "radius": 0.05,
+                "height": 0.25,
+                "neck_radius": 0.018,
+                "neck": 0.035,
+                "shoulder": 0.06,
+                "flatten": 0.7,
+            },
             (0.9, 0.9, 0.92),
         ),
         ProceduralShape(
-            "mug", "mug",
-            {"radius": 0.04, "height": 0.085, "wall": 0.005, "handle": 0.03,
-             "handle_thickness": 0.007},
+            "mug",
+            "mug",
+            {
+                "radius": 0.04,
+                "height": 0.085,
+                "wall": 0.005,
+                "handle": 0.03,
+                "handle_thickness": 0.007,
+            },
             (0.7, 0.15, 0.15),
         ),
         ProceduralShape(
-            "mug_tall", "mug",
-            {"radius": 0.035, "height": 0.11, "wall": 0.005, "handle": 0.035,
-             "handle_thickness": 0.008},
+            "mug_tall",
+            "mug",
+            {
+                "radius": 0.035,
+                "height": 0.11,
+                "wall": 0.005,
+                "handle": 0.035,
+                "handle_thickness": 0.008,
+            },
             (0.2, 0.55, 0.3),
         ),
         ProceduralShape(
-            "bowl", "bowl", {"radius": 0.08, "height": 0.055, "wall": 0.006, "foot": 0.035},
+            "bowl",
+            "bowl",
+            {"radius": 0.08, "height": 0.055, "wall": 0.006, "foot": 0.035},
             (0.85, 0.3, 0.5),
         ),
-        ProceduralShape("step_block", "step", {"x": 0.12, "y": 0.08, "z": 0.06},
-                        (0.55, 0.4, 0.75)),
-        ProceduralShape("ell_bracket", "ell", {"x": 0.15, "y": 0.09, "z": 0.07, "thickness": 0.03},
-                        (0.3, 0.3, 0.3)),
+        ProceduralShape("step_block", "step", {"x": 0.12, "y": 0.08, "z": 0.06}, (0.55, 0.4, 0.75)),
+        ProceduralShape(
+            "ell_bracket",
+            "ell",
+            {"x": 0.15, "y": 0.09, "z": 0.07, "thickness": 0.03},
+            (0.3, 0.3, 0.3),
+        ),
     ]

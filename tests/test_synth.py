@@ -1,0 +1,279 @@
+"""The synthetic generator, checked through the real YCB-Video reader."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import hydra
+import numpy as np
+import pytest
+import scipy.io
+import torch
+from hydra import compose, initialize_config_dir
+
+from symlit.data import ObjectLibrary, SampleConfig, build_sample, read_frame, read_frame_list
+from symlit.data.samples import annotate_instance
+from symlit.geometry import plane_from_normal_point, reflect_points, transform_points
+from symlit.paths import CONFIG_DIR
+from symlit.synth import generate_dataset, scene_config
+from symlit.synth.shapes import PointModel, procedural_library
+
+from .conftest import REPO_ROOT
+
+
+def composed(config_name: str, *overrides: str):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        return compose(config_name=config_name, overrides=list(overrides))
+
+
+@pytest.fixture(scope="module")
+def synth_cfg():
+    """The real `conf/synth.yaml` (scene and reader settings)."""
+    return composed("synth", "out=unused")
+
+
+@pytest.fixture(scope="module")
+def clean_dataset(tmp_path_factory, synth_cfg) -> Path:
+    """A small procedural dataset rendered with the sensor noise off."""
+    out = tmp_path_factory.mktemp("clean")
+    scene = scene_config({**synth_cfg.scene, "noise": False})
+    generate_dataset(out, scenes=4, frames_per_scene=2, seed=3, config=scene, progress=False)
+    return out
+
+
+def all_frames(root: Path) -> list[str]:
+    return [
+        f
+        for split in ("train", "val", "test")
+        for f in read_frame_list(root / "image_sets" / f"{split}.txt")
+    ]
+
+
+def test_layout_and_splits(clean_dataset):
+    assert (clean_dataset / "classes.txt").read_text().splitlines()[0] == "box_cereal"
+    names = (clean_dataset / "classes.txt").read_text().split()
+    for name in names:
+        assert (clean_dataset / "models" / name / "points.xyz").is_file()
+    splits = {
+        s: read_frame_list(clean_dataset / "image_sets" / f"{s}.txt")
+        for s in ("train", "val", "test")
+    }
+    assert sum(len(v) for v in splits.values()) == 8
+    scenes = {s: {f.split("/")[1] for f in frames} for s, frames in splits.items()}
+    assert not (scenes["train"] & scenes["val"]) and not (scenes["train"] & scenes["test"])
+    meta = scipy.io.loadmat(clean_dataset / "data/0000/000001-meta.mat")
+    assert {"cls_indexes", "poses", "intrinsic_matrix", "factor_depth"} <= set(meta)
+
+
+def test_round_trip_points_lie_on_the_posed_shapes(clean_dataset, synth_cfg):
+    objects = ObjectLibrary(
+        clean_dataset / "classes.txt",
+        clean_dataset / "symmetries.txt",
+        clean_dataset / "models",
+        synth_cfg.reader.circumference_band,
+    )
+    shapes = {shape.name: shape for shape in procedural_library()}
+    config = SampleConfig(
+        1000, synth_cfg.reader.min_valid_pixels, synth_cfg.reader.visibility_tolerance
+    )
+    checked = 0
+    for frame_id in all_frames(clean_dataset):
+        frame = read_frame(clean_dataset, frame_id, objects.num_classes)
+        renderer_occlusion = scipy.io.loadmat(clean_dataset / f"{frame_id}-meta.mat")["occlusion"]
+        for instance, class_id in enumerate(frame.meta.class_ids.tolist()):
+            model = objects[class_id]
+            gt = annotate_instance(frame, instance, model, config.visibility_tolerance)
+            assert abs(gt.occlusion - renderer_occlusion[instance, 0]) <= 0.05, frame_id
+            if gt.valid_pixels < config.min_valid_pixels:
+                continue
+            sample = build_sample(frame, instance, model, config, np.random.default_rng(0))
+            # Compare with the shape's dense surface, not its sparse written model points.
+            surface = torch.from_numpy(shapes[model.name].sample(0.001).points).float()
+            pose = torch.as_tensor(frame.meta.poses[instance], dtype=torch.float32)
+            posed = transform_points(surface, pose[:, :3], pose[:, 3])
+            error = torch.cdist(sample["points"], posed).min(dim=1).values
+            assert float(error.median()) < 0.003, (frame_id, model.name)
+            checked += 1
+    assert checked >= 15
+
+
+@pytest.mark.parametrize("shape", procedural_library(), ids=lambda s: s.name)
+def test_procedural_planes_map_each_shape_onto_itself(clean_dataset, shape, synth_cfg):
+    objects = ObjectLibrary(
+        clean_dataset / "classes.txt",
+        clean_dataset / "symmetries.txt",
+        clean_dataset / "models",
+        synth_cfg.reader.circumference_band,
+    )
+    model = objects[objects.names.index(shape.name) + 1]
+    assert model.num_planes == len(shape.symmetry.normals)
+    for normal, point in zip(model.plane_normals, model.plane_points, strict=True):
+        mirrored = reflect_points(model.points, plane_from_normal_point(normal, point))
+        error = torch.cdist(mirrored, model.points).min(dim=1).values
+        assert float(error.median()) < 0.001, shape.name
+    if model.num_planes == 0 and shape.kind in ("step", "ell"):
+        # Shapes without planes really have none among the coordinate planes: a good part
+        # of the mirrored shape lands off the shape.
+        for normal in torch.eye(3):
+            plane = plane_from_normal_point(normal, model.points.mean(dim=0))
+            error = torch.cdist(reflect_points(model.points, plane), model.points).min(dim=1)
+            assert float(error.values.quantile(0.9)) > 0.005, shape.name
+
+
+def test_same_seed_gives_byte_identical_files(tmp_path, synth_cfg):
+    scene = scene_config(synth_cfg.scene)
+    first, second, other = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    generate_dataset(first, 3, 1, seed=7, config=scene, workers=1, progress=False)
+    generate_dataset(second, 3, 1, seed=7, config=scene, workers=2, progress=False)
+    generate_dataset(other, 3, 1, seed=8, config=scene, workers=1, progress=False)
+    files = sorted(p.relative_to(first) for p in first.rglob("*") if p.is_file())
+    assert len(files) > 20
+    assert files == sorted(p.relative_to(second) for p in second.rglob("*") if p.is_file())
+    for relative in files:
+        assert (first / relative).read_bytes() == (second / relative).read_bytes(), relative
+    color = "data/0000/000001-color.png"
+    assert (first / color).read_bytes() != (other / color).read_bytes()
+
+
+def test_noise_degrades_depth_like_a_sensor(tmp_path, synth_cfg):
+    scene = {**synth_cfg.scene}
+    clean, noisy = tmp_path / "clean", tmp_path / "noisy"
+    generate_dataset(clean, 1, 1, 5, scene_config({**scene, "noise": False}), progress=False)
+    generate_dataset(noisy, 1, 1, 5, scene_config(scene), progress=False)
+    a = read_frame(clean, "data/0000/000001")
+    b = read_frame(noisy, "data/0000/000001")
+    both = (a.depth > 0) & (b.depth > 0)
+    difference = (b.depth - a.depth)[both]
+    expected = scene["depth_noise"] * float(np.mean(a.depth[both] ** 2))
+    assert 0.5 * expected < float(difference.std()) < 2.0 * expected
+    lost = (a.depth > 0) & (b.depth == 0)
+    assert lost.sum() > 100  # holes at depth edges
+    assert np.array_equal(a.label, b.label)
+
+
+def test_real_models_render_through_the_same_reader(tmp_path, ycb_root, synth_cfg):
+    """YCB-Video's sparse model points (1 to 9 mm apart) rendered as surfels: read-back points
+    lie on the surface (distance to the nearest model point's tangent plane) and near the
+    points themselves."""
+    out = tmp_path / "real"
+    generate_dataset(
+        out,
+        2,
+        1,
+        seed=1,
+        config=scene_config({**synth_cfg.scene, "noise": False}),
+        models_root=ycb_root / "models",
+        symmetries=ycb_root / "symmetries.txt",
+        progress=False,
+    )
+    assert (out / "classes.txt").read_text() == (ycb_root / "classes.txt").read_text()
+    objects = ObjectLibrary(out / "classes.txt", out / "symmetries.txt", out / "models", 0.004)
+    config = SampleConfig(1000, 50, synth_cfg.reader.visibility_tolerance)
+    checked = 0
+    for frame_id in all_frames(out):
+        frame = read_frame(out, frame_id, objects.num_classes)
+        renderer_occlusion = scipy.io.loadmat(out / f"{frame_id}-meta.mat")["occlusion"]
+        for instance, class_id in enumerate(frame.meta.class_ids.tolist()):
+            model = objects[class_id]
+            gt = annotate_instance(frame, instance, model, config.visibility_tolerance)
+            assert abs(gt.occlusion - renderer_occlusion[instance, 0]) <= 0.05, model.name
+            if gt.valid_pixels < 50:
+                continue
+            sample = build_sample(frame, instance, model, config, np.random.default_rng(0))
+            pose = torch.as_tensor(frame.meta.poses[instance], dtype=torch.float32)
+            posed = transform_points(model.points, pose[:, :3], pose[:, 3])
+            distance, nearest = torch.cdist(sample["points"], posed).min(dim=1)
+            assert float(distance.median()) < 0.005, model.name
+            normals = (
+                torch.from_numpy(
+                    PointModel(model.name, model.points.double().numpy(), None, (0, 0, 0))
+                    .sample()
+                    .normals
+                ).float()
+                @ pose[:, :3].T
+            )
+            off_surface = ((sample["points"] - posed[nearest]) * normals[nearest]).sum(1).abs()
+            assert float(off_surface.median()) < 0.001, model.name
+            checked += 1
+    assert checked >= 5
+
+
+def test_synth_command_writes_a_readable_dataset(tmp_path):
+    out = tmp_path / "cli"
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "symlit.synth",
+            f"out={out}",
+            "scenes=3",
+            "frames_per_scene=1",
+            "seed=0",
+            "workers=1",
+        ],
+        cwd=REPO_ROOT,
+        check=True,
+        capture_output=True,
+        text=True,
+    )
+    frames = read_frame_list(out / "image_sets/train.txt")
+    assert read_frame(out, frames[0]).meta.class_ids.size >= 1
+    failed = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "symlit.synth",
+            f"out={out}",
+            "scenes=1",
+            f"models_root={out}/models",
+        ],
+        cwd=REPO_ROOT,
+        capture_output=True,
+        text=True,
+    )
+    assert failed.returncode == 1
+    assert "symmetries" in failed.stderr
+
+
+def test_synthetic_datamodule_renders_once_and_rerenders_on_change(tmp_path):
+    def datamodule(*overrides):
+        cfg = composed(
+            "stats",
+            f"data.cache_dir={tmp_path}",
+            "data.scenes=3",
+            "data.frames_per_scene=1",
+            "data.num_workers=0",
+            "data.render_workers=1",
+            *overrides,
+        )
+        return hydra.utils.instantiate(cfg.data)
+
+    first = datamodule()
+    assert not first.is_rendered
+    first.prepare_data()
+    first.setup("fit")
+    assert len(first.datasets["fit"]) > 0
+    batch = next(iter(first.train_dataloader()))
+    assert batch["points"].shape[1:] == (1000, 3)
+    stamp = (first.root / "synth.json").stat().st_mtime_ns
+    again = datamodule()
+    assert again.root == first.root and again.is_rendered
+    again.prepare_data()
+    assert (again.root / "synth.json").stat().st_mtime_ns == stamp
+    changed = datamodule("data.scene.depth_noise=0.002")
+    assert changed.root != first.root and not changed.is_rendered
+
+
+def test_default_dataset_spreads_over_the_occlusion_bins(tmp_path, synth_cfg):
+    """A smaller render with the default scene settings fills every bin (the full default
+    dataset's counts come from `python -m symlit.data.stats`)."""
+    out = tmp_path / "bins"
+    stats = generate_dataset(
+        out, 30, 2, seed=11, config=scene_config(synth_cfg.scene), workers=2, progress=False
+    )
+    occlusion = np.array([s["occlusion"] for s in stats])
+    edges = composed("stats").bins.occlusion
+    shares = np.bincount(np.digitize(occlusion, edges), minlength=3) / len(occlusion)
+    assert np.all(shares >= 0.10), shares
