@@ -24,6 +24,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import scipy.io
+import torch
 from rich.progress import Progress
 
 from symlit.data.ycb import (
@@ -203,6 +204,7 @@ _WORKER_STATE: tuple[list[ObjectClass], SceneConfig] | None = None
 def _init_worker(classes: list[ObjectClass], config: SceneConfig) -> None:
     global _WORKER_STATE
     _WORKER_STATE = (classes, config)
+    torch.set_num_threads(1)  # one process per core: threads would only compete
 
 
 def _render_in_worker(job: SceneJob) -> list[dict]:

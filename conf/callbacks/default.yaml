@@ -1,0 +1,5 @@
+defaults:
+  - stage_switch
+  - model_checkpoint
+  - progress
+  - _self_

@@ -1,0 +1,14 @@
+# Three-step RANSAC fusion (symlit.inference.RansacConfig; DESIGN.md section 4).
+confidence_floor: 0.5        # candidate points: P > max(floor, mix * max P + (1 - mix) * mean P)
+confidence_mix: 0.5
+hypotheses: 10               # random proposals per round
+inlier_distance: 0.002       # m: support and coverage
+loose_distance: 0.003        # m: tie-break support
+vote_distance: 0.6           # dist1: L1 between normals (sign-free) to vote for a proposal
+removal_distance: 1.3        # dist2: L1 to the found plane's normal to be removed
+deviation_penalty: 4.5       # confidence = covered share of Vote(C) - 4.5 x mean L1 deviation
+min_points: 20               # stop below this many candidate points
+max_planes: 3
+refine_iterations: 3         # closed-form refits on the points near the plane
+refine_distance: 0.006       # m: points used by a refit
+normal_scale: 0.002          # m: weight of the predicted normals in the refit

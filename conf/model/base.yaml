@@ -1,0 +1,20 @@
+# The training system (symlit.model.SymmetryModule); loss values of the paper's authors'
+# code (DESIGN.md section 3). Network sizes come from model/small.yaml or densefusion.yaml.
+_target_: symlit.model.SymmetryModule
+eps1: 0.002                  # m: on-plane label distance
+eps2: 0.003                  # m: normal-loss distance
+confidence_threshold: 0.6    # P_th: the normal loss trains points with P(p) > P_th
+normal_weight: 10.0          # lambda
+pos_weight: null             # BCE weight of on-plane points; null balances each batch
+optimizer:
+  _target_: torch.optim.Adam
+  _partial_: true
+  lr: 1.0e-4
+scheduler: null
+net:
+  _target_: symlit.model.SymmetryNet
+  num_classes: 21            # at least the dataset's number of classes
+  per_class_heads: true      # the paper's; false shares one head between classes
+  class_embedding: 0
+  neighbours: 0
+  use_color: true

@@ -1,0 +1,332 @@
+"""`SymmetryPR`: precision-recall of detected planes per occlusion and circumference bin.
+
+The protocol of DESIGN.md section 4. A prediction ``(c1, n1)`` matches GT ``(c2, n2)`` at
+``d_th`` when ``angle(n1, +-n2) <= angle_th`` and ``|n2 . (c1 - c2)| <= d_th``; each
+prediction is compared with the GT plane of its instance whose normal is closest. A GT
+plane's score is the best confidence among the predictions that match it (0 if none); a
+prediction matching nothing is a false positive at its confidence (binned by the GT plane
+it was compared with); extra matches of a matched GT plane are ignored. For a threshold t:
+TP = GT planes with score >= t, FN = the others, FP = false positives with confidence
+>= t, over t = 0.001 ... 1.000.
+
+State is two histograms of scores over that grid (GT scores and false-positive
+confidences) per bin and ``d_th``, plus GT counts: constant memory, summed across DDP
+ranks whatever the number of instances each holds.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+from torch import Tensor
+from torchmetrics import Metric
+
+from symlit.geometry import normal_angle_deg
+from symlit.inference import FusedPlanes, RansacConfig, fuse_planes
+
+#: Bin keys of the metrics file (DESIGN.md section 5), in order.
+BIN_KEYS = ("all", "occ_lt60", "occ_60_80", "occ_ge80", "circ_lt10", "circ_10_15", "circ_ge15")
+
+
+def match_planes(
+    pred_normals: Tensor,
+    pred_points: Tensor,
+    pred_mask: Tensor,
+    gt_normals: Tensor,
+    gt_points: Tensor,
+    gt_mask: Tensor,
+    angle_threshold: float,
+    distance_thresholds: Tensor,
+) -> tuple[Tensor, Tensor]:
+    """Compare every prediction with its closest-normal GT plane.
+
+    Args:
+        pred_normals, pred_points: (B, P, 3) predicted planes; pred_mask (B, P) real ones.
+        gt_normals, gt_points: (B, G, 3) GT planes; gt_mask (B, G) real ones.
+        angle_threshold: degrees.
+        distance_thresholds: (D,) metres.
+
+    Returns:
+        compared (B, P) int64 index of the GT plane each prediction is compared with, and
+        matched (B, P, D) bool.
+    """
+    angles = normal_angle_deg(pred_normals[:, :, None], gt_normals[:, None])  # (B, P, G)
+    angles = torch.where(gt_mask[:, None], angles, torch.full_like(angles, torch.inf))
+    best_angle, compared = angles.min(dim=2)
+    index = compared[..., None].expand(-1, -1, 3)
+    gt_normal = gt_normals.gather(1, index)
+    gt_point = gt_points.gather(1, index)
+    offset = ((pred_points - gt_point) * gt_normal).sum(-1).abs()  # (B, P)
+    matched = (best_angle <= angle_threshold)[..., None] & (
+        offset[..., None] <= distance_thresholds
+    )
+    usable = pred_mask & gt_mask.any(dim=1, keepdim=True)
+    return compared, matched & usable[..., None]
+
+
+def score_bins(scores: Tensor, num_thresholds: int) -> Tensor:
+    """Histogram bin of a score: ``j`` such that the score passes thresholds ``1..j`` of
+    ``k / num_thresholds`` (0: passes none)."""
+    return torch.floor(scores.clamp(0, 1) * num_thresholds + 1e-6).long()
+
+
+def bin_membership(values: Tensor, edges: Sequence[float]) -> Tensor:
+    """(*, len(edges) + 1) bool: which of the bins split at ``edges`` each value is in."""
+    index = torch.bucketize(values, torch.tensor(edges, dtype=values.dtype), right=True)
+    return torch.nn.functional.one_hot(index, len(edges) + 1).bool()
+
+
+def pr_from_histograms(gt_hist: Tensor, fp_hist: Tensor, num_gt: Tensor) -> dict[str, Tensor]:
+    """Precision-recall over the threshold grid and the summary figures.
+
+    Args:
+        gt_hist: (..., T + 1) counts of GT scores per bin (bin 0 = passes no threshold).
+        fp_hist: (..., T + 1) counts of false-positive confidences per bin.
+        num_gt: (...) GT planes.
+
+    Returns:
+        ``thresholds`` (T,), ``precision`` / ``recall`` (..., T) (NaN where TP + FP = 0),
+        and at the threshold maximising precision x recall (the lowest on ties):
+        ``best_precision``, ``best_recall``, ``pxr``, ``best_threshold``; ``ap``, the
+        step-wise area walking the thresholds downwards.
+    """
+    steps = gt_hist.shape[-1] - 1
+    thresholds = torch.arange(1, steps + 1, dtype=torch.float64) / steps
+    # Counts at or above threshold k / T, for k = 1 .. T.
+    tp = gt_hist.flip(-1).cumsum(-1).flip(-1)[..., 1:].double()
+    fp = fp_hist.flip(-1).cumsum(-1).flip(-1)[..., 1:].double()
+    predicted = tp + fp
+    defined = predicted > 0
+    precision = torch.where(defined, tp / predicted.clamp_min(1), torch.nan)
+    recall = torch.where(defined, tp / num_gt.double().clamp_min(1)[..., None], torch.nan)
+    product = torch.where(defined, precision * recall, torch.full_like(tp, -1.0))
+    # argmax returns the first maximum: the lowest threshold on ties.
+    best = product.argmax(dim=-1, keepdim=True)
+    has_any = defined.any(-1)
+    best_precision = torch.where(has_any, precision.gather(-1, best)[..., 0], 0.0)
+    best_recall = torch.where(has_any, recall.gather(-1, best)[..., 0], 0.0)
+    # AP: walk thresholds from 1.000 down, sum (R_k - R_(k-1)) P_k over defined ones.
+    ap_precision = torch.where(defined, precision, 0.0).flip(-1)
+    ap_recall = torch.where(defined, recall, torch.nan).flip(-1)
+    previous = torch.cummax(torch.nan_to_num(ap_recall, nan=0.0), dim=-1).values
+    previous = torch.cat([torch.zeros_like(previous[..., :1]), previous[..., :-1]], dim=-1)
+    gain = torch.where(defined.flip(-1), torch.nan_to_num(ap_recall) - previous, 0.0)
+    ap = (gain * ap_precision).sum(-1)
+    return {
+        "thresholds": thresholds,
+        "precision": precision,
+        "recall": recall,
+        "best_precision": best_precision,
+        "best_recall": best_recall,
+        "pxr": best_precision * best_recall,
+        "best_threshold": torch.where(has_any, thresholds[best[..., 0]], torch.nan),
+        "ap": ap,
+    }
+
+
+class SymmetryPR(Metric):
+    """Precision-recall of reflective-plane detection per bin and distance threshold.
+
+    ``update`` takes the network's point-wise outputs (fused here by the three-step
+    RANSAC) or already fused planes with confidences, together with the GT. ``compute``
+    returns, per bin key of :data:`BIN_KEYS` and ``d_th``, the precision and recall at the
+    threshold maximising their product, that product, AP and the GT count, plus the curves.
+
+    Args:
+        distance_thresholds: d_th values, metres (0.01 ... 0.05).
+        angle_threshold: degrees (20).
+        occlusion_edges: occlusion bin edges (0.6, 0.8).
+        circumference_edges: visible-circumference bin edges, metres (0.10, 0.15).
+        num_thresholds: confidence grid size (1000: 0.001 ... 1.000).
+        ransac: fusion settings for point-wise inputs.
+    """
+
+    is_differentiable = False
+    higher_is_better = True
+    full_state_update = False
+
+    def __init__(
+        self,
+        distance_thresholds: Sequence[float],
+        angle_threshold: float,
+        occlusion_edges: Sequence[float],
+        circumference_edges: Sequence[float],
+        num_thresholds: int = 1000,
+        ransac: RansacConfig | dict[str, Any] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(**kwargs)
+        if len(occlusion_edges) != 2 or len(circumference_edges) != 2:
+            raise ValueError("SymmetryPR bins need two occlusion and two circumference edges")
+        self.distance_thresholds = [float(d) for d in distance_thresholds]
+        self.angle_threshold = float(angle_threshold)
+        self.occlusion_edges = [float(e) for e in occlusion_edges]
+        self.circumference_edges = [float(e) for e in circumference_edges]
+        self.num_thresholds = num_thresholds
+        if isinstance(ransac, dict):
+            ransac = RansacConfig(**ransac)
+        self.ransac = ransac or RansacConfig()
+        shape = (len(BIN_KEYS), len(self.distance_thresholds), num_thresholds + 1)
+        self.add_state("gt_hist", torch.zeros(shape, dtype=torch.long), dist_reduce_fx="sum")
+        self.add_state("fp_hist", torch.zeros(shape, dtype=torch.long), dist_reduce_fx="sum")
+        self.add_state("num_gt", torch.zeros(len(BIN_KEYS), dtype=torch.long), dist_reduce_fx="sum")
+
+    def update(
+        self,
+        gt_normals: Tensor,
+        gt_points: Tensor,
+        gt_mask: Tensor,
+        occlusion: Tensor,
+        visible_circumference: Tensor,
+        planes: FusedPlanes | None = None,
+        points: Tensor | None = None,
+        confidence: Tensor | None = None,
+        normals: Tensor | None = None,
+        generator: torch.Generator | None = None,
+    ) -> None:
+        """Add a batch of instances.
+
+        Args:
+            gt_normals, gt_points: (B, G, 3) GT planes; gt_mask (B, G) real ones.
+            occlusion: (B,) occlusion degree of each instance.
+            visible_circumference: (B, G) metres.
+            planes: fused predictions; or, instead, the point-wise outputs
+            points: (B, N, 3), confidence: (B, N) and normals: (B, N, 3), fused here.
+            generator: seeds the fusion.
+        """
+        if planes is None:
+            if points is None or confidence is None or normals is None:
+                raise ValueError(
+                    "SymmetryPR.update needs planes, or points, confidence and normals"
+                )
+            planes = fuse_planes(points, confidence, normals, self.ransac, generator=generator)
+        distance = torch.tensor(
+            self.distance_thresholds, device=gt_points.device, dtype=gt_points.dtype
+        )
+        compared, matched = match_planes(
+            planes.normals.to(gt_points.dtype),
+            planes.points.to(gt_points.dtype),
+            planes.mask,
+            gt_normals,
+            gt_points,
+            gt_mask,
+            self.angle_threshold,
+            distance,
+        )
+        evaluated = gt_mask.any(dim=1)  # instances without reflective planes do not count
+        confidence_bins = score_bins(planes.confidence, self.num_thresholds)  # (B, P)
+        # GT scores: best confidence among matching predictions compared with that plane.
+        num_gt_planes = gt_mask.shape[1]
+        compared_one_hot = torch.nn.functional.one_hot(compared, num_gt_planes).bool()
+        hits = matched[:, :, None, :] & compared_one_hot[..., None]  # (B, P, G, D)
+        scores = torch.where(hits, planes.confidence[:, :, None, None].to(gt_points.dtype), 0.0)
+        gt_score = (
+            scores.amax(dim=1)
+            if scores.shape[1]
+            else torch.zeros(
+                (*gt_mask.shape, len(self.distance_thresholds)),
+                dtype=gt_points.dtype,
+                device=gt_points.device,
+            )
+        )  # (B, G, D)
+        gt_bins = score_bins(gt_score, self.num_thresholds)
+        false_positive = planes.mask[..., None] & ~matched & evaluated[:, None, None]
+
+        occlusion_bins = bin_membership(occlusion.to(gt_points.dtype), self.occlusion_edges)
+        circumference_bins = bin_membership(
+            visible_circumference.to(gt_points.dtype), self.circumference_edges
+        )  # (B, G, 3)
+        # Membership of each GT plane and of each prediction in the 7 bins.
+        ones_gt = torch.ones_like(gt_mask)[..., None]
+        gt_member = (
+            torch.cat(
+                [
+                    ones_gt,
+                    occlusion_bins[:, None].expand(-1, num_gt_planes, -1),
+                    circumference_bins,
+                ],
+                dim=-1,
+            )
+            & gt_mask[..., None]
+        )  # (B, G, 7)
+        pred_circumference = circumference_bins.gather(
+            1, compared[..., None].expand(-1, -1, circumference_bins.shape[-1])
+        )
+        pred_member = torch.cat(
+            [
+                torch.ones_like(planes.mask)[..., None],
+                occlusion_bins[:, None].expand(-1, planes.mask.shape[1], -1),
+                pred_circumference,
+            ],
+            dim=-1,
+        )  # (B, P, 7)
+
+        num_d, size = len(self.distance_thresholds), self.num_thresholds + 1
+        for bin_index in range(len(BIN_KEYS)):
+            members = gt_member[..., bin_index]  # (B, G)
+            self.num_gt[bin_index] += members.sum()
+            for d in range(num_d):
+                self.gt_hist[bin_index, d] += torch.bincount(
+                    gt_bins[..., d][members], minlength=size
+                )
+                chosen = false_positive[..., d] & pred_member[..., bin_index]
+                self.fp_hist[bin_index, d] += torch.bincount(
+                    confidence_bins[chosen], minlength=size
+                )
+
+    def compute(self) -> dict[str, Any]:
+        """Per bin key and ``d_th`` key (``"0.01"`` ...): precision, recall, pxr, ap,
+        num_gt (floats); and ``curves`` with the full precision and recall arrays."""
+        result = pr_from_histograms(self.gt_hist, self.fp_hist, self.num_gt[:, None])
+        table: dict[str, Any] = {}
+        for b, key in enumerate(BIN_KEYS):
+            table[key] = {
+                f"{d:.2f}": {
+                    "precision": float(result["best_precision"][b, i]),
+                    "recall": float(result["best_recall"][b, i]),
+                    "pxr": float(result["pxr"][b, i]),
+                    "ap": float(result["ap"][b, i]),
+                    "num_gt": int(self.num_gt[b]),
+                    "threshold": float(result["best_threshold"][b, i]),
+                }
+                for i, d in enumerate(self.distance_thresholds)
+            }
+        table["curves"] = {
+            "thresholds": result["thresholds"],
+            "precision": result["precision"],
+            "recall": result["recall"],
+        }
+        return table
+
+    def plot(self, value: dict[str, Any] | None = None, bins: Sequence[str] = BIN_KEYS):
+        """PR curves, one panel per bin, one line per d_th (like the paper's figures).
+
+        Returns:
+            the matplotlib figure.
+        """
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        value = value if value is not None else self.compute()
+        curves = value["curves"]
+        figure, axes = plt.subplots(1, len(bins), figsize=(3.2 * len(bins), 3.2), squeeze=False)
+        for axis, key in zip(axes[0], bins, strict=True):
+            b = BIN_KEYS.index(key)
+            for i, d in enumerate(self.distance_thresholds):
+                recall = curves["recall"][b, i].numpy()
+                precision = curves["precision"][b, i].numpy()
+                axis.plot(recall, precision, label=f"d_th={d:.2f}")
+            count = value[key][f"{self.distance_thresholds[0]:.2f}"]["num_gt"]
+            axis.set_title(f"{key} (n={count})")
+            axis.set_xlim(0, 1)
+            axis.set_ylim(0, 1.02)
+            axis.set_xlabel("recall")
+            axis.grid(alpha=0.3)
+        axes[0, 0].set_ylabel("precision")
+        axes[0, -1].legend(loc="lower left", fontsize=7)
+        figure.tight_layout()
+        return figure

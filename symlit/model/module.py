@@ -1,0 +1,228 @@
+"""`SymmetryModule`: the two-stage training of the network (DESIGN.md section 3)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import lightning as L
+import torch
+from torch import Tensor
+from torchmetrics import CatMetric, MetricCollection
+from torchmetrics.classification import BinaryAUROC, BinaryPrecision, BinaryRecall
+
+from symlit.geometry import normal_angle_deg
+from symlit.losses import normal_loss, onplane_loss, onplane_targets, plane_distances
+from symlit.metrics import SymmetryPR
+from symlit.model.network import SymmetryNet
+
+_IMAGENET_MEAN = torch.tensor([0.485, 0.456, 0.406])[:, None, None]
+_IMAGENET_STD = torch.tensor([0.229, 0.224, 0.225])[:, None, None]
+
+
+class SymmetryModule(L.LightningModule):
+    """Trains :class:`SymmetryNet`: ``L = L_op`` in stage one, ``L_op + lambda L_nv`` in two.
+
+    The stage (``self.stage``) is set by the :class:`symlit.callbacks.StageSwitch` callback
+    and saved in checkpoints.
+
+    Args:
+        net: the network.
+        optimizer: a partial optimiser, called with the parameters.
+        scheduler: an optional partial learning-rate scheduler, called with the optimiser.
+        eps1: on-plane distance of the labels, metres.
+        eps2: looser distance of the normal loss, metres.
+        confidence_threshold: P_th, the normal loss gate on ``P(p)``.
+        normal_weight: lambda.
+        pos_weight: BCE weight of on-plane points; None balances each batch.
+        image_log_points: points of the cloud drawn to TensorBoard each validation.
+        pr_metric: plane-level evaluation run at every validation (RANSAC fusion and the
+            Table-1 figures), or None.
+    """
+
+    def __init__(
+        self,
+        net: SymmetryNet,
+        optimizer: Callable[..., torch.optim.Optimizer],
+        eps1: float,
+        eps2: float,
+        confidence_threshold: float,
+        normal_weight: float,
+        pos_weight: float | None = None,
+        scheduler: Callable[..., Any] | None = None,
+        image_log_points: int = 1000,
+        pr_metric: SymmetryPR | None = None,
+    ) -> None:
+        super().__init__()
+        # Plain values only: checkpoints stay loadable with torch.load(weights_only=True).
+        self.save_hyperparameters(ignore=["net", "optimizer", "scheduler", "pr_metric"])
+        self.net = net
+        self.optimizer_factory = optimizer
+        self.scheduler_factory = scheduler
+        self.eps1 = eps1
+        self.eps2 = eps2
+        self.confidence_threshold = confidence_threshold
+        self.normal_weight = normal_weight
+        self.pos_weight = pos_weight
+        self.image_log_points = image_log_points
+        self.stage = 1
+        #: The Hydra config that builds this module, stored in checkpoints (set by train).
+        self.model_config: dict[str, Any] | None = None
+        metrics = MetricCollection(
+            {
+                "onplane_auroc": BinaryAUROC(thresholds=200),
+                "onplane_precision": BinaryPrecision(threshold=confidence_threshold),
+                "onplane_recall": BinaryRecall(threshold=confidence_threshold),
+            }
+        )
+        self.train_metrics = metrics.clone(prefix="train/")
+        self.val_metrics = metrics.clone(prefix="val/")
+        self.val_angles = CatMetric()
+        self.pr_metric = pr_metric
+
+    def forward(self, batch: dict[str, Any]) -> dict[str, Tensor]:
+        return self.net(batch["points"], batch["rgb"], batch["choose"], batch["class_id"])
+
+    def _step(self, batch: dict[str, Any]) -> dict[str, Tensor]:
+        outputs = self(batch)
+        distances = plane_distances(
+            batch["points"], batch["plane_normals"], batch["plane_points"], batch["plane_mask"]
+        )
+        labels, nearest = onplane_targets(distances, self.eps1)
+        confidence = torch.sigmoid(outputs["onplane_logits"])
+        loss_op = onplane_loss(outputs["onplane_logits"], labels, self.pos_weight)
+        loss_nv, gate = normal_loss(
+            outputs["normals"],
+            confidence,
+            distances,
+            batch["plane_normals"],
+            self.eps2,
+            self.confidence_threshold,
+        )
+        loss = loss_op + (self.normal_weight * loss_nv if self.stage >= 2 else 0.0)
+        return {
+            "loss": loss,
+            "loss_op": loss_op,
+            "loss_nv": loss_nv,
+            "gate": gate,
+            "labels": labels,
+            "nearest": nearest,
+            "confidence": confidence,
+            "normals": outputs["normals"],
+        }
+
+    def training_step(self, batch: dict[str, Any] | None, batch_idx: int):
+        if batch is None:  # every sample of the batch was unreadable
+            return None
+        result = self._step(batch)
+        size = len(batch["class_id"])
+        self.log_dict(
+            {
+                "train/loss": result["loss"],
+                "train/loss_op": result["loss_op"],
+                "train/loss_nv": result["loss_nv"],
+                "stage": float(self.stage),
+                "train/gate_open": result["gate"].float().mean(),
+            },
+            batch_size=size,
+            prog_bar=False,
+        )
+        self.train_metrics.update(result["confidence"].flatten(), result["labels"].flatten())
+        return result["loss"]
+
+    def on_train_epoch_end(self) -> None:
+        self.log_dict(self.train_metrics.compute())
+        self.train_metrics.reset()
+
+    def validation_step(self, batch: dict[str, Any] | None, batch_idx: int) -> None:
+        if batch is None:
+            return
+        result = self._step(batch)
+        size = len(batch["class_id"])
+        self.log_dict(
+            {
+                "val/loss_op": result["loss_op"],
+                "val/loss_nv": result["loss_nv"],
+            },
+            batch_size=size,
+            sync_dist=True,
+        )
+        self.val_metrics.update(result["confidence"].flatten(), result["labels"].flatten())
+        labels = result["labels"]
+        if labels.any():
+            target = torch.gather(
+                batch["plane_normals"], 1, result["nearest"][..., None].expand(-1, -1, 3)
+            )
+            self.val_angles.update(normal_angle_deg(result["normals"][labels], target[labels]))
+        if self.pr_metric is not None:
+            generator = torch.Generator(device=self.device).manual_seed(batch_idx)
+            self.pr_metric.update(
+                batch["plane_normals"],
+                batch["plane_points"],
+                batch["plane_mask"],
+                batch["occlusion"],
+                batch["visible_circumference"],
+                points=batch["points"],
+                confidence=result["confidence"],
+                normals=result["normals"],
+                generator=generator,
+            )
+        if batch_idx == 0:
+            self._log_images(batch, result)
+
+    def on_validation_epoch_end(self) -> None:
+        metrics = self.val_metrics.compute()
+        self.val_metrics.reset()
+        angles = self.val_angles.compute() if self.val_angles.update_count else torch.tensor([])
+        self.val_angles.reset()
+        median = angles.median() if angles.numel() else torch.tensor(90.0)
+        metrics["val/normal_angle_median_deg"] = median
+        # One number for checkpoint selection: both heads must be good.
+        metrics["val/quality"] = metrics["val/onplane_auroc"] * (1 - median / 90)
+        self.log_dict({key: value.float() for key, value in metrics.items()})
+        if self.pr_metric is not None and self.pr_metric.update_count:
+            self._log_planes()
+
+    def _log_planes(self) -> None:
+        """Table-1 figures at the first d_th as scalars, the PR curves as a figure."""
+        table = self.pr_metric.compute()
+        first = f"{self.pr_metric.distance_thresholds[0]:.2f}"
+        scalars = {}
+        for key in ("all", "occ_lt60", "occ_60_80", "occ_ge80"):
+            for name in ("precision", "recall", "pxr", "ap"):
+                scalars[f"val_planes/{key}/{name}@{first}"] = table[key][first][name]
+        self.log_dict(scalars)
+        writer = getattr(self.logger, "experiment", None)
+        if writer is not None and hasattr(writer, "add_figure") and self.trainer.is_global_zero:
+            writer.add_figure("val_planes/pr_curves", self.pr_metric.plot(table), self.global_step)
+        self.pr_metric.reset()
+
+    def _log_images(self, batch: dict[str, Any], result: dict[str, Tensor]) -> None:
+        writer = getattr(self.logger, "experiment", None)
+        if writer is None or not hasattr(writer, "add_mesh"):
+            return
+        height, width = (int(v) for v in batch["crop_size"][0])
+        rgb = batch["rgb"][0, :, :height, :width].detach().cpu()
+        rgb = (rgb * _IMAGENET_STD + _IMAGENET_MEAN).clamp(0, 1)
+        writer.add_image("val/rgb_crop", rgb, self.global_step)
+        points = batch["points"][:1, : self.image_log_points].detach().cpu()
+        confidence = result["confidence"][:1, : self.image_log_points].detach().cpu()
+        colours = torch.stack(
+            [confidence * 255, 40 + 0 * confidence, (1 - confidence) * 255], dim=-1
+        ).to(torch.uint8)
+        writer.add_mesh(
+            "val/onplane_confidence", vertices=points, colors=colours, global_step=self.global_step
+        )
+
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        checkpoint["stage"] = self.stage
+        checkpoint["model_config"] = self.model_config
+
+    def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        self.stage = checkpoint.get("stage", 1)
+
+    def configure_optimizers(self):
+        optimizer = self.optimizer_factory(params=self.parameters())
+        if self.scheduler_factory is None:
+            return optimizer
+        return {"optimizer": optimizer, "lr_scheduler": self.scheduler_factory(optimizer)}

@@ -1,0 +1,75 @@
+"""Train the symmetry detector.
+
+    python -m symlit.train [experiment=stage1|stage2] [data=synth|ycb] [data.root=DIR] \
+        [model=small|densefusion] [trainer.max_epochs=N] [key=value ...]
+
+Writes, in the run folder (``outputs/<task>/runs/<time>``): TensorBoard logs, checkpoints
+(``checkpoints/last.ckpt`` and ``checkpoints/best.ckpt``), and ``metrics.json`` with the
+best checkpoint's validation metrics.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+from typing import Any
+
+import hydra
+import lightning as L
+import torch
+from hydra.core.hydra_config import HydraConfig
+from lightning.pytorch.callbacks import ModelCheckpoint
+from omegaconf import DictConfig, OmegaConf
+
+from symlit.callbacks import StageSwitch
+from symlit.paths import CONFIG_DIR
+
+log = logging.getLogger(__name__)
+
+
+def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Instantiate everything from ``cfg``, fit, validate the best checkpoint.
+
+    Returns:
+        the metrics written to ``metrics.json`` and the objects (datamodule, model, trainer).
+    """
+    L.seed_everything(cfg.seed, workers=True)
+    datamodule = hydra.utils.instantiate(cfg.data)
+    model = hydra.utils.instantiate(cfg.model, pr_metric=hydra.utils.instantiate(cfg.metric))
+    model.model_config = OmegaConf.to_container(cfg.model, resolve=True)
+    if cfg.init_from:
+        state = torch.load(cfg.init_from, map_location="cpu", weights_only=True)
+        model.load_state_dict(state["state_dict"])
+        log.info("initialised weights from %s", cfg.init_from)
+    callbacks = [hydra.utils.instantiate(c) for c in cfg.callbacks.values()]
+    logger = hydra.utils.instantiate(cfg.logger)
+    trainer: L.Trainer = hydra.utils.instantiate(cfg.trainer, callbacks=callbacks, logger=logger)
+    trainer.fit(model, datamodule=datamodule, ckpt_path=cfg.ckpt_path)
+
+    checkpoint = next((c for c in callbacks if isinstance(c, ModelCheckpoint)), None)
+    switch = next((c for c in callbacks if isinstance(c, StageSwitch)), None)
+    best = checkpoint.best_model_path if checkpoint is not None else ""
+    results = trainer.validate(model, datamodule=datamodule, ckpt_path=best or None)
+    metrics: dict[str, Any] = {key: float(value) for key, value in results[0].items()}
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    metrics["stage_switch_step"] = None if switch is None else switch.switched_at_step
+    # Relative to the run folder, so that a moved or copied run stays valid.
+    metrics["best_ckpt"] = (
+        str(Path(best).resolve().relative_to(run_dir.resolve())) if best else None
+    )
+    metrics["global_step"] = trainer.global_step
+    if trainer.is_global_zero:
+        (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        log.info("metrics: %s", json.dumps(metrics))
+    return metrics, {"datamodule": datamodule, "model": model, "trainer": trainer}
+
+
+@hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="config")
+def main(cfg: DictConfig) -> float | None:
+    metrics, _ = train(cfg)
+    return metrics.get("val/quality")  # the value a sweeper optimises
+
+
+if __name__ == "__main__":
+    main()

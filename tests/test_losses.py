@@ -1,0 +1,96 @@
+"""Losses against hand-worked values and limiting cases."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+
+from symlit.losses import (
+    normal_loss,
+    onplane_loss,
+    onplane_targets,
+    plane_distances,
+    sign_invariant_l1,
+)
+
+
+def tiny_case():
+    """Four points and one plane x = 0 (plus a padded plane)."""
+    points = torch.tensor(
+        [[[0.001, 0.0, 0.0], [0.0025, 0.0, 0.0], [0.01, 0.0, 0.0], [-0.0005, 0.02, 0.0]]]
+    )
+    plane_normals = torch.tensor([[[1.0, 0.0, 0.0], [0.0, 0.0, 0.0]]])
+    plane_points = torch.zeros(1, 2, 3)
+    plane_mask = torch.tensor([[True, False]])
+    return points, plane_normals, plane_points, plane_mask
+
+
+def test_targets_use_the_nearest_real_plane():
+    points, normals, plane_points, mask = tiny_case()
+    distances = plane_distances(points, normals, plane_points, mask)
+    assert torch.isinf(distances[..., 1]).all()  # the padded plane is never near
+    labels, nearest = onplane_targets(distances, eps=0.002)
+    assert labels.tolist() == [[True, False, False, True]]
+    labels3, _ = onplane_targets(distances, eps=0.003)
+    assert labels3.tolist() == [[True, True, False, True]]
+    assert nearest[labels].tolist() == [0, 0]
+
+
+def test_onplane_loss_equals_the_hand_value():
+    labels = torch.tensor([[True, False, False, True]])
+    logits = torch.tensor([[0.0, 0.0, math.log(3.0), 0.0]])
+    # BCE per point: -log(1/2) for the three logits 0, -log(1 - 3/4) for log 3.
+    # Positives weighted by pos_weight = 2: mean of 2 ln2, ln2, ln4, 2 ln2.
+    expected = (2 * math.log(2) + math.log(2) + math.log(4) + 2 * math.log(2)) / 4
+    assert math.isclose(float(onplane_loss(logits, labels, 2.0)), expected, rel_tol=1e-6)
+    # Balanced weight: negatives / positives = 2 / 2 = 1.
+    balanced = (math.log(2) * 3 + math.log(4)) / 4
+    assert math.isclose(float(onplane_loss(logits, labels, None)), balanced, rel_tol=1e-6)
+
+
+def test_onplane_loss_falls_to_zero_as_predictions_approach_labels():
+    labels = torch.rand(2, 500, generator=torch.Generator().manual_seed(0)) < 0.1
+    signs = labels.float() * 2 - 1
+    losses = [float(onplane_loss(signs * scale, labels, None)) for scale in (0, 1, 4, 16)]
+    assert losses == sorted(losses, reverse=True)
+    assert losses[-1] < 1e-5
+
+
+def test_normal_loss_hand_value_gate_and_sign_invariance():
+    points, normals, plane_points, mask = tiny_case()
+    distances = plane_distances(points, normals, plane_points, mask)
+    predicted = F.normalize(
+        torch.tensor([[[1.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-0.6, 0.8, 0.0]]]),
+        dim=-1,
+    )
+    confidence = torch.tensor([[0.9, 0.9, 0.9, 0.5]])
+    loss, gate = normal_loss(
+        predicted, confidence, distances, normals, eps=0.003, confidence_threshold=0.6
+    )
+    # Gated: points 0 and 1 (near and confident); 2 is far, 3 is not confident.
+    assert gate.tolist() == [[True, True, False, False]]
+    # Point 0: |(0.707, 0.707, 0) - (1, 0, 0)|_1 = 0.293 + 0.707 = 1 (the + sign is closer);
+    # point 1 is exactly -n: 0. Mean over the two gated points: 0.5.
+    assert math.isclose(float(loss), 0.5, rel_tol=1e-5)
+    flipped, _ = normal_loss(-predicted, confidence, distances, normals, 0.003, 0.6)
+    torch.testing.assert_close(flipped, loss)
+
+
+def test_normal_loss_without_gated_points_is_zero_and_differentiable():
+    points, normals, plane_points, mask = tiny_case()
+    distances = plane_distances(points, normals, plane_points, mask)
+    predicted = torch.randn(1, 4, 3, requires_grad=True)
+    loss, gate = normal_loss(predicted, torch.zeros(1, 4), distances, normals, 0.003, 0.6)
+    assert not gate.any() and float(loss) == 0.0
+    loss.backward()
+    assert predicted.grad is not None
+
+
+def test_sign_invariant_l1_is_symmetric_under_flips():
+    generator = torch.Generator().manual_seed(1)
+    a, b = torch.randn(100, 3, generator=generator), torch.randn(100, 3, generator=generator)
+    torch.testing.assert_close(sign_invariant_l1(a, b), sign_invariant_l1(-a, b))
+    torch.testing.assert_close(sign_invariant_l1(a, b), sign_invariant_l1(a, -b))
+    assert torch.all(sign_invariant_l1(a, a) == 0)

@@ -1,0 +1,259 @@
+"""Two-stage training: the stage switch, a real few-step run, the CLI, DDP."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import hydra
+import lightning as L
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from lightning.pytorch.callbacks import ModelCheckpoint
+
+from symlit.callbacks import StageSwitch
+from symlit.paths import CONFIG_DIR
+
+TINY = [
+    "data.scenes=3",
+    "data.frames_per_scene=2",
+    "data.batch_size=4",
+    "data.num_workers=0",
+    "data.render_workers=1",
+    "data.crop_size=32",
+    "data.num_points=256",
+]
+
+
+@pytest.fixture(scope="module")
+def cache_dir(tmp_path_factory) -> Path:
+    """One tiny rendered dataset shared by this module's tests."""
+    return tmp_path_factory.mktemp("cache")
+
+
+def compose_train(cache_dir: Path, *overrides: str):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        return compose("config", overrides=[*TINY, f"data.cache_dir={cache_dir}", *overrides])
+
+
+class SignalModule(L.LightningModule):
+    """Logs a prescribed validation signal; records its stage at every training epoch."""
+
+    def __init__(self, signal: list[float]) -> None:
+        super().__init__()
+        self.layer = torch.nn.Linear(2, 1)
+        self.signal = signal
+        self.stage = 1
+        self.stages_seen: list[int] = []
+
+    def training_step(self, batch, batch_idx):
+        return self.layer(batch[0]).pow(2).mean()
+
+    def on_train_epoch_start(self) -> None:
+        self.stages_seen.append(self.stage)
+
+    def validation_step(self, batch, batch_idx):
+        pass
+
+    def on_validation_epoch_end(self) -> None:
+        self.log("val/signal", self.signal[min(self.current_epoch, len(self.signal) - 1)])
+
+    def configure_optimizers(self):
+        return torch.optim.SGD(self.parameters(), lr=0.01)
+
+
+def loader():
+    data = torch.utils.data.TensorDataset(torch.randn(8, 2))
+    return torch.utils.data.DataLoader(data, batch_size=4)
+
+
+def signal_trainer(tmp_path: Path, switch: StageSwitch, epochs: int) -> L.Trainer:
+    return L.Trainer(
+        max_epochs=epochs,
+        callbacks=[switch, ModelCheckpoint(tmp_path, save_last=True)],
+        logger=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        num_sanity_val_steps=0,
+        default_root_dir=tmp_path,
+    )
+
+
+def test_stage_switch_fires_when_the_signal_is_stable_and_survives_resume(tmp_path):
+    signal = [0.5, 0.7, 0.85, 0.855, 0.857, 0.9, 0.9]
+    switch = StageSwitch(monitor="val/signal", min_value=0.8, min_delta=0.01, patience=2)
+    module = SignalModule(signal)
+    signal_trainer(tmp_path, switch, epochs=6).fit(module, loader(), loader())
+    # Stable after the 5th validation (0.85 -> 0.857 over two checks): epoch 5 is stage two.
+    assert module.stages_seen == [1, 1, 1, 1, 1, 2]
+    assert switch.stage == 2 and switch.switched_at_step == 5 * 2
+    checkpoint = torch.load(tmp_path / "last.ckpt", weights_only=True)
+    assert any("StageSwitch" in key for key in checkpoint["callbacks"])
+
+    resumed_switch = StageSwitch(monitor="val/signal", min_value=0.8, min_delta=0.01, patience=2)
+    resumed = SignalModule(signal)
+    signal_trainer(tmp_path, resumed_switch, epochs=8).fit(
+        resumed, loader(), loader(), ckpt_path=tmp_path / "last.ckpt"
+    )
+    assert resumed.stages_seen == [2, 2]
+    assert resumed_switch.switched_at_step == 10
+    assert resumed_switch.history == pytest.approx(signal[:5])  # restored, then frozen
+
+
+def test_stage_switch_never_fires_on_an_improving_signal_or_in_stage_one_only(tmp_path):
+    improving = StageSwitch(monitor="val/signal", min_value=0.0, min_delta=0.01, patience=2)
+    module = SignalModule([0.1, 0.2, 0.3, 0.4, 0.5])
+    signal_trainer(tmp_path / "a", improving, epochs=5).fit(module, loader(), loader())
+    assert module.stages_seen == [1] * 5 and improving.switched_at_step is None
+    stage_one = StageSwitch(monitor="val/signal", mode="epoch", switch_epoch=1, final_stage=1)
+    module = SignalModule([0.5])
+    signal_trainer(tmp_path / "b", stage_one, epochs=3).fit(module, loader(), loader())
+    assert module.stages_seen == [1, 1, 1]
+
+
+def test_stage_switch_at_a_fixed_step_and_epoch(tmp_path):
+    by_step = StageSwitch(mode="step", switch_step=3)
+    module = SignalModule([0.5])
+    signal_trainer(tmp_path / "a", by_step, epochs=3).fit(module, loader(), loader())
+    # Two steps per epoch: step 3 is the second batch of epoch 1.
+    assert by_step.switched_at_step == 3 and module.stages_seen == [1, 1, 2]
+    by_epoch = StageSwitch(mode="epoch", switch_epoch=2)
+    module = SignalModule([0.5])
+    signal_trainer(tmp_path / "b", by_epoch, epochs=3).fit(module, loader(), loader())
+    assert module.stages_seen == [1, 1, 2]
+    with pytest.raises(ValueError, match="switch_step"):
+        StageSwitch(mode="step")
+
+
+def test_a_few_real_training_steps_lower_the_loss(cache_dir):
+    cfg = compose_train(cache_dir, "model.optimizer.lr=3e-3")
+    L.seed_everything(0)
+    datamodule = hydra.utils.instantiate(cfg.data)
+    datamodule.prepare_data()
+    datamodule.setup("fit")
+    batch = next(iter(datamodule.val_dataloader()))
+    model = hydra.utils.instantiate(cfg.model)
+    model.stage = 2
+
+    def loss_on_batch() -> float:
+        model.eval()
+        with torch.no_grad():
+            return float(model._step(batch)["loss"])
+
+    before = loss_on_batch()
+    trainer = L.Trainer(
+        max_steps=40,
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        limit_val_batches=0,
+    )
+    # Train on the validation frames themselves: the loss there must fall.
+    trainer.fit(model, train_dataloaders=datamodule.val_dataloader())
+    assert loss_on_batch() < 0.8 * before
+
+
+def run_train(cwd: Path, *overrides: str) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    return subprocess.run(
+        [sys.executable, "-m", "symlit.train", *TINY, *overrides],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=600,
+    )
+
+
+def test_train_command_writes_checkpoints_logs_and_metrics(cache_dir, tmp_path):
+    result = run_train(
+        tmp_path,
+        f"data.cache_dir={cache_dir}",
+        "experiment=stage2",
+        "trainer.max_epochs=2",
+        "+trainer.limit_train_batches=3",
+        "+trainer.limit_val_batches=2",
+        "callbacks.stage_switch.mode=step",
+        "callbacks.stage_switch.switch_step=3",
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    runs = list((tmp_path / "outputs" / "stage2" / "runs").iterdir())
+    assert len(runs) == 1
+    metrics = json.loads((runs[0] / "metrics.json").read_text())
+    for key in (
+        "val/onplane_auroc",
+        "val/normal_angle_median_deg",
+        "stage_switch_step",
+        "best_ckpt",
+    ):
+        assert key in metrics
+    assert metrics["stage_switch_step"] == 3
+    assert (runs[0] / metrics["best_ckpt"]).is_file()
+    assert (runs[0] / "checkpoints" / "last.ckpt").is_file()
+    assert list((runs[0] / "tensorboard").glob("events.out.tfevents.*"))
+    checkpoint = torch.load(runs[0] / "checkpoints" / "last.ckpt", weights_only=True)
+    assert checkpoint["stage"] == 2
+    assert checkpoint["model_config"]["_target_"] == "symlit.model.SymmetryModule"
+    assert "epoch 1" in result.stdout  # one progress line per epoch without a terminal
+
+
+def test_stage_one_experiment_never_switches(cache_dir, tmp_path):
+    result = run_train(
+        tmp_path,
+        f"data.cache_dir={cache_dir}",
+        "experiment=stage1",
+        "trainer.max_epochs=1",
+        "+trainer.limit_train_batches=2",
+        "+trainer.limit_val_batches=1",
+        "callbacks.stage_switch.mode=step",
+        "callbacks.stage_switch.switch_step=1",
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    (run,) = (tmp_path / "outputs" / "stage1" / "runs").iterdir()
+    assert json.loads((run / "metrics.json").read_text())["stage_switch_step"] is None
+
+
+@pytest.mark.slow
+@pytest.mark.ddp
+def test_ddp_on_two_cpu_processes_writes_one_run_folder(cache_dir, tmp_path):
+    # Render first, so that both ranks find the cache (prepare_data runs on rank 0 only).
+    hydra.utils.instantiate(compose_train(cache_dir).data).prepare_data()
+    result = run_train(
+        tmp_path,
+        f"data.cache_dir={cache_dir}",
+        "trainer=ddp",
+        "trainer.accelerator=cpu",
+        "trainer.devices=2",
+        "trainer.max_epochs=1",
+        "+trainer.limit_train_batches=2",
+        "+trainer.limit_val_batches=1",
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    runs = list((tmp_path / "outputs" / "train" / "runs").iterdir())
+    assert len(runs) == 1, runs
+    assert (runs[0] / "metrics.json").is_file()
+    assert "distributed_backend=gloo" in result.stdout + result.stderr
+
+
+@pytest.mark.slow
+def test_multirun_sweep_of_eps_and_threshold(cache_dir, tmp_path):
+    result = run_train(
+        tmp_path,
+        "-m",
+        f"data.cache_dir={cache_dir}",
+        "model.eps1=0.002,0.003",
+        "model.confidence_threshold=0.5",
+        "trainer.max_epochs=1",
+        "+trainer.limit_train_batches=1",
+        "+trainer.limit_val_batches=1",
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    (sweep,) = (tmp_path / "outputs" / "train" / "multiruns").iterdir()
+    jobs = sorted(p.name for p in sweep.iterdir() if p.is_dir() and p.name.isdigit())
+    assert jobs == ["0", "1"]
+    assert all((sweep / job / "metrics.json").is_file() for job in jobs)
