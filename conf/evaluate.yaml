@@ -23,3 +23,9 @@ hydra:
     dir: outputs/evaluate/runs/${now:%Y-%m-%d_%H-%M-%S}
   job:
     chdir: false
+
+# The paper's Table 1 (YCB-Video test set, d_th = 1 cm, 20 deg), printed beside ours.
+paper_table1:
+  occ_lt60: {precision: 0.91, recall: 0.38, pxr: 0.346}
+  occ_60_80: {precision: 0.80, recall: 0.32, pxr: 0.256}
+  occ_ge80: {precision: 0.86, recall: 0.60, pxr: 0.516}

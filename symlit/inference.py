@@ -15,7 +15,9 @@ the plane through itself with its predicted normal; per object and per round:
    ``deviation_penalty`` times their mean normal deviation, clipped at 0; then remove the
    points whose normals lie within ``removal_distance`` of the plane's.
 
-Rounds repeat while at least ``min_points`` points remain, up to ``max_planes`` planes.
+Rounds repeat while at least ``min_points`` points remain, up to ``max_planes`` planes; a
+plane with fewer than ``min_votes`` votes is dropped (a fit to a handful of points covers
+them trivially and would score high).
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ class RansacConfig:
     removal_distance: float = 1.3
     deviation_penalty: float = 4.5
     min_points: int = 20
+    min_votes: int = 10
     max_planes: int = 3
     refine_iterations: int = 3
     refine_distance: float = 0.006
@@ -203,11 +206,13 @@ def fuse_planes(
         deviation = sign_invariant_l1(normals, plane_normal[:, None])
         mean_deviation = (deviation * covered).sum(1) / covered.sum(1).clamp_min(1)
         score = covered.sum(1) / vote_count - config.deviation_penalty * mean_deviation
-        score = torch.where(running, score.clamp(0.0, 1.0), torch.zeros_like(score))
+        # A plane fitted to a handful of votes covers them trivially: it is no detection.
+        found = running & (votes.sum(1) >= config.min_votes)
+        score = torch.where(found, score.clamp(0.0, 1.0), torch.zeros_like(score))
         out_normals[:, round_index] = plane_normal
         out_points[:, round_index] = plane_point
         out_confidence[:, round_index] = score
-        out_mask[:, round_index] = running
+        out_mask[:, round_index] = found
         removed = sign_invariant_l1(normals, plane_normal[:, None]) < config.removal_distance
         active = active & ~(removed & running[:, None])
 

@@ -8,6 +8,7 @@ vote_distance: 0.6           # dist1: L1 between normals (sign-free) to vote for
 removal_distance: 1.3        # dist2: L1 to the found plane's normal to be removed
 deviation_penalty: 4.5       # confidence = covered share of Vote(C) - 4.5 x mean L1 deviation
 min_points: 20               # stop below this many candidate points
+min_votes: 10                # drop a plane with fewer votes (symlit's addition)
 max_planes: 3
 refine_iterations: 3         # closed-form refits on the points near the plane
 refine_distance: 0.006       # m: points used by a refit

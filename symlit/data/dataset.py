@@ -5,7 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,7 +16,14 @@ from torch.utils.data import Dataset
 
 from symlit.data.augment import Augmentation
 from symlit.data.objects import ObjectLibrary
-from symlit.data.samples import Sample, SampleConfig, build_sample, valid_pixel_mask
+from symlit.data.samples import (
+    InstanceAnnotation,
+    Sample,
+    SampleConfig,
+    annotate_instance,
+    build_sample,
+    valid_pixel_mask,
+)
 from symlit.data.ycb import DatasetError, Frame, frame_path, read_frame
 
 log = logging.getLogger(__name__)
@@ -153,6 +160,18 @@ class SymmetryDataset(Dataset):
             frame = read_frame(self.root, frame_id, self.objects.num_classes)
             self._frame_cache = (frame_id, frame)
         return self._frame_cache[1]
+
+    def annotations(self) -> Iterator[tuple[InstanceRef, InstanceAnnotation]]:
+        """Every indexed instance with its ground truth (no colour decoded, no sampling)."""
+        frame = None
+        for ref in self.instances:
+            if frame is None or frame.frame_id != ref.frame:
+                frame = read_frame(self.root, ref.frame, self.objects.num_classes, False)
+            model = self.objects[ref.class_id]
+            yield (
+                ref,
+                annotate_instance(frame, ref.instance, model, self.config.visibility_tolerance),
+            )
 
     def _rng(self, index: int) -> np.random.Generator:
         if self.augmentation is None:

@@ -19,8 +19,6 @@ from rich.console import Console
 from rich.table import Table
 
 from symlit.data.datamodule import SymmetryDataModule
-from symlit.data.samples import annotate_instance
-from symlit.data.ycb import read_frame
 from symlit.paths import CONFIG_DIR
 
 
@@ -33,18 +31,8 @@ def bin_labels(edges: Sequence[float], unit: float, suffix: str) -> list[str]:
 
 def split_statistics(datamodule: SymmetryDataModule, split: str) -> dict[str, np.ndarray]:
     """Occlusion of every instance and visible circumference of every GT plane of a split."""
-    dataset = datamodule.datasets[split]
     occlusion, circumference = [], []
-    frame = None
-    for ref in dataset.instances:
-        if frame is None or frame.frame_id != ref.frame:
-            frame = read_frame(dataset.root, ref.frame, dataset.objects.num_classes, False)
-        gt = annotate_instance(
-            frame,
-            ref.instance,
-            dataset.objects[ref.class_id],
-            datamodule.sample_config.visibility_tolerance,
-        )
+    for _, gt in datamodule.datasets[split].annotations():
         occlusion.append(gt.occlusion)
         circumference.extend(gt.visible_circumference.tolist())
     return {"occlusion": np.array(occlusion), "circumference": np.array(circumference)}

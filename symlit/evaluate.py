@@ -1,0 +1,293 @@
+"""Evaluate plane detection by the paper's protocol: Table 1 and the PR curves.
+
+    python -m symlit.evaluate ckpt_path=CKPT [data=ycb data.root=DIR] [out=DIR]
+    python -m symlit.evaluate predictions=FILE data=ycb data.root=DIR [out=DIR]
+
+Writes ``predictions.jsonl`` (network runs), ``metrics.json`` and ``pr_<bin>.png`` (one line
+per d_th) into ``out``, and prints P, R and PxR per occlusion bin at the first d_th beside
+the paper's numbers.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import hydra
+import torch
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+from rich.console import Console
+from rich.progress import track
+from rich.table import Table
+
+from symlit.data.datamodule import SymmetryDataModule
+from symlit.data.ycb import MAX_PLANES, DatasetError, normalise_frame_id
+from symlit.inference import FusedPlanes, fuse_planes
+from symlit.metrics import BIN_KEYS, SymmetryPR
+from symlit.model.module import SymmetryModule
+from symlit.paths import CONFIG_DIR
+
+log = logging.getLogger(__name__)
+
+
+def load_module(ckpt_path: str | Path, device: torch.device) -> SymmetryModule:
+    """Rebuild a trained module from a checkpoint written by ``symlit.train``."""
+    path = Path(ckpt_path)
+    if not path.is_file():
+        raise DatasetError(f"{path}: checkpoint not found")
+    checkpoint = torch.load(path, map_location=device, weights_only=True)
+    config = checkpoint.get("model_config")
+    if config is None:
+        raise DatasetError(f"{path}: no 'model_config' (expected a checkpoint of symlit.train)")
+    module: SymmetryModule = hydra.utils.instantiate(config)
+    module.load_state_dict(checkpoint["state_dict"], strict=False)
+    module.stage = checkpoint.get("stage", 1)
+    return module.to(device).eval()
+
+
+def planes_to_json(planes: FusedPlanes, index: int) -> list[dict[str, Any]]:
+    """The real planes of one object, best first, as predictions-file entries."""
+    entries = []
+    for k in range(planes.mask.shape[1]):
+        if planes.mask[index, k]:
+            entries.append(
+                {
+                    "normal": [round(float(v), 6) for v in planes.normals[index, k]],
+                    "point": [round(float(v), 6) for v in planes.points[index, k]],
+                    "confidence": round(float(planes.confidence[index, k]), 6),
+                }
+            )
+    return entries
+
+
+def planes_from_json(rows: list[list[dict[str, Any]]], source: Path) -> FusedPlanes:
+    """Pad a batch of predictions-file plane lists into :class:`FusedPlanes`."""
+    size = max([len(r) for r in rows] + [1])
+    normals = torch.zeros(len(rows), size, 3, dtype=torch.float64)
+    points = torch.zeros_like(normals)
+    confidence = torch.zeros(len(rows), size, dtype=torch.float64)
+    mask = torch.zeros(len(rows), size, dtype=torch.bool)
+    for b, entries in enumerate(rows):
+        for k, plane in enumerate(entries):
+            try:
+                normals[b, k] = torch.tensor(plane["normal"], dtype=torch.float64)
+                points[b, k] = torch.tensor(plane["point"], dtype=torch.float64)
+                confidence[b, k] = float(plane["confidence"])
+            except (KeyError, TypeError, ValueError, RuntimeError) as error:
+                raise DatasetError(
+                    f"{source}: a plane needs 'normal' [3], 'point' [3] and 'confidence', "
+                    f"got {plane!r}"
+                ) from error
+            mask[b, k] = True
+    normals = torch.nn.functional.normalize(normals, dim=-1)
+    return FusedPlanes(normals, points, confidence, mask)
+
+
+def read_predictions(path: str | Path) -> dict[tuple[str, int], list[dict[str, Any]]]:
+    """A predictions file: ``(frame id, class id) -> planes``; frame ids in either form."""
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"{path}: predictions file not found")
+    table: dict[tuple[str, int], list[dict[str, Any]]] = {}
+    for number, line in enumerate(path.read_text().splitlines(), start=1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+            key = (normalise_frame_id(row["frame"]), int(row["class_id"]))
+            table[key] = list(row.get("planes", []))
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as error:
+            raise DatasetError(
+                f"{path}:{number}: expected a JSON object with 'frame', 'class_id' and "
+                f"'planes': {error}"
+            ) from error
+    return table
+
+
+def _gt_tensors(annotations: list) -> dict[str, torch.Tensor]:
+    batch = len(annotations)
+    normals = torch.zeros(batch, MAX_PLANES, 3, dtype=torch.float64)
+    points = torch.zeros_like(normals)
+    circumference = torch.zeros(batch, MAX_PLANES, dtype=torch.float64)
+    mask = torch.zeros(batch, MAX_PLANES, dtype=torch.bool)
+    for b, gt in enumerate(annotations):
+        k = gt.plane_normals.shape[0]
+        normals[b, :k], points[b, :k] = gt.plane_normals, gt.plane_points
+        circumference[b, :k], mask[b, :k] = gt.visible_circumference, True
+    occlusion = torch.tensor([gt.occlusion for gt in annotations], dtype=torch.float64)
+    return {
+        "normals": normals,
+        "points": points,
+        "mask": mask,
+        "circumference": circumference,
+        "occlusion": occlusion,
+    }
+
+
+def score_predictions(
+    predictions: dict[tuple[str, int], list[dict[str, Any]]],
+    datamodule: SymmetryDataModule,
+    split: str,
+    metric: SymmetryPR,
+    source: Path,
+    batch_size: int = 64,
+) -> int:
+    """Score a predictions table against a split's GT; returns the instances scored.
+
+    Instances missing from the table have no predictions (their planes are false
+    negatives).
+    """
+    dataset = datamodule.datasets[split]
+    pending_refs, pending_gt = [], []
+    scored = 0
+
+    def flush() -> None:
+        gt = _gt_tensors(pending_gt)
+        rows = [predictions.get((ref.frame, ref.class_id), []) for ref in pending_refs]
+        metric.update(
+            gt["normals"],
+            gt["points"],
+            gt["mask"],
+            gt["occlusion"],
+            gt["circumference"],
+            planes=planes_from_json(rows, source),
+        )
+        pending_refs.clear()
+        pending_gt.clear()
+
+    for ref, gt in track(
+        dataset.annotations(), total=len(dataset), description="Scoring predictions", transient=True
+    ):
+        pending_refs.append(ref)
+        pending_gt.append(gt)
+        scored += 1
+        if len(pending_refs) == batch_size:
+            flush()
+    if pending_refs:
+        flush()
+    return scored
+
+
+def run_network(
+    module: SymmetryModule,
+    datamodule: SymmetryDataModule,
+    split: str,
+    metric: SymmetryPR,
+    device: torch.device,
+    seed: int,
+) -> Iterator[dict[str, Any]]:
+    """Predict, fuse and score every instance of a split; yields predictions-file rows."""
+    loader = datamodule.test_dataloader() if split == "test" else datamodule.val_dataloader()
+    generator = torch.Generator(device=device).manual_seed(seed)
+    for batch in track(loader, description="Evaluating", transient=True):
+        if batch is None:
+            continue
+        tensors = {k: v.to(device) for k, v in batch.items() if isinstance(v, torch.Tensor)}
+        with torch.no_grad():
+            outputs = module(tensors)
+        planes = fuse_planes(
+            tensors["points"],
+            torch.sigmoid(outputs["onplane_logits"]),
+            outputs["normals"],
+            metric.ransac,
+            generator=generator,
+        )
+        metric.update(
+            tensors["plane_normals"],
+            tensors["plane_points"],
+            tensors["plane_mask"],
+            tensors["occlusion"],
+            tensors["visible_circumference"],
+            planes=planes,
+        )
+        for b, (frame, instance) in enumerate(zip(batch["frame"], batch["instance"], strict=True)):
+            yield {
+                "frame": frame,
+                "class_id": int(batch["class_id"][b]),
+                "instance": int(instance),
+                "planes": planes_to_json(planes, b),
+            }
+
+
+def print_table(metrics: dict[str, Any], reference: DictConfig, d_th: str, console) -> None:
+    table = Table(
+        title=f"Table 1 at d_th = {d_th} m, 20 deg (P, R at the threshold "
+        "maximising P x R); the paper's on YCB-Video in brackets"
+    )
+    for column in ("occlusion", "P", "R", "PxR", "AP", "GT planes"):
+        table.add_column(column, justify="right")
+    for key, label in (
+        ("occ_lt60", "< 60 %"),
+        ("occ_60_80", "60-80 %"),
+        ("occ_ge80", ">= 80 %"),
+        ("all", "all"),
+    ):
+        row = metrics[key][d_th]
+        paper = reference.get(key)
+        cell = lambda name, value, paper=paper: (  # noqa: E731
+            f"{value:.3f}" + (f" [{paper[name]:.3f}]" if paper is not None else "")
+        )
+        table.add_row(
+            label,
+            cell("precision", row["precision"]),
+            cell("recall", row["recall"]),
+            cell("pxr", row["pxr"]),
+            f"{row['ap']:.3f}",
+            str(row["num_gt"]),
+        )
+    console.print(table)
+
+
+def evaluate(cfg: DictConfig) -> dict[str, Any]:
+    """Run the evaluation described by ``cfg`` and write its outputs; returns the metrics."""
+    out = Path(cfg.out) if cfg.out else Path(HydraConfig.get().runtime.output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    datamodule: SymmetryDataModule = hydra.utils.instantiate(cfg.data)
+    datamodule.prepare_data()
+    datamodule.setup("test" if cfg.split == "test" else "validate")
+    metric: SymmetryPR = hydra.utils.instantiate(cfg.metric)
+    split = "test" if cfg.split == "test" else "validate"
+    if cfg.predictions:
+        source = Path(cfg.predictions)
+        scored = score_predictions(read_predictions(source), datamodule, split, metric, source)
+        log.info("scored %d instances from %s", scored, source)
+    elif cfg.method == "network":
+        if not cfg.ckpt_path:
+            raise DatasetError("method=network needs ckpt_path=CKPT (or predictions=FILE)")
+        device = torch.device(
+            ("cuda" if torch.cuda.is_available() else "cpu") if cfg.device == "auto" else cfg.device
+        )
+        module = load_module(cfg.ckpt_path, device)
+        with (out / "predictions.jsonl").open("w") as stream:
+            for row in run_network(module, datamodule, split, metric, device, cfg.seed):
+                stream.write(json.dumps(row) + "\n")
+    else:
+        raise DatasetError(f"method={cfg.method} is not available (expected network)")
+    result = metric.compute()
+    metrics = {key: result[key] for key in BIN_KEYS}
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    for key in BIN_KEYS:
+        figure = metric.plot(result, bins=[key])
+        figure.savefig(out / f"pr_{key}.png", dpi=110)
+    first = f"{metric.distance_thresholds[0]:.2f}"
+    print_table(metrics, cfg.paper_table1, first, Console(width=120))
+    print(f"wrote {out / 'metrics.json'}")
+    return metrics
+
+
+@hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="evaluate")
+def main(cfg: DictConfig) -> None:
+    try:
+        evaluate(cfg)
+    except DatasetError as error:
+        print(f"error: {error}", file=sys.stderr)
+        sys.exit(1)
+
+
+if __name__ == "__main__":
+    main()

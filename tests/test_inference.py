@@ -1,0 +1,133 @@
+"""RANSAC fusion recovers planes from synthetic point-wise predictions."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from hydra import compose, initialize_config_dir
+
+from symlit.geometry import normal_angle_deg
+from symlit.inference import RansacConfig, fuse_planes, refine_planes
+from symlit.paths import CONFIG_DIR
+
+
+def ransac_config() -> RansacConfig:
+    """The real `conf/inference/ransac.yaml`."""
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose("evaluate")
+    return RansacConfig(**cfg.inference)
+
+
+def box_predictions(
+    batch: int, num_points: int, noise_deg: float, seed: int, random_normals: bool = False
+):
+    """Points on boxes (10 x 8 x 6 cm) in random poses, with point-wise predictions.
+
+    On-plane points (within 2 mm of one of the 3 mid-planes) get confidence 0.9 and that
+    plane's normal tilted by a random angle of about ``noise_deg``; others 0.1.
+
+    Returns:
+        points, confidence, normals, gt_normals (B, 3, 3), centre (B, 3).
+    """
+    generator = torch.Generator().manual_seed(seed)
+    size = torch.tensor([0.10, 0.08, 0.06])
+    face = torch.randint(0, 6, (batch, num_points), generator=generator)
+    local = (torch.rand(batch, num_points, 3, generator=generator) - 0.5) * size
+    axis, sign = face // 2, (face % 2) * 2 - 1
+    local.scatter_(2, axis[..., None], (sign * 0.5)[..., None] * size[axis][..., None])
+    rotation, _ = torch.linalg.qr(torch.randn(batch, 3, 3, generator=generator))
+    centre = torch.tensor([0.05, -0.02, 0.8]).expand(batch, 3)
+    points = local @ rotation.transpose(1, 2) + centre[:, None]
+    gt_normals = rotation.transpose(1, 2)  # row k: the camera-frame normal of plane k
+    distance = local.abs()
+    on_plane = distance < 0.002
+    nearest = torch.where(on_plane, distance, torch.ones_like(distance)).argmin(-1)
+    normals = gt_normals[torch.arange(batch)[:, None], nearest]
+    tangent = torch.randn(batch, num_points, 3, generator=generator)
+    tangent = F.normalize(tangent - (tangent * normals).sum(-1, keepdim=True) * normals, dim=-1)
+    angle = math.radians(noise_deg) * torch.randn(batch, num_points, 1, generator=generator)
+    normals = normals * torch.cos(angle) + tangent * torch.sin(angle)
+    if random_normals:
+        normals = F.normalize(torch.randn(batch, num_points, 3, generator=generator), dim=-1)
+    confidence = torch.where(on_plane.any(-1), 0.9, 0.1)
+    return points, confidence, normals, gt_normals, centre
+
+
+def test_recovers_the_three_planes_of_a_box_ordered_by_confidence():
+    config = ransac_config()
+    for seed in range(5):
+        points, confidence, normals, gt_normals, centre = box_predictions(1, 1000, 5.0, seed)
+        planes = fuse_planes(
+            points, confidence, normals, config, generator=torch.Generator().manual_seed(seed)
+        )
+        assert planes.mask[0].tolist() == [True, True, True], seed
+        scores = planes.confidence[0]
+        assert torch.all(scores[:-1] >= scores[1:])
+        assert float(scores.min()) > 0.2
+        found = set()
+        for k in range(3):
+            angles = normal_angle_deg(planes.normals[0, k][None], gt_normals[0])
+            match = int(angles.argmin())
+            offset = ((planes.points[0, k] - centre[0]) * gt_normals[0, match]).sum().abs()
+            assert float(angles.min()) < 2.0, (seed, k, float(angles.min()))
+            assert float(offset) < 0.002, (seed, k, float(offset))
+            found.add(match)
+        assert found == {0, 1, 2}
+
+
+def test_random_normals_give_nothing_confident():
+    config = ransac_config()
+    points, confidence, normals, _, _ = box_predictions(8, 1000, 5.0, 0, random_normals=True)
+    planes = fuse_planes(
+        points, confidence, normals, config, generator=torch.Generator().manual_seed(0)
+    )
+    assert float(planes.confidence.max()) < 0.2
+
+
+def test_no_confident_points_give_no_planes():
+    config = ransac_config()
+    points, confidence, normals, _, _ = box_predictions(2, 500, 5.0, 1)
+    planes = fuse_planes(points, torch.full_like(confidence, 0.3), normals, config)
+    assert not planes.mask.any() and float(planes.confidence.max()) == 0.0
+
+
+def test_batched_fusion_equals_per_object_fusion():
+    config = ransac_config()
+    points, confidence, normals, _, _ = box_predictions(4, 600, 5.0, 2)
+    together = fuse_planes(points, confidence, normals, config)
+    for b in range(4):
+        alone = fuse_planes(points[b : b + 1], confidence[b : b + 1], normals[b : b + 1], config)
+        for k in range(3):
+            if alone.mask[0, k]:
+                angle = normal_angle_deg(alone.normals[0, k], together.normals[b]).min()
+                assert float(angle) < 2.0
+
+
+def test_refinement_fixes_collinear_votes_with_the_normals():
+    """Votes on one line (a plane's cut through a flat face) leave a pencil of planes: the
+    predicted normals pick the right one, a point-only fit could not."""
+    config = ransac_config()
+    t = torch.linspace(-0.05, 0.05, 50)
+    points = torch.stack([torch.zeros(50), t, torch.full((50,), 0.8)], -1)[None]
+    true_normal = torch.tensor([1.0, 0.0, 0.0])
+    normals = true_normal.expand(1, 50, 3).clone()
+    members = torch.ones(1, 50, dtype=torch.bool)
+    start = F.normalize(torch.tensor([[1.0, 0.0, 0.3]]), dim=-1)  # 17 degrees off
+    refined, point = refine_planes(points, normals, members, start, points[:, 0], config)
+    assert float(normal_angle_deg(refined[0], true_normal)) < 0.5
+    assert abs(float(point[0, 0])) < 1e-4
+
+
+def test_fusion_is_seeded():
+    config = ransac_config()
+    points, confidence, normals, _, _ = box_predictions(3, 800, 10.0, 3)
+    first = fuse_planes(
+        points, confidence, normals, config, generator=torch.Generator().manual_seed(5)
+    )
+    again = fuse_planes(
+        points, confidence, normals, config, generator=torch.Generator().manual_seed(5)
+    )
+    torch.testing.assert_close(first.normals, again.normals)
+    torch.testing.assert_close(first.confidence, again.confidence)
