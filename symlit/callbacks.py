@@ -89,17 +89,6 @@ class StageSwitch(L.Callback):
         best_recent = max(self.sign * v for v in self.history[-self.patience :])
         return best_recent - best_before <= self.min_delta
 
-    def should_switch(self, epoch: int, step: int) -> bool:
-        if self.stage >= self.final_stage:
-            return False
-        if self.mode == "epoch":
-            return epoch >= self.switch_epoch
-        if self.mode == "step":
-            return step >= self.switch_step
-        if self.max_epochs is not None and epoch >= self.max_epochs:
-            return True
-        return self.is_stable()
-
     # --- Lightning hooks -----------------------------------------------------------------
 
     def _apply(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
@@ -120,12 +109,21 @@ class StageSwitch(L.Callback):
         )
 
     def on_train_batch_start(self, trainer, pl_module, batch, batch_idx) -> None:
-        if self.mode == "step" and self.should_switch(trainer.current_epoch, trainer.global_step):
+        if (
+            self.mode == "step"
+            and self.stage < self.final_stage
+            and trainer.global_step >= self.switch_step
+        ):
             self._switch(trainer, pl_module, f"step {self.switch_step} reached")
 
     def on_train_epoch_start(self, trainer, pl_module) -> None:
-        if self.mode == "epoch" and self.should_switch(trainer.current_epoch, trainer.global_step):
+        if self.stage >= self.final_stage:
+            return
+        epoch = trainer.current_epoch
+        if self.mode == "epoch" and epoch >= self.switch_epoch:
             self._switch(trainer, pl_module, f"epoch {self.switch_epoch} reached")
+        elif self.mode == "stable" and self.max_epochs is not None and epoch >= self.max_epochs:
+            self._switch(trainer, pl_module, f"no stability by epoch {self.max_epochs}")
 
     def on_validation_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         if trainer.sanity_checking or self.mode != "stable" or self.stage >= self.final_stage:
@@ -137,8 +135,7 @@ class StageSwitch(L.Callback):
             )
             return
         self.history.append(float(value))
-        # The epoch that just ran counts: switching after epoch e trains e + 1 in stage two.
-        if self.should_switch(trainer.current_epoch + 1, trainer.global_step):
+        if self.is_stable():
             self._switch(trainer, pl_module, f"{self.monitor} stable at {float(value):.4f}")
 
     def state_dict(self) -> dict[str, Any]:

@@ -35,6 +35,14 @@ from symlit.paths import CONFIG_DIR
 log = logging.getLogger(__name__)
 
 
+def checkpoint_input_config(ckpt_path: str | Path) -> dict[str, Any]:
+    """The sample settings (num_points, crop_size) a checkpoint was trained with."""
+    path = Path(ckpt_path)
+    if not path.is_file():
+        raise DatasetError(f"{path}: checkpoint not found")
+    return torch.load(path, map_location="cpu", weights_only=True).get("input_config") or {}
+
+
 def load_module(ckpt_path: str | Path, device: torch.device) -> SymmetryModule:
     """Rebuild a trained module from a checkpoint written by ``symlit.train``."""
     path = Path(ckpt_path)
@@ -247,7 +255,12 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     """Run the evaluation described by ``cfg`` and write its outputs; returns the metrics."""
     out = Path(cfg.out) if cfg.out else Path(HydraConfig.get().runtime.output_dir)
     out.mkdir(parents=True, exist_ok=True)
-    datamodule: SymmetryDataModule = hydra.utils.instantiate(cfg.data)
+    overrides = {}
+    if not cfg.predictions and cfg.method == "network" and cfg.ckpt_path:
+        # Feed the network samples like those it was trained on.
+        overrides = checkpoint_input_config(cfg.ckpt_path)
+        log.info("sample settings from the checkpoint: %s", overrides)
+    datamodule: SymmetryDataModule = hydra.utils.instantiate(cfg.data, **overrides)
     datamodule.prepare_data()
     datamodule.setup("test" if cfg.split == "test" else "validate")
     metric: SymmetryPR = hydra.utils.instantiate(cfg.metric)

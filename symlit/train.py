@@ -38,6 +38,7 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     datamodule = hydra.utils.instantiate(cfg.data)
     model = hydra.utils.instantiate(cfg.model, pr_metric=hydra.utils.instantiate(cfg.metric))
     model.model_config = OmegaConf.to_container(cfg.model, resolve=True)
+    model.input_config = {"num_points": cfg.data.num_points, "crop_size": cfg.data.crop_size}
     if cfg.init_from:
         state = torch.load(cfg.init_from, map_location="cpu", weights_only=True)
         model.load_state_dict(state["state_dict"])

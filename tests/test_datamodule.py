@@ -26,7 +26,9 @@ def gather_point_colours(batch: dict) -> torch.Tensor:
 
 
 def test_batches_of_documented_shapes_with_two_workers(ycb_root):
-    datamodule = make_datamodule(ycb_root, "data.batch_size=2", "data.num_workers=2")
+    datamodule = make_datamodule(
+        ycb_root, "data.batch_size=2", "data.num_workers=2", "data.crop_size=null"
+    )
     datamodule.setup("fit")
     batches = list(datamodule.train_dataloader())
     assert len(batches) == 2  # the sample frame's 4 instances
@@ -67,7 +69,9 @@ def test_batches_of_documented_shapes_with_two_workers(ycb_root):
 
 
 def test_choose_gathers_each_points_own_pixel_after_padding(ycb_root):
-    datamodule = make_datamodule(ycb_root, "data.batch_size=4", "data.num_workers=0")
+    datamodule = make_datamodule(
+        ycb_root, "data.batch_size=4", "data.num_workers=0", "data.crop_size=null"
+    )
     datamodule.setup("test")
     dataset = datamodule.datasets["test"]
     batch = next(iter(datamodule.test_dataloader()))
@@ -175,3 +179,15 @@ def test_instance_index_is_cached_and_reused(ycb_root, tmp_path, monkeypatch):
     again = make_datamodule(ycb_root, *overrides)
     again.setup("test")
     assert len(again.datasets["test"]) == 4
+
+
+def test_frame_grouped_sampler_is_a_seeded_permutation_keeping_frames_together():
+    from symlit.data.dataset import FrameGroupedSampler, InstanceRef
+
+    refs = [InstanceRef(f"data/{f:04d}/000001", i, i + 1, 100) for f in range(6) for i in range(3)]
+    orders = [list(FrameGroupedSampler(refs, torch.Generator().manual_seed(s))) for s in (0, 0, 1)]
+    assert sorted(orders[0]) == list(range(len(refs)))
+    assert orders[0] == orders[1] and orders[0] != orders[2]
+    frames = [refs[i].frame for i in orders[0]]
+    runs = [frames[k] for k in range(len(frames)) if k == 0 or frames[k] != frames[k - 1]]
+    assert len(runs) == 6  # each frame's instances come in one run

@@ -5,7 +5,7 @@ num_points: 1000             # N points per sample (the paper's)
 min_valid_pixels: 50         # instances with fewer labelled pixels with depth are skipped
 visibility_tolerance: 0.01   # m: a posed model point is visible if the depth agrees this well
 circumference_band: 0.004    # m: model points this close to a plane make up its cut
-crop_size: null              # null: DenseFusion crops, padded per batch; int: resize to square
+crop_size: 64                # int: crops resized to this square (fast on a CPU); null: DenseFusion's crops, padded per batch
 batch_size: 8
 num_workers: 2
 seed: 0

@@ -12,7 +12,7 @@ from torch.utils.data import DataLoader
 
 from symlit.data.augment import Augmentation
 from symlit.data.collate import collate_samples
-from symlit.data.dataset import SymmetryDataset
+from symlit.data.dataset import FrameGroupedSampler, SymmetryDataset
 from symlit.data.objects import ObjectLibrary
 from symlit.data.samples import SampleConfig
 from symlit.data.ycb import MissingFileError, read_frame_list
@@ -34,7 +34,8 @@ class SymmetryDataModule(L.LightningDataModule):
 
     Batches come from :func:`symlit.data.collate.collate_samples`: crops zero-padded to
     the batch's largest (or all resized to ``crop_size``), planes padded to K_max = 3 with
-    ``plane_mask``.
+    ``plane_mask``. Training batches follow a :class:`FrameGroupedSampler` (frames in random
+    order, each frame's instances together), so a frame is decoded once per epoch.
 
     Args:
         root: dataset root in the YCB-Video layout.
@@ -137,10 +138,14 @@ class SymmetryDataModule(L.LightningDataModule):
                 self._dataset(split)
 
     def _loader(self, split: str, shuffle: bool) -> DataLoader:
+        dataset = self._dataset(split)
+        sampler = None
+        if shuffle:
+            sampler = FrameGroupedSampler(dataset.instances, self._shuffle_generator)
         return DataLoader(
-            self._dataset(split),
+            dataset,
             batch_size=self.batch_size,
-            shuffle=shuffle,
+            sampler=sampler,
             num_workers=self.num_workers,
             collate_fn=collate_samples,
             generator=self._shuffle_generator if shuffle else None,

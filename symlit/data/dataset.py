@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from rich.progress import track
-from torch.utils.data import Dataset
+from torch.utils.data import Dataset, Sampler
 
 from symlit.data.augment import Augmentation
 from symlit.data.objects import ObjectLibrary
@@ -107,6 +107,36 @@ def build_index(
         tmp.write_text(json.dumps([ref.__dict__ for ref in refs]))
         tmp.replace(cache_file)
     return refs
+
+
+class FrameGroupedSampler(Sampler[int]):
+    """Random order that keeps each frame's instances together.
+
+    Frames are shuffled, and so are the instances within each frame; since a dataset item
+    re-uses the frame it read last, each frame's images are then decoded once per epoch
+    instead of once per instance.
+
+    Args:
+        instances: the dataset's index.
+        generator: seeds the order (a new order every epoch).
+    """
+
+    def __init__(self, instances: Sequence[InstanceRef], generator: torch.Generator) -> None:
+        self.groups: dict[str, list[int]] = {}
+        for index, ref in enumerate(instances):
+            self.groups.setdefault(ref.frame, []).append(index)
+        self.frames = list(self.groups)
+        self.generator = generator
+        self.size = len(instances)
+
+    def __len__(self) -> int:
+        return self.size
+
+    def __iter__(self) -> Iterator[int]:
+        for f in torch.randperm(len(self.frames), generator=self.generator).tolist():
+            members = self.groups[self.frames[f]]
+            for m in torch.randperm(len(members), generator=self.generator).tolist():
+                yield members[m]
 
 
 class SymmetryDataset(Dataset):

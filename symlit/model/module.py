@@ -68,6 +68,8 @@ class SymmetryModule(L.LightningModule):
         self.stage = 1
         #: The Hydra config that builds this module, stored in checkpoints (set by train).
         self.model_config: dict[str, Any] | None = None
+        #: The sample settings the network was trained on (num_points, crop_size).
+        self.input_config: dict[str, Any] | None = None
         metrics = MetricCollection(
             {
                 "onplane_auroc": BinaryAUROC(thresholds=200),
@@ -217,6 +219,7 @@ class SymmetryModule(L.LightningModule):
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         checkpoint["stage"] = self.stage
         checkpoint["model_config"] = self.model_config
+        checkpoint["input_config"] = self.input_config
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         self.stage = checkpoint.get("stage", 1)
