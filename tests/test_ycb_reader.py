@@ -158,6 +158,12 @@ def test_single_instance_meta_with_dropped_singleton_dimension(tmp_path, ycb_roo
 # --- bad input: every error names the file (and the field or value) -------------------
 
 
+def load_sample_meta(root: Path) -> tuple[Path, dict]:
+    """The sample frame's meta file and its fields, to be changed and saved back."""
+    path = root / "data/sample/000002-meta.mat"
+    return path, {k: v for k, v in scipy.io.loadmat(path).items() if not k.startswith("__")}
+
+
 def test_missing_frame_file_names_it(ycb_copy):
     (ycb_copy / "data/sample/000002-depth.png").unlink()
     with pytest.raises(MissingFileError, match=r"000002-depth\.png.*not found"):
@@ -187,8 +193,7 @@ def test_unreadable_meta_names_it(ycb_copy):
 
 @pytest.mark.parametrize("field", ["cls_indexes", "poses", "intrinsic_matrix", "factor_depth"])
 def test_meta_without_a_field_names_file_and_field(ycb_copy, field):
-    path = ycb_copy / "data/sample/000002-meta.mat"
-    meta = {k: v for k, v in scipy.io.loadmat(path).items() if not k.startswith("__")}
+    path, meta = load_sample_meta(ycb_copy)
     del meta[field]
     scipy.io.savemat(path, meta)
     with pytest.raises(DatasetError, match=rf"000002-meta\.mat.*missing field\(s\) {field}"):
@@ -196,8 +201,7 @@ def test_meta_without_a_field_names_file_and_field(ycb_copy, field):
 
 
 def test_meta_with_mismatched_poses_names_the_field(ycb_copy):
-    path = ycb_copy / "data/sample/000002-meta.mat"
-    meta = {k: v for k, v in scipy.io.loadmat(path).items() if not k.startswith("__")}
+    path, meta = load_sample_meta(ycb_copy)
     meta["poses"] = meta["poses"][:, :, :2]
     scipy.io.savemat(path, meta)
     with pytest.raises(DatasetError, match=r"000002-meta\.mat.*'poses'.*\(3, 4, 4\)"):
@@ -205,8 +209,7 @@ def test_meta_with_mismatched_poses_names_the_field(ycb_copy):
 
 
 def test_class_id_absent_from_classes_file_names_both(ycb_copy):
-    path = ycb_copy / "data/sample/000002-meta.mat"
-    meta = {k: v for k, v in scipy.io.loadmat(path).items() if not k.startswith("__")}
+    path, meta = load_sample_meta(ycb_copy)
     meta["cls_indexes"] = np.array([[1], [3], [9], [30]], dtype=np.uint8)
     scipy.io.savemat(path, meta)
     with pytest.raises(DatasetError, match=r"000002-meta\.mat.*\[30\].*classes file"):
@@ -233,20 +236,19 @@ def test_malformed_annotation_files_name_the_file_and_line(tmp_path, ycb_root):
         read_model_points(points)
 
 
-def test_inspect_command_prints_the_ground_truth(ycb_root):
-    result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "symlit.data.inspect",
-            f"root={ycb_root}",
-            "frames=image_sets/sample.txt",
-        ],
+def run_inspect(root: Path, frames: str = "image_sets/sample.txt") -> subprocess.CompletedProcess:
+    """`python -m symlit.data.inspect root=ROOT frames=FRAMES`, as a user runs it."""
+    return subprocess.run(
+        [sys.executable, "-m", "symlit.data.inspect", f"root={root}", f"frames={frames}"],
         capture_output=True,
         text=True,
         cwd=REPO_ROOT,
-        check=True,
     )
+
+
+def test_inspect_command_prints_the_ground_truth(ycb_root):
+    result = run_inspect(ycb_root)
+    assert result.returncode == 0, result.stderr
     entries = json.loads(result.stdout)
     assert [e["class_id"] for e in entries] == [1, 3, 9, 11]
     for entry in entries:
@@ -261,11 +263,6 @@ def test_inspect_command_prints_the_ground_truth(ycb_root):
 
 
 def test_inspect_command_reports_a_missing_list(ycb_root):
-    result = subprocess.run(
-        [sys.executable, "-m", "symlit.data.inspect", f"root={ycb_root}", "frames=missing.txt"],
-        capture_output=True,
-        text=True,
-        cwd=REPO_ROOT,
-    )
+    result = run_inspect(ycb_root, "missing.txt")
     assert result.returncode == 1
     assert "missing.txt not found" in result.stderr

@@ -7,7 +7,7 @@ stage_switch:
   min_value: 0.7
   min_delta: 0.01
   patience: 2
-  max_epochs: null            # stable mode: switch at this epoch at the latest
+  max_epochs: 1               # stable mode: switch at the start of this epoch at the latest
   switch_epoch: null          # epoch mode
   switch_step: null           # step mode
   start_stage: 1

@@ -6,7 +6,7 @@ min_valid_pixels: 50         # instances with fewer labelled pixels with depth a
 visibility_tolerance: 0.01   # m: a posed model point is visible if the depth agrees this well
 circumference_band: 0.004    # m: model points this close to a plane make up its cut
 crop_size: 64                # int: crops resized to this square (fast on a CPU); null: DenseFusion's crops, padded per batch
-batch_size: 8
+batch_size: 16
 num_workers: 2
 seed: 0
 skip_bad_frames: true        # log and skip unreadable frames instead of stopping the run

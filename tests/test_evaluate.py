@@ -1,0 +1,205 @@
+"""`python -m symlit.evaluate` on the real sample, and SymmetryPR under DDP."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+import torch.distributed as dist
+import torch.multiprocessing as mp
+
+from symlit.metrics import BIN_KEYS, SymmetryPR
+from symlit.testing import box_predictions
+
+from .conftest import REPO_ROOT
+from .test_training import TINY
+from .test_ycb_reader import run_inspect
+
+
+def flat(tree: dict, prefix: str = "") -> dict[str, float]:
+    """Nested metrics as one level, for approximate comparison."""
+    items: dict[str, float] = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            items.update(flat(value, f"{prefix}{key}/"))
+        else:
+            items[f"{prefix}{key}"] = value
+    return items
+
+
+def evaluate(*overrides: str, cwd: Path = REPO_ROOT) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "symlit.evaluate", *overrides],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+
+
+def sample_overrides(ycb_root: Path) -> list[str]:
+    return [
+        "data=ycb",
+        f"data.root={ycb_root}",
+        "data.test_list=image_sets/sample.txt",
+        "data.cache_dir=null",
+        "data.num_workers=0",
+    ]
+
+
+def test_scoring_a_predictions_file_of_the_gt_itself(ycb_root, tmp_path):
+    entries = json.loads(run_inspect(ycb_root).stdout)
+    predictions = tmp_path / "predictions.jsonl"
+    with predictions.open("w") as stream:
+        for entry in entries[:-1]:  # the last instance (1 plane) is left out: a miss
+            planes = [
+                {"normal": [-v for v in p["normal"]], "point": p["point"], "confidence": 0.9}
+                for p in entry["planes"]
+            ]
+            # The short frame-id form is accepted too.
+            stream.write(
+                json.dumps(
+                    {
+                        "frame": entry["frame"].removeprefix("data/"),
+                        "class_id": entry["class_id"],
+                        "planes": planes,
+                    }
+                )
+                + "\n"
+            )
+    out = tmp_path / "out"
+    result = evaluate(f"predictions={predictions}", f"out={out}", *sample_overrides(ycb_root))
+    assert result.returncode == 0, result.stderr[-3000:]
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics) == set(BIN_KEYS)
+    total = sum(len(e["planes"]) for e in entries)
+    for d_th in ("0.01", "0.02", "0.03", "0.04", "0.05"):
+        row = metrics["all"][d_th]
+        assert set(row) >= {"precision", "recall", "pxr", "ap", "num_gt"}
+        assert row["num_gt"] == total
+        assert row["precision"] == 1.0
+        assert row["recall"] == pytest.approx((total - 1) / total)
+    occlusion_total = sum(metrics[k]["0.01"]["num_gt"] for k in BIN_KEYS[1:4])
+    assert occlusion_total == total
+    assert sorted(p.name for p in out.glob("pr_*.png")) == sorted(f"pr_{k}.png" for k in BIN_KEYS)
+    assert "Table 1" in result.stdout and "0.346" in result.stdout
+
+
+def test_bad_predictions_files_are_reported(ycb_root, tmp_path):
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text('{"frame": "sample/000002", "class_id": 1, "planes": []}\nnot json\n')
+    result = evaluate(f"predictions={bad}", f"out={tmp_path}", *sample_overrides(ycb_root))
+    assert result.returncode == 1
+    assert "bad.jsonl:2" in result.stderr
+    result = evaluate(
+        f"predictions={tmp_path / 'none.jsonl'}", f"out={tmp_path}", *sample_overrides(ycb_root)
+    )
+    assert result.returncode == 1 and "none.jsonl" in result.stderr
+
+
+def test_network_evaluation_end_to_end(tmp_path):
+    cache = tmp_path / "cache"
+    train = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "symlit.train",
+            *TINY,
+            f"data.cache_dir={cache}",
+            "trainer.max_epochs=1",
+            "+trainer.limit_train_batches=2",
+            "+trainer.limit_val_batches=1",
+            "hydra.run.dir=run",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert train.returncode == 0, train.stderr[-3000:]
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    checkpoint = tmp_path / "run" / metrics["best_ckpt"]
+    out = tmp_path / "eval"
+    result = evaluate(f"ckpt_path={checkpoint}", f"out={out}", *TINY, f"data.cache_dir={cache}")
+    assert result.returncode == 0, result.stderr[-3000:]
+    rows = [json.loads(line) for line in (out / "predictions.jsonl").read_text().splitlines()]
+    assert rows and all(set(r) >= {"frame", "class_id", "planes"} for r in rows)
+    assert all(r["frame"].startswith("data/") for r in rows)
+    written = json.loads((out / "metrics.json").read_text())
+    assert written["all"]["0.01"]["num_gt"] > 0
+    # Scoring the written predictions again gives the same figures.
+    again = tmp_path / "again"
+    result = evaluate(
+        f"predictions={out / 'predictions.jsonl'}", f"out={again}", *TINY, f"data.cache_dir={cache}"
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    rescored = json.loads((again / "metrics.json").read_text())
+    assert flat(rescored) == pytest.approx(flat(written), nan_ok=True, abs=1e-6)
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def _batches():
+    """Ten instances of fused-free box predictions, GT planes and bins."""
+    points, confidence, normals, gt_normals, centre = box_predictions(10, 600, 8.0, seed=4)
+    gt_points = centre[:, None].expand(-1, 3, -1).clone()
+    gt_mask = torch.ones(10, 3, dtype=torch.bool)
+    gt_mask[3, 2] = False
+    occlusion = torch.linspace(0.3, 0.95, 10)
+    circumference = torch.linspace(0.05, 0.3, 30).reshape(10, 3)
+    return points, confidence, normals, gt_normals, gt_points, gt_mask, occlusion, circumference
+
+
+def _update(metric: SymmetryPR, rows: slice) -> None:
+    points, confidence, normals, gt_n, gt_p, gt_m, occ, circ = _batches()
+    metric.update(
+        gt_n[rows],
+        gt_p[rows],
+        gt_m[rows],
+        occ[rows],
+        circ[rows],
+        points=points[rows],
+        confidence=confidence[rows],
+        normals=normals[rows],
+        generator=torch.Generator().manual_seed(0),
+    )
+
+
+def _metric() -> SymmetryPR:
+    return SymmetryPR([0.01, 0.02, 0.03, 0.04, 0.05], 20.0, [0.6, 0.8], [0.10, 0.15])
+
+
+def _rank(rank: int, port: int, out: str) -> None:
+    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
+    dist.init_process_group("gloo", rank=rank, world_size=2)
+    metric = _metric()
+    # Different numbers of instances per rank: 7 and 3.
+    _update(metric, slice(0, 7) if rank == 0 else slice(7, 10))
+    result = metric.compute()
+    if rank == 0:
+        Path(out).write_text(json.dumps({k: result[k] for k in BIN_KEYS}))
+    dist.destroy_process_group()
+
+
+@pytest.mark.slow
+@pytest.mark.ddp
+def test_symmetry_pr_is_the_same_on_two_ranks_as_in_one_process(tmp_path):
+    # Per-rank RANSAC draws differ from one process's: fuse first, then split the planes.
+    single = _metric()
+    _update(single, slice(0, 7))
+    _update(single, slice(7, 10))
+    expected = {k: single.compute()[k] for k in BIN_KEYS}
+    out = tmp_path / "ddp.json"
+    mp.spawn(_rank, args=(_free_port(), str(out)), nprocs=2, join=True)
+    assert flat(json.loads(out.read_text())) == pytest.approx(flat(expected), nan_ok=True)
+    assert expected["all"]["0.01"]["recall"] > 0  # a case where detections do count
