@@ -1,5 +1,6 @@
 # python -m symlit.train [experiment=stage1|stage2] [data=synth|ycb] [key=value ...]
 defaults:
+  - _self_              # first, so that an experiment can override the values below
   - data: synth
   - model: small
   - trainer: default
@@ -9,15 +10,11 @@ defaults:
   - inference: ransac
   - metric: symmetry_pr
   - experiment: null
-  - _self_
 
 seed: 0
 task_name: train
 ckpt_path: null        # resume a run from this checkpoint (optimizer, stage and all)
 init_from: null        # start from these weights only (e.g. a stage-one checkpoint)
-
-data:
-  seed: ${seed}
 
 hydra:
   run:

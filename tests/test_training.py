@@ -130,6 +130,7 @@ def test_stage_switch_at_a_fixed_step_and_epoch(tmp_path):
 
 
 def test_a_few_real_training_steps_lower_the_loss(cache_dir):
+    """Stage one lowers L_op; stage two then lowers L_nv on the points its gate lets in."""
     cfg = compose_train(cache_dir, "model.optimizer.lr=3e-3")
     L.seed_everything(0)
     datamodule = hydra.utils.instantiate(cfg.data)
@@ -137,31 +138,43 @@ def test_a_few_real_training_steps_lower_the_loss(cache_dir):
     datamodule.setup("fit")
     batch = next(iter(datamodule.val_dataloader()))
     model = hydra.utils.instantiate(cfg.model)
-    model.stage = 2
 
-    def loss_on_batch() -> float:
+    def losses_on_batch() -> dict[str, torch.Tensor]:
         model.eval()
         with torch.no_grad():
-            return float(model._step(batch)["loss"])
+            result = model._step(batch)
+        model.train()
+        return result
 
-    before = loss_on_batch()
-    trainer = L.Trainer(
-        max_steps=40,
-        logger=False,
-        enable_checkpointing=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        limit_val_batches=0,
-    )
-    # Train on the validation frames themselves: the loss there must fall.
-    trainer.fit(model, train_dataloaders=datamodule.val_dataloader())
-    assert loss_on_batch() < 0.8 * before
+    def fit(steps: int) -> None:
+        trainer = L.Trainer(
+            max_steps=steps,
+            logger=False,
+            enable_checkpointing=False,
+            enable_progress_bar=False,
+            enable_model_summary=False,
+            limit_val_batches=0,
+        )
+        # Train on the validation frames themselves: the losses there must fall.
+        trainer.fit(model, train_dataloaders=datamodule.val_dataloader())
+
+    before = losses_on_batch()
+    fit(40)
+    after_stage_one = losses_on_batch()
+    assert float(after_stage_one["loss_op"]) < 0.8 * float(before["loss_op"])
+    assert after_stage_one["gate"].any()  # the weighted BCE opens the normal-loss gate
+    model.stage = 2
+    fit(80)
+    after_stage_two = losses_on_batch()
+    assert float(after_stage_two["loss_nv"]) < 0.8 * float(after_stage_one["loss_nv"])
 
 
-def run_train(cwd: Path, *overrides: str) -> subprocess.CompletedProcess:
+def run_train(
+    cwd: Path, *overrides: str, flags: tuple[str, ...] = ()
+) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     return subprocess.run(
-        [sys.executable, "-m", "symlit.train", *TINY, *overrides],
+        [sys.executable, "-m", "symlit.train", *flags, *TINY, *overrides],
         cwd=cwd,
         capture_output=True,
         text=True,
@@ -244,13 +257,13 @@ def test_ddp_on_two_cpu_processes_writes_one_run_folder(cache_dir, tmp_path):
 def test_multirun_sweep_of_eps_and_threshold(cache_dir, tmp_path):
     result = run_train(
         tmp_path,
-        "-m",
         f"data.cache_dir={cache_dir}",
         "model.eps1=0.002,0.003",
         "model.confidence_threshold=0.5",
         "trainer.max_epochs=1",
         "+trainer.limit_train_batches=1",
         "+trainer.limit_val_batches=1",
+        flags=("-m",),
     )
     assert result.returncode == 0, result.stderr[-3000:]
     (sweep,) = (tmp_path / "outputs" / "train" / "multiruns").iterdir()

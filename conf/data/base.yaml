@@ -8,7 +8,7 @@ circumference_band: 0.004    # m: model points this close to a plane make up its
 crop_size: 64                # int: crops resized to this square (fast on a CPU); null: DenseFusion's crops, padded per batch
 batch_size: 16
 num_workers: 2
-seed: 0
+seed: ${oc.select:seed,0}    # the run's seed when there is one
 skip_bad_frames: true        # log and skip unreadable frames instead of stopping the run
 cache_dir: ${oc.env:SYMLIT_CACHE_DIR,'~/.cache/symlit'}   # index (and rendered data) cache
 augmentation:                # training split only
