@@ -2,6 +2,7 @@
 defaults:
   - data@reader: base        # the reader's settings (visibility tolerance)
   - scene: default
+  - override hydra/job_logging: disabled   # no log file beside the dataset
   - _self_
 
 out: ???                     # dataset root to write (YCB-Video layout)

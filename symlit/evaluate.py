@@ -223,31 +223,23 @@ def run_network(
 
 
 def print_table(metrics: dict[str, Any], reference: DictConfig, d_th: str, console) -> None:
+    """Table 1: P, R, PxR (and AP) per occlusion bin at ``d_th``, the paper's in brackets."""
     table = Table(
         title=f"Table 1 at d_th = {d_th} m, 20 deg (P, R at the threshold "
         "maximising P x R); the paper's on YCB-Video in brackets"
     )
     for column in ("occlusion", "P", "R", "PxR", "AP", "GT planes"):
         table.add_column(column, justify="right")
-    for key, label in (
-        ("occ_lt60", "< 60 %"),
-        ("occ_60_80", "60-80 %"),
-        ("occ_ge80", ">= 80 %"),
-        ("all", "all"),
-    ):
-        row = metrics[key][d_th]
-        paper = reference.get(key)
-        cell = lambda name, value, paper=paper: (  # noqa: E731
-            f"{value:.3f}" + (f" [{paper[name]:.3f}]" if paper is not None else "")
-        )
-        table.add_row(
-            label,
-            cell("precision", row["precision"]),
-            cell("recall", row["recall"]),
-            cell("pxr", row["pxr"]),
-            f"{row['ap']:.3f}",
-            str(row["num_gt"]),
-        )
+    labels = {"occ_lt60": "< 60 %", "occ_60_80": "60-80 %", "occ_ge80": ">= 80 %", "all": "all"}
+    for key, label in labels.items():
+        row, paper = metrics[key][d_th], reference.get(key)
+        cells = []
+        for name in ("precision", "recall", "pxr"):
+            cell = f"{row[name]:.3f}"
+            if paper is not None:
+                cell += f" [{paper[name]:.3f}]"
+            cells.append(cell)
+        table.add_row(label, *cells, f"{row['ap']:.3f}", str(row["num_gt"]))
     console.print(table)
 
 
