@@ -263,7 +263,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
         log.info("scored %d instances from %s", scored, source)
     elif cfg.method == "network":
         if not cfg.ckpt_path:
-            raise DatasetError("method=network needs ckpt_path=CKPT (or predictions=FILE)")
+            raise ValueError("method=network needs ckpt_path=CKPT (or predictions=FILE)")
         device = torch.device(
             ("cuda" if torch.cuda.is_available() else "cpu") if cfg.device == "auto" else cfg.device
         )
@@ -272,7 +272,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
             for row in run_network(module, datamodule, split, metric, device, cfg.seed):
                 stream.write(json.dumps(row) + "\n")
     else:
-        raise DatasetError(f"method={cfg.method} is not available (expected network)")
+        raise ValueError(f"method={cfg.method} is not available (expected network)")
     result = metric.compute()
     metrics = {key: result[key] for key in BIN_KEYS}
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
@@ -289,7 +289,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
 def main(cfg: DictConfig) -> None:
     try:
         evaluate(cfg)
-    except DatasetError as error:
+    except (DatasetError, ValueError) as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(1)
 
