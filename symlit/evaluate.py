@@ -245,10 +245,15 @@ def print_table(metrics: dict[str, Any], reference: DictConfig, d_th: str, conso
 
 def evaluate(cfg: DictConfig) -> dict[str, Any]:
     """Run the evaluation described by ``cfg`` and write its outputs; returns the metrics."""
+    if not cfg.predictions:
+        if cfg.method != "network":
+            raise ValueError(f"method={cfg.method} is not available (expected network)")
+        if not cfg.ckpt_path:
+            raise ValueError("method=network needs ckpt_path=CKPT (or predictions=FILE)")
     out = Path(cfg.out) if cfg.out else Path(HydraConfig.get().runtime.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     overrides = {}
-    if not cfg.predictions and cfg.method == "network" and cfg.ckpt_path:
+    if not cfg.predictions:
         # Feed the network samples like those it was trained on.
         overrides = checkpoint_input_config(cfg.ckpt_path)
         log.info("sample settings from the checkpoint: %s", overrides)
@@ -261,9 +266,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
         source = Path(cfg.predictions)
         scored = score_predictions(read_predictions(source), datamodule, split, metric, source)
         log.info("scored %d instances from %s", scored, source)
-    elif cfg.method == "network":
-        if not cfg.ckpt_path:
-            raise ValueError("method=network needs ckpt_path=CKPT (or predictions=FILE)")
+    else:
         device = torch.device(
             ("cuda" if torch.cuda.is_available() else "cpu") if cfg.device == "auto" else cfg.device
         )
@@ -271,8 +274,6 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
         with (out / "predictions.jsonl").open("w") as stream:
             for row in run_network(module, datamodule, split, metric, device, cfg.seed):
                 stream.write(json.dumps(row) + "\n")
-    else:
-        raise ValueError(f"method={cfg.method} is not available (expected network)")
     result = metric.compute()
     metrics = {key: result[key] for key in BIN_KEYS}
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
