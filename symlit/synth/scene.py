@@ -12,8 +12,10 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+import torch
 
 from symlit.data.ycb import SymmetryAnnotation
+from symlit.geometry import occlusion_degree, transform_points, visible_points
 from symlit.synth.render import splat
 from symlit.synth.shapes import PointModel, ProceduralShape, Surfels
 
@@ -282,7 +284,7 @@ def render_frame(
     lambert = np.abs(surfel_normals @ light)
     base = np.stack([classes[c].color for c in layout.classes])[np.maximum(winner, 0)]
     color = np.where(object_wins[..., None], base * (0.35 + 0.65 * lambert[..., None]), table_color)
-    occlusion = _own_occlusion(classes, layout, poses, winner, depth, intrinsics, config)
+    occlusion = _own_occlusion(classes, layout, poses, label, depth, intrinsics, config)
 
     if config.noise:
         depth = _sensor_depth(depth, config, rng)
@@ -303,22 +305,24 @@ def render_frame(
     )
 
 
-def _own_occlusion(classes, layout, poses, winner, depth, intrinsics, config) -> np.ndarray:
-    """Occlusion from the noise-free z-buffer: a model point is visible when its pixel
-    shows its own object at its depth (within the visibility tolerance)."""
+def _own_occlusion(classes, layout, poses, label, depth, intrinsics, config) -> np.ndarray:
+    """Occlusion from the renderer's noise-free buffers (the protocol's definition, before
+    quantisation, noise and the round trip through the files)."""
+    clean_depth = torch.from_numpy(np.where(np.isfinite(depth), depth, 0.0))
     occlusion = []
     for number, class_index in enumerate(layout.classes):
-        pose = poses[number]
-        points = classes[class_index].model_points @ pose[:, :3].T + pose[:, 3]
-        z = points[:, 2]
-        cols = np.rint(intrinsics[0, 0] * points[:, 0] / z + intrinsics[0, 2]).astype(np.int64)
-        rows = np.rint(intrinsics[1, 1] * points[:, 1] / z + intrinsics[1, 2]).astype(np.int64)
-        inside = (z > 0) & (cols >= 0) & (cols < config.width) & (rows >= 0)
-        inside &= rows < config.height
-        rows, cols = np.where(inside, rows, 0), np.where(inside, cols, 0)
-        visible = inside & (winner[rows, cols] == number)
-        visible &= np.abs(depth[rows, cols] - z) <= config.visibility_tolerance
-        occlusion.append(1.0 - visible.mean())
+        item = classes[class_index]
+        pose = torch.from_numpy(poses[number])
+        points = transform_points(torch.from_numpy(item.model_points), pose[:, :3], pose[:, 3])
+        visible = visible_points(
+            points[None],
+            torch.from_numpy(label),
+            clean_depth,
+            torch.tensor([item.class_id]),
+            torch.from_numpy(intrinsics),
+            config.visibility_tolerance,
+        )
+        occlusion.append(float(occlusion_degree(visible)[0]))
     return np.array(occlusion)
 
 
