@@ -9,9 +9,6 @@ root: ???      # dataset root in the YCB-Video layout
 frames: ???    # frame list, a path or relative to root
 data:
   root: ${root}
-  train_list: ${frames}
-  val_list: null
-  test_list: null
 indent: 2
 
 hydra:

@@ -19,10 +19,10 @@ import hydra
 from omegaconf import DictConfig
 
 from symlit.data.datamodule import resolve_list
-from symlit.data.dataset import build_index
+from symlit.data.dataset import SymmetryDataset
 from symlit.data.objects import ObjectLibrary
-from symlit.data.samples import annotate_instance
-from symlit.data.ycb import DatasetError, read_frame, read_frame_list
+from symlit.data.samples import SampleConfig
+from symlit.data.ycb import DatasetError, read_frame_list
 from symlit.paths import CONFIG_DIR
 
 
@@ -37,14 +37,17 @@ def inspect_frames(cfg: DictConfig) -> list[dict[str, Any]]:
         cfg.data.classes, cfg.data.symmetries, cfg.data.models_root, cfg.data.circumference_band
     )
     frames = read_frame_list(resolve_list(root, cfg.frames))
-    refs = build_index(root, frames, objects, cfg.data.min_valid_pixels, cfg.data.skip_bad_frames)
+    config = SampleConfig(
+        num_points=cfg.data.num_points,
+        min_valid_pixels=cfg.data.min_valid_pixels,
+        visibility_tolerance=cfg.data.visibility_tolerance,
+    )
+    dataset = SymmetryDataset(
+        root, frames, objects, config, skip_bad_frames=cfg.data.skip_bad_frames
+    )
     entries = []
-    frame = None
-    for ref in refs:
-        if frame is None or frame.frame_id != ref.frame:
-            frame = read_frame(root, ref.frame, objects.num_classes, load_color=False)
+    for ref, gt in dataset.annotations():
         model = objects[ref.class_id]
-        gt = annotate_instance(frame, ref.instance, model, cfg.data.visibility_tolerance)
         planes = [
             {
                 "normal": _round(gt.plane_normals[k]),
