@@ -26,7 +26,8 @@ from rich.progress import track
 from rich.table import Table
 
 from symlit.data.datamodule import SymmetryDataModule
-from symlit.data.ycb import MAX_PLANES, DatasetError, normalise_frame_id
+from symlit.data.samples import pad_planes, plane_mask
+from symlit.data.ycb import DatasetError, normalise_frame_id
 from symlit.inference import FusedPlanes, fuse_planes
 from symlit.metrics import BIN_KEYS, SymmetryPR
 from symlit.model.module import SymmetryModule
@@ -118,22 +119,13 @@ def read_predictions(path: str | Path) -> dict[tuple[str, int], list[dict[str, A
 
 
 def _gt_tensors(annotations: list) -> dict[str, torch.Tensor]:
-    batch = len(annotations)
-    normals = torch.zeros(batch, MAX_PLANES, 3, dtype=torch.float64)
-    points = torch.zeros_like(normals)
-    circumference = torch.zeros(batch, MAX_PLANES, dtype=torch.float64)
-    mask = torch.zeros(batch, MAX_PLANES, dtype=torch.bool)
-    for b, gt in enumerate(annotations):
-        k = gt.plane_normals.shape[0]
-        normals[b, :k], points[b, :k] = gt.plane_normals, gt.plane_points
-        circumference[b, :k], mask[b, :k] = gt.visible_circumference, True
-    occlusion = torch.tensor([gt.occlusion for gt in annotations], dtype=torch.float64)
+    """A batch of instance annotations, planes padded as in training batches."""
     return {
-        "normals": normals,
-        "points": points,
-        "mask": mask,
-        "circumference": circumference,
-        "occlusion": occlusion,
+        "normals": torch.stack([pad_planes(gt.plane_normals) for gt in annotations]),
+        "points": torch.stack([pad_planes(gt.plane_points) for gt in annotations]),
+        "mask": torch.stack([plane_mask(gt.plane_normals.shape[0]) for gt in annotations]),
+        "circumference": torch.stack([pad_planes(gt.visible_circumference) for gt in annotations]),
+        "occlusion": torch.tensor([gt.occlusion for gt in annotations]),
     }
 
 

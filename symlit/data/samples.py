@@ -191,10 +191,16 @@ def choose_indices(num_valid: int, num_points: int, rng: np.random.Generator) ->
     return np.resize(np.arange(num_valid, dtype=np.int64), num_points)
 
 
-def _pad_planes(values: Tensor, fill_shape: tuple[int, ...]) -> Tensor:
-    padded = torch.zeros((MAX_PLANES, *fill_shape), dtype=torch.float32)
+def pad_planes(values: Tensor) -> Tensor:
+    """Per-plane values (K, *) zero-padded to (K_max, *) float32."""
+    padded = torch.zeros((MAX_PLANES, *values.shape[1:]), dtype=torch.float32)
     padded[: values.shape[0]] = values
     return padded
+
+
+def plane_mask(count: int) -> Tensor:
+    """(K_max,) bool: True for the first ``count`` (real) planes."""
+    return torch.arange(MAX_PLANES) < count
 
 
 def build_sample(
@@ -251,20 +257,17 @@ def build_sample(
         crop_choose = crop_rows * size + crop_cols
     rgb = (crop.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
 
-    num_planes = annotation.plane_normals.shape[0]
-    plane_mask = torch.zeros(MAX_PLANES, dtype=torch.bool)
-    plane_mask[:num_planes] = True
     has_axis = annotation.axis is not None
     return Sample(
         points=points.to(torch.float32),
         rgb=torch.from_numpy(np.ascontiguousarray(rgb.transpose(2, 0, 1))),
         choose=torch.from_numpy(crop_choose.astype(np.int64)),
         class_id=torch.tensor(class_id, dtype=torch.int64),
-        plane_normals=_pad_planes(annotation.plane_normals, (3,)),
-        plane_points=_pad_planes(annotation.plane_points + torch.from_numpy(translation), (3,)),
-        plane_mask=plane_mask,
-        circumference=_pad_planes(annotation.circumference, ()),
-        visible_circumference=_pad_planes(annotation.visible_circumference, ()),
+        plane_normals=pad_planes(annotation.plane_normals),
+        plane_points=pad_planes(annotation.plane_points + torch.from_numpy(translation)),
+        plane_mask=plane_mask(annotation.plane_normals.shape[0]),
+        circumference=pad_planes(annotation.circumference),
+        visible_circumference=pad_planes(annotation.visible_circumference),
         axis=annotation.axis.to(torch.float32) if has_axis else torch.zeros(3),
         has_axis=torch.tensor(has_axis),
         occlusion=torch.tensor(annotation.occlusion, dtype=torch.float32),

@@ -20,20 +20,19 @@ _DEPTH_QUANTUM = 1e-5
 _INDEX_BITS = 24
 
 
-def _disk_offsets(radius: int) -> tuple[np.ndarray, np.ndarray]:
-    """Pixel offsets of a disk, sorted by distance: (K, 2) ints and (K,) distances."""
+def _disk_offsets(radius: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Pixel offsets of a disk, sorted by distance: (K, 2) int32 and (K,) float32."""
     grid = np.arange(-radius, radius + 1)
     du, dv = np.meshgrid(grid, grid, indexing="xy")
     offsets = np.stack([du.ravel(), dv.ravel()], 1)
     distance = np.hypot(offsets[:, 0], offsets[:, 1])
     order = np.argsort(distance, kind="stable")
     keep = distance[order] <= radius + 0.5
-    return offsets[order][keep], distance[order][keep]
+    offsets, distance = offsets[order][keep], distance[order][keep]
+    return torch.from_numpy(offsets).int(), torch.from_numpy(distance).float()
 
 
 _OFFSETS, _OFFSET_DISTANCE = _disk_offsets(MAX_SPLAT_RADIUS)
-_OFFSETS_T = torch.from_numpy(_OFFSETS).int()
-_OFFSET_DISTANCE_T = torch.from_numpy(_OFFSET_DISTANCE).float()
 
 
 @dataclass
@@ -84,12 +83,12 @@ def splat(
     v = fy * p[:, 1] / p[:, 2] + cy
     radius_px = (r * fx / p[:, 2]).clamp(max=MAX_SPLAT_RADIUS)
     # Every surfel covers at least its own pixel; larger ones the offsets within radius.
-    counts = torch.searchsorted(_OFFSET_DISTANCE_T, radius_px, right=True).clamp(min=1)
+    counts = torch.searchsorted(_OFFSET_DISTANCE, radius_px, right=True).clamp(min=1)
     owner = torch.repeat_interleave(torch.arange(len(index)), counts)
     starts = torch.cumsum(counts, 0) - counts
     offset_index = torch.arange(len(owner)) - torch.repeat_interleave(starts, counts)
-    cols = torch.round(u).int()[owner] + _OFFSETS_T[offset_index, 0]
-    rows = torch.round(v).int()[owner] + _OFFSETS_T[offset_index, 1]
+    cols = torch.round(u).int()[owner] + _OFFSETS[offset_index, 0]
+    rows = torch.round(v).int()[owner] + _OFFSETS[offset_index, 1]
     inside = (cols >= 0) & (cols < width) & (rows >= 0) & (rows < height)
     owner, cols, rows, offset_index = (
         owner[inside],
