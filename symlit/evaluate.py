@@ -36,16 +36,15 @@ from symlit.paths import CONFIG_DIR
 log = logging.getLogger(__name__)
 
 
-def checkpoint_input_config(ckpt_path: str | Path) -> dict[str, Any]:
-    """The sample settings (num_points, crop_size) a checkpoint was trained with."""
-    path = Path(ckpt_path)
-    if not path.is_file():
-        raise DatasetError(f"{path}: checkpoint not found")
-    return torch.load(path, map_location="cpu", weights_only=True).get("input_config") or {}
+def load_module(
+    ckpt_path: str | Path, device: torch.device
+) -> tuple[SymmetryModule, dict[str, Any]]:
+    """Rebuild a trained module from a checkpoint written by ``symlit.train``.
 
-
-def load_module(ckpt_path: str | Path, device: torch.device) -> SymmetryModule:
-    """Rebuild a trained module from a checkpoint written by ``symlit.train``."""
+    Returns:
+        the module (eval mode, on ``device``) and the sample settings it was trained with
+        (``num_points``, ``crop_size``; empty for older checkpoints).
+    """
     path = Path(ckpt_path)
     if not path.is_file():
         raise DatasetError(f"{path}: checkpoint not found")
@@ -54,9 +53,9 @@ def load_module(ckpt_path: str | Path, device: torch.device) -> SymmetryModule:
     if config is None:
         raise DatasetError(f"{path}: no 'model_config' (expected a checkpoint of symlit.train)")
     module: SymmetryModule = hydra.utils.instantiate(config)
-    module.load_state_dict(checkpoint["state_dict"], strict=False)
+    module.load_state_dict(checkpoint["state_dict"])
     module.stage = checkpoint.get("stage", 1)
-    return module.to(device).eval()
+    return module.to(device).eval(), checkpoint.get("input_config") or {}
 
 
 def planes_to_json(planes: FusedPlanes, index: int) -> list[dict[str, Any]]:
@@ -244,10 +243,13 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
             raise ValueError("method=network needs ckpt_path=CKPT (or predictions=FILE)")
     out = Path(cfg.out) if cfg.out else Path(HydraConfig.get().runtime.output_dir)
     out.mkdir(parents=True, exist_ok=True)
-    overrides = {}
+    module, overrides = None, {}
     if not cfg.predictions:
+        device = torch.device(
+            ("cuda" if torch.cuda.is_available() else "cpu") if cfg.device == "auto" else cfg.device
+        )
+        module, overrides = load_module(cfg.ckpt_path, device)
         # Feed the network samples like those it was trained on.
-        overrides = checkpoint_input_config(cfg.ckpt_path)
         log.info("sample settings from the checkpoint: %s", overrides)
     datamodule: SymmetryDataModule = hydra.utils.instantiate(cfg.data, **overrides)
     datamodule.prepare_data()
@@ -259,10 +261,6 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
         scored = score_predictions(read_predictions(source), datamodule, split, metric, source)
         log.info("scored %d instances from %s", scored, source)
     else:
-        device = torch.device(
-            ("cuda" if torch.cuda.is_available() else "cpu") if cfg.device == "auto" else cfg.device
-        )
-        module = load_module(cfg.ckpt_path, device)
         with (out / "predictions.jsonl").open("w") as stream:
             for row in run_network(module, datamodule, split, metric, device, cfg.seed):
                 stream.write(json.dumps(row) + "\n")
