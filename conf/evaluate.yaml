@@ -1,13 +1,15 @@
 # python -m symlit.evaluate ckpt_path=CKPT [data=ycb data.root=DIR] [out=DIR]
+# python -m symlit.evaluate method=geometric [data=ycb data.root=DIR] [out=DIR]
 # python -m symlit.evaluate predictions=FILE data=ycb data.root=DIR [out=DIR]
 defaults:
   - data: synth
   - bins: paper
   - inference: ransac
   - metric: symmetry_pr
+  - baseline: geometric
   - _self_
 
-method: network        # network (needs ckpt_path) | geometric (issue 6)
+method: network        # network (needs ckpt_path) | geometric (conf/baseline/geometric.yaml)
 ckpt_path: null
 predictions: null      # score this predictions.jsonl instead of running a model
 split: test            # test | validate

@@ -1,11 +1,12 @@
 """Evaluate plane detection by the paper's protocol: Table 1 and the PR curves.
 
     python -m symlit.evaluate ckpt_path=CKPT [data=ycb data.root=DIR] [out=DIR]
+    python -m symlit.evaluate method=geometric [data=ycb data.root=DIR] [out=DIR]
     python -m symlit.evaluate predictions=FILE data=ycb data.root=DIR [out=DIR]
 
-Writes ``predictions.jsonl`` (network runs), ``metrics.json`` and ``pr_<bin>.png`` (one line
-per d_th) into ``out``, and prints P, R and PxR per occlusion bin at the first d_th beside
-the paper's numbers.
+Writes ``predictions.jsonl`` (network and geometric runs), ``metrics.json`` and
+``pr_<bin>.png`` (one line per d_th) into ``out``, and prints P, R and PxR per occlusion bin
+at the first d_th beside the paper's numbers.
 """
 
 from __future__ import annotations
@@ -13,7 +14,8 @@ from __future__ import annotations
 import json
 import logging
 import sys
-from collections.abc import Iterator
+import zlib
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -25,9 +27,11 @@ from rich.console import Console
 from rich.progress import track
 from rich.table import Table
 
+from symlit.baselines.geometric import GeometricConfig, detect_planes
 from symlit.data.datamodule import SymmetryDataModule
-from symlit.data.samples import pad_planes, plane_mask
-from symlit.data.ycb import DatasetError, normalise_frame_id
+from symlit.data.dataset import InstanceRef, SymmetryDataset
+from symlit.data.samples import InstanceAnnotation, observed_points, pad_planes, plane_mask
+from symlit.data.ycb import DatasetError, Frame, normalise_frame_id
 from symlit.inference import FusedPlanes, fuse_planes
 from symlit.metrics import BIN_KEYS, SymmetryPR
 from symlit.model.module import SymmetryModule
@@ -128,48 +132,90 @@ def _gt_tensors(annotations: list) -> dict[str, torch.Tensor]:
     }
 
 
-def score_predictions(
-    predictions: dict[tuple[str, int], list[dict[str, Any]]],
-    datamodule: SymmetryDataModule,
-    split: str,
-    metric: SymmetryPR,
-    source: Path,
-    batch_size: int = 64,
-) -> int:
-    """Score a predictions table against a split's GT; returns the instances scored.
+#: Plane detector of the file- and geometry-based methods: an instance and its frame to
+#: predictions-file plane entries.
+Predictor = Callable[[InstanceRef, Frame], list[dict[str, Any]]]
 
-    Instances missing from the table have no predictions (their planes are false
-    negatives).
+
+def score_instances(
+    dataset: SymmetryDataset,
+    predict: Predictor,
+    metric: SymmetryPR,
+    source: str,
+    description: str,
+    batch_size: int = 64,
+) -> Iterator[dict[str, Any]]:
+    """Predict planes for every instance of a dataset and score them against its GT.
+
+    Args:
+        dataset: the split.
+        predict: planes of one instance.
+        metric: updated in batches of ``batch_size`` instances.
+        source: where the predictions come from (named in errors about them).
+        description: progress-bar label.
+
+    Yields:
+        predictions-file rows, one per instance.
     """
-    dataset = datamodule.datasets[split]
-    pending_refs, pending_gt = [], []
-    scored = 0
+    pending_rows: list[dict[str, Any]] = []
+    pending_gt: list[InstanceAnnotation] = []
 
     def flush() -> None:
         gt = _gt_tensors(pending_gt)
-        rows = [predictions.get((ref.frame, ref.class_id), []) for ref in pending_refs]
         metric.update(
             gt["normals"],
             gt["points"],
             gt["mask"],
             gt["occlusion"],
             gt["circumference"],
-            planes=planes_from_json(rows, source),
+            planes=planes_from_json([row["planes"] for row in pending_rows], source),
         )
-        pending_refs.clear()
+        pending_rows.clear()
         pending_gt.clear()
 
-    for ref, gt in track(
-        dataset.annotations(), total=len(dataset), description="Scoring predictions", transient=True
+    for ref, frame, gt in track(
+        dataset.observations(), total=len(dataset), description=description, transient=True
     ):
-        pending_refs.append(ref)
+        row = {
+            "frame": ref.frame,
+            "class_id": ref.class_id,
+            "instance": ref.instance,
+            "planes": predict(ref, frame),
+        }
+        pending_rows.append(row)
         pending_gt.append(gt)
-        scored += 1
-        if len(pending_refs) == batch_size:
+        if len(pending_rows) == batch_size:
             flush()
-    if pending_refs:
+        yield row
+    if pending_rows:
         flush()
-    return scored
+
+
+def file_predictor(table: dict[tuple[str, int], list[dict[str, Any]]]) -> Predictor:
+    """Planes read from a predictions file; instances missing from it have none."""
+    return lambda ref, frame: table.get((ref.frame, ref.class_id), [])
+
+
+def geometric_predictor(config: GeometricConfig, seed: int) -> Predictor:
+    """The geometric baseline on each instance's pixels, with the frame's depth image.
+
+    Each instance draws its random numbers from a seed of its own (``seed``, frame, index),
+    so its planes do not depend on which other instances are evaluated.
+    """
+
+    def predict(ref: InstanceRef, frame: Frame) -> list[dict[str, Any]]:
+        key = zlib.crc32(f"{ref.frame}/{ref.instance}".encode())
+        generator = torch.Generator().manual_seed(seed * 2**32 + key)
+        planes = detect_planes(
+            observed_points(frame, ref.class_id),
+            config,
+            depth=torch.from_numpy(frame.depth),
+            intrinsics=torch.as_tensor(frame.meta.intrinsics, dtype=torch.float32),
+            generator=generator,
+        )
+        return planes_to_json(planes, 0)
+
+    return predict
 
 
 def run_network(
@@ -237,14 +283,17 @@ def print_table(metrics: dict[str, Any], reference: DictConfig, d_th: str, conso
 def evaluate(cfg: DictConfig) -> dict[str, Any]:
     """Run the evaluation described by ``cfg`` and write its outputs; returns the metrics."""
     if not cfg.predictions:
-        if cfg.method != "network":
-            raise ValueError(f"method={cfg.method} is not available (expected network)")
-        if not cfg.ckpt_path:
+        if cfg.method not in ("network", "geometric"):
+            raise ValueError(
+                f"method={cfg.method!r} is not available (expected network or geometric)"
+            )
+        if cfg.method == "network" and not cfg.ckpt_path:
             raise ValueError("method=network needs ckpt_path=CKPT (or predictions=FILE)")
     out = Path(cfg.out) if cfg.out else Path(HydraConfig.get().runtime.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     module, overrides = None, {}
-    if not cfg.predictions:
+    network = not cfg.predictions and cfg.method == "network"
+    if network:
         device = torch.device(
             ("cuda" if torch.cuda.is_available() else "cpu") if cfg.device == "auto" else cfg.device
         )
@@ -258,11 +307,28 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     split = "test" if cfg.split == "test" else "validate"
     if cfg.predictions:
         source = Path(cfg.predictions)
-        scored = score_predictions(read_predictions(source), datamodule, split, metric, source)
+        rows = score_instances(
+            datamodule.datasets[split],
+            file_predictor(read_predictions(source)),
+            metric,
+            str(source),
+            "Scoring predictions",
+        )
+        scored = sum(1 for _ in rows)
         log.info("scored %d instances from %s", scored, source)
     else:
+        if network:
+            rows = run_network(module, datamodule, split, metric, device, cfg.seed)
+        else:
+            rows = score_instances(
+                datamodule.datasets[split],
+                geometric_predictor(GeometricConfig(**cfg.baseline), cfg.seed),
+                metric,
+                "the geometric baseline",
+                "Geometric baseline",
+            )
         with (out / "predictions.jsonl").open("w") as stream:
-            for row in run_network(module, datamodule, split, metric, device, cfg.seed):
+            for row in rows:
                 stream.write(json.dumps(row) + "\n")
     result = metric.compute()
     metrics = {key: result[key] for key in BIN_KEYS}

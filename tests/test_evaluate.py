@@ -103,6 +103,42 @@ def test_bad_predictions_files_are_reported(ycb_root, tmp_path):
     assert result.returncode == 1 and "none.jsonl" in result.stderr
 
 
+def test_geometric_baseline_evaluation_of_the_real_sample(ycb_root, tmp_path):
+    out = tmp_path / "geometric"
+    result = evaluate("method=geometric", f"out={out}", *sample_overrides(ycb_root))
+    assert result.returncode == 0, result.stderr[-3000:]
+    rows = [json.loads(line) for line in (out / "predictions.jsonl").read_text().splitlines()]
+    entries = json.loads(run_inspect(ycb_root).stdout)
+    assert [(r["frame"], r["class_id"]) for r in rows] == [
+        (e["frame"], e["class_id"]) for e in entries
+    ]
+    for row in rows:
+        confidences = [plane["confidence"] for plane in row["planes"]]
+        assert confidences == sorted(confidences, reverse=True)
+        assert all(0 < c <= 1 for c in confidences)
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics) == set(BIN_KEYS)
+    total = sum(len(e["planes"]) for e in entries)
+    assert metrics["all"]["0.05"]["num_gt"] == total
+    # Real planes are found on the real frame (seeded, so this is stable).
+    assert metrics["all"]["0.05"]["recall"] > 0
+    assert sorted(p.name for p in out.glob("pr_*.png")) == sorted(f"pr_{k}.png" for k in BIN_KEYS)
+    # Its predictions file scores to the same figures.
+    again = tmp_path / "again"
+    result = evaluate(
+        f"predictions={out / 'predictions.jsonl'}", f"out={again}", *sample_overrides(ycb_root)
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    rescored = json.loads((again / "metrics.json").read_text())
+    assert flat(rescored) == pytest.approx(flat(metrics), nan_ok=True, abs=1e-6)
+
+
+def test_an_unknown_method_is_reported(ycb_root, tmp_path):
+    result = evaluate("method=magic", f"out={tmp_path}", *sample_overrides(ycb_root))
+    assert result.returncode == 1
+    assert "method='magic'" in result.stderr and "geometric" in result.stderr
+
+
 def test_network_evaluation_end_to_end(tmp_path):
     cache = tmp_path / "cache"
     train = subprocess.run(

@@ -191,17 +191,32 @@ class SymmetryDataset(Dataset):
             self._frame_cache = (frame_id, frame)
         return self._frame_cache[1]
 
+    def observations(self) -> Iterator[tuple[InstanceRef, Frame, InstanceAnnotation]]:
+        """Every indexed instance with its frame (no colour decoded) and ground truth.
+
+        Instances of one frame share one :class:`Frame`. A frame that cannot be read raises,
+        or is logged and its instances left out when ``skip_bad_frames``.
+        """
+        frame: Frame | None = None
+        for ref in self.instances:
+            try:
+                if frame is None or frame.frame_id != ref.frame:
+                    frame = read_frame(self.root, ref.frame, self.objects.num_classes, False)
+                model = self.objects[ref.class_id]
+                annotation = annotate_instance(
+                    frame, ref.instance, model, self.config.visibility_tolerance
+                )
+            except DatasetError as error:
+                if not self.skip_bad_frames:
+                    raise
+                log.warning("skipping instance %d of frame %s: %s", ref.instance, ref.frame, error)
+                continue
+            yield ref, frame, annotation
+
     def annotations(self) -> Iterator[tuple[InstanceRef, InstanceAnnotation]]:
         """Every indexed instance with its ground truth (no colour decoded, no sampling)."""
-        frame = None
-        for ref in self.instances:
-            if frame is None or frame.frame_id != ref.frame:
-                frame = read_frame(self.root, ref.frame, self.objects.num_classes, False)
-            model = self.objects[ref.class_id]
-            yield (
-                ref,
-                annotate_instance(frame, ref.instance, model, self.config.visibility_tolerance),
-            )
+        for ref, _, annotation in self.observations():
+            yield ref, annotation
 
     def _rng(self, index: int) -> np.random.Generator:
         if self.augmentation is None:

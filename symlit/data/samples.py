@@ -149,6 +149,17 @@ def annotate_instance(
     )
 
 
+def observed_points(frame: Frame, class_id: int) -> Tensor:
+    """Every valid pixel of an instance back-projected: (V, 3) float32, camera frame, metres."""
+    rows, cols = np.nonzero(valid_pixel_mask(frame, class_id))
+    return backproject(
+        torch.from_numpy(cols.astype(np.float32)),
+        torch.from_numpy(rows.astype(np.float32)),
+        torch.from_numpy(frame.depth[rows, cols].astype(np.float32)),
+        torch.as_tensor(frame.meta.intrinsics, dtype=torch.float32),
+    )
+
+
 def densefusion_bbox(
     mask: np.ndarray, ladder: tuple[int, ...] = CROP_LADDER
 ) -> tuple[int, int, int, int]:

@@ -1,0 +1,26 @@
+# The geometric baseline after Ecins et al. (symlit.baselines.geometric.GeometricConfig;
+# DESIGN.md section 4): python -m symlit.evaluate method=geometric
+num_points: 1536             # points per object, a random subset of its pixels
+normal_neighbours: 16        # k of the PCA normal estimate
+pair_samples: 2000           # random point pairs proposing mirror planes
+pair_normal_angle: 10.0      # deg: a pair's normals must mirror each other this well
+min_pair_separation: 0.01    # m
+pair_hypotheses: 12          # modes of the pair planes kept (plus the 3 principal planes)
+cluster_angle: 6.0           # deg and m: the same plane when voting for modes
+cluster_distance: 0.006
+refine_points: 256           # reflected points per symmetric-fitting step
+refine_iterations: 8         # Gauss-Newton steps
+polish_iterations: 4         # steps with every point, for the planes kept
+correspondence_start: 0.02   # m: correspondence radius, shrinking linearly ...
+correspondence_end: 0.006    # m: ... to this one
+correspondence_angle: 30.0   # deg: a correspondence's normals must agree this well
+normal_weight: 0.01          # m per unit of mirrored-normal residual
+match_spacing: 2.0           # a reflected point lands on the surface within 2 x point spacing ...
+min_match_distance: 0.003    # m: ... and at least this
+free_space_margin: 0.01      # m: a reflected point this far in front of the measured depth contradicts
+violation_weight: 5.0        # confidence = fit share - 5 x contradicting share, clipped to [0, 1]
+min_informative: 0.2         # planes moving fewer than 20 % of the points score 0
+merge_angle: 10.0            # deg and m: near-duplicate detections are merged
+merge_distance: 0.01
+orthogonal_tolerance: 10.0   # deg: kept planes are mutually perpendicular within this (90: off)
+max_planes: 3
