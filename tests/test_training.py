@@ -131,7 +131,7 @@ def test_stage_switch_at_a_fixed_step_and_epoch(tmp_path):
 
 def test_a_few_real_training_steps_lower_the_loss(cache_dir):
     """Stage one lowers L_op; stage two then lowers L_nv on the points its gate lets in."""
-    cfg = compose_train(cache_dir, "model.optimizer.lr=3e-3")
+    cfg = compose_train(cache_dir, "model.optimizer.lr=1e-3")
     L.seed_everything(0)
     datamodule = hydra.utils.instantiate(cfg.data)
     datamodule.prepare_data()

@@ -18,3 +18,4 @@ net:
   class_embedding: 0
   neighbours: 0
   use_color: true
+  principal_axes: true      # points and normals in the cloud's principal frame (symlit's; false: the paper's)

@@ -3,7 +3,7 @@ defaults:
   - base
 
 optimizer:
-  lr: 1.0e-3
+  lr: 3.0e-3
 net:
   point_widths: [64, 64, 128, 256]
   head_widths: [128, 64]

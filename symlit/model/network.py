@@ -55,6 +55,26 @@ def local_shape_features(points: Tensor, neighbours: int) -> Tensor:
     return features.transpose(1, 2)
 
 
+def principal_frame(points: Tensor) -> Tensor:
+    """Rotation into each cloud's principal axes, signs fixed by the third moment.
+
+    The columns are the principal axes (largest variance first), each flipped so that the
+    points' skewness along it is positive; ``points @ R`` are the points in that frame.
+    Not differentiated (a frame, not a feature).
+
+    Args:
+        points: (B, N, 3) centred points.
+
+    Returns:
+        (B, 3, 3) orthogonal matrices.
+    """
+    with torch.no_grad():
+        covariance = points.transpose(1, 2) @ points
+        axes = torch.linalg.eigh(covariance.double()).eigenvectors.flip(-1).to(points.dtype)
+        skew = ((points @ axes) ** 3).sum(dim=1)  # (B, 3)
+        return axes * torch.where(skew < 0, -1.0, 1.0).to(points.dtype)[:, None, :]
+
+
 class SymmetryNet(nn.Module):
     """Point-wise on-plane confidence and plane normal from an RGB-D object crop.
 
@@ -70,6 +90,9 @@ class SymmetryNet(nn.Module):
         neighbours: k of the local shape features added to the geometry input (0 for
             plain PointNet; see :func:`local_shape_features`).
         use_color: feed the colour embedding (False: geometry only, for ablations).
+        principal_axes: express the points in their principal frame
+            (:func:`principal_frame`) and predict normals there, so the network need not
+            learn every orientation of an object; normals are rotated back.
     """
 
     def __init__(
@@ -82,6 +105,7 @@ class SymmetryNet(nn.Module):
         class_embedding: int = 0,
         neighbours: int = 0,
         use_color: bool = True,
+        principal_axes: bool = False,
     ) -> None:
         super().__init__()
         if len(point_widths) != 4:
@@ -90,6 +114,7 @@ class SymmetryNet(nn.Module):
         self.cnn = cnn
         self.use_color = use_color
         self.neighbours = neighbours
+        self.principal_axes = principal_axes
         w1, w2, w3, w_global = point_widths
         geometry_in = 3 + (9 if neighbours > 0 else 0)
         color_in = cnn.embedding_dim
@@ -130,6 +155,9 @@ class SymmetryNet(nn.Module):
         batch, num_points, _ = points.shape
         # On-plane-ness and normals do not depend on where the object is: centre the cloud.
         centred = points - points.mean(dim=1, keepdim=True)
+        if self.principal_axes:
+            frame = principal_frame(centred)
+            centred = centred @ frame
         geometry = centred.transpose(1, 2)
         if self.neighbours > 0:
             local = local_shape_features(centred, self.neighbours)
@@ -152,7 +180,7 @@ class SymmetryNet(nn.Module):
             select = (class_id - 1).view(batch, 1, 1)
             logits = logits.gather(1, select.expand(-1, 1, num_points))
             normals = normals.gather(1, select[..., None].expand(-1, 1, 3, num_points))
-        return {
-            "onplane_logits": logits[:, 0],
-            "normals": F.normalize(normals[:, 0].transpose(1, 2), dim=-1),
-        }
+        normals = normals[:, 0].transpose(1, 2)  # (B, N, 3)
+        if self.principal_axes:
+            normals = normals @ frame.transpose(1, 2)
+        return {"onplane_logits": logits[:, 0], "normals": F.normalize(normals, dim=-1)}

@@ -1,0 +1,64 @@
+"""SymmetryNet's shapes and its principal-frame option."""
+
+from __future__ import annotations
+
+import torch
+from scipy.spatial.transform import Rotation
+
+from symlit.model.cnn import PSPEmbedding
+from symlit.model.network import SymmetryNet, principal_frame
+
+
+def small_net(principal_axes: bool) -> SymmetryNet:
+    torch.manual_seed(0)
+    cnn = PSPEmbedding(8, [8, 16], 1, 16, [1, 2], 16)
+    net = SymmetryNet(
+        4,
+        cnn,
+        point_widths=(16, 16, 32, 64),
+        head_widths=(32,),
+        class_embedding=4,
+        neighbours=8,
+        principal_axes=principal_axes,
+    )
+    return net.eval()
+
+
+def inputs(seed: int = 0):
+    generator = torch.Generator().manual_seed(seed)
+    # An elongated, skewed blob: distinct principal axes with well-defined signs.
+    points = torch.randn(2, 200, 3, generator=generator) * torch.tensor([0.06, 0.03, 0.01])
+    points = points + 0.3 * points.pow(2) + torch.tensor([0.1, 0.0, 0.8])
+    rgb = torch.randn(2, 3, 32, 32, generator=generator)
+    choose = torch.randint(32 * 32, (2, 200), generator=generator)
+    return points, rgb, choose, torch.tensor([1, 3])
+
+
+def test_principal_frame_is_orthogonal_and_follows_rotations():
+    points = inputs()[0]
+    centred = points - points.mean(1, keepdim=True)
+    frame = principal_frame(centred)
+    assert torch.allclose(frame.transpose(1, 2) @ frame, torch.eye(3).expand(2, 3, 3), atol=1e-5)
+    rotation = torch.tensor(Rotation.random(random_state=1).as_matrix(), dtype=torch.float32)
+    rotated_frame = principal_frame(centred @ rotation.T)
+    assert torch.allclose(centred @ frame, (centred @ rotation.T) @ rotated_frame, atol=1e-5)
+
+
+def test_principal_axes_make_the_network_rotation_equivariant():
+    net = small_net(principal_axes=True)
+    points, rgb, choose, class_id = inputs()
+    rotation = torch.tensor(Rotation.random(random_state=2).as_matrix(), dtype=torch.float32)
+    centre = points.mean(1, keepdim=True)
+    rotated = (points - centre) @ rotation.T + centre
+    with torch.no_grad():
+        plain = net(points, rgb, choose, class_id)
+        turned = net(rotated, rgb, choose, class_id)
+    assert torch.allclose(plain["onplane_logits"], turned["onplane_logits"], atol=1e-4)
+    assert torch.allclose(plain["normals"] @ rotation.T, turned["normals"], atol=1e-4)
+    # Without the option the network sees a different cloud.
+    net = small_net(principal_axes=False)
+    with torch.no_grad():
+        plain = net(points, rgb, choose, class_id)
+        turned = net(rotated, rgb, choose, class_id)
+    assert not torch.allclose(plain["onplane_logits"], turned["onplane_logits"], atol=1e-4)
+    assert plain["normals"].shape == (2, 200, 3) and plain["onplane_logits"].shape == (2, 200)
