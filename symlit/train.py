@@ -48,13 +48,18 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     trainer: L.Trainer = hydra.utils.instantiate(cfg.trainer, callbacks=callbacks, logger=logger)
     trainer.fit(model, datamodule=datamodule, ckpt_path=cfg.ckpt_path)
 
-    checkpoint = next((c for c in callbacks if isinstance(c, ModelCheckpoint)), None)
+    checkpoint = next(
+        (c for c in callbacks if isinstance(c, ModelCheckpoint) and c.monitor is not None), None
+    )
     switch = next((c for c in callbacks if isinstance(c, StageSwitch)), None)
     best = checkpoint.best_model_path if checkpoint is not None else ""
+    # The run's switch step: validating the best checkpoint restores the callback's state
+    # as it was then (before the switch, if the best checkpoint is from stage one).
+    switch_step = None if switch is None else switch.switched_at_step
     results = trainer.validate(model, datamodule=datamodule, ckpt_path=best or None)
     metrics: dict[str, Any] = {key: float(value) for key, value in results[0].items()}
     run_dir = Path(HydraConfig.get().runtime.output_dir)
-    metrics["stage_switch_step"] = None if switch is None else switch.switched_at_step
+    metrics["stage_switch_step"] = switch_step
     # Relative to the run folder, so that a moved or copied run stays valid.
     metrics["best_ckpt"] = (
         str(Path(best).resolve().relative_to(run_dir.resolve())) if best else None

@@ -1,10 +1,18 @@
-# last.ckpt and the best by val/quality = on-plane AUROC x (1 - median normal error / 90 deg)
+# best.ckpt by val/quality = on-plane AUROC x (1 - median normal error / 90 deg), and
+# last.ckpt, the latest state (rewritten at every validation: what a resumed run needs;
+# ModelCheckpoint's own save_last only copies a checkpoint when the best one improves).
 model_checkpoint:
   _target_: lightning.pytorch.callbacks.ModelCheckpoint
   dirpath: ${hydra:runtime.output_dir}/checkpoints
   filename: best
   monitor: val/quality
   mode: max
-  save_last: true
   save_top_k: 1
   auto_insert_metric_name: false
+last_checkpoint:
+  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+  dirpath: ${hydra:runtime.output_dir}/checkpoints
+  filename: last
+  monitor: null
+  save_top_k: 1
+  enable_version_counter: false
