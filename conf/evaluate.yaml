@@ -15,6 +15,7 @@ predictions: null      # score this predictions.jsonl instead of running a model
 split: test            # test | validate
 out: null              # default: the run folder outputs/evaluate/runs/<time>
 seed: 0
+figures: 6             # planes_<k>.png: points with predicted and GT planes of this many instances
 device: auto           # auto | cpu | cuda
 data:
   num_workers: 2

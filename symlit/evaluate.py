@@ -4,8 +4,9 @@
     python -m symlit.evaluate method=geometric [data=ycb data.root=DIR] [out=DIR]
     python -m symlit.evaluate predictions=FILE data=ycb data.root=DIR [out=DIR]
 
-Writes ``predictions.jsonl`` (network and geometric runs), ``metrics.json`` and
-``pr_<bin>.png`` (one line per d_th) into ``out``, and prints P, R and PxR per occlusion bin
+Writes ``predictions.jsonl`` (network and geometric runs), ``metrics.json``,
+``pr_<bin>.png`` (one line per d_th) and ``planes_<k>.png`` (a few instances' points with
+their predicted and GT planes) into ``out``, and prints P, R and PxR per occlusion bin
 at the first d_th beside the paper's numbers.
 """
 
@@ -20,6 +21,8 @@ from pathlib import Path
 from typing import Any
 
 import hydra
+import matplotlib.pyplot as plt
+import numpy as np
 import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
@@ -36,6 +39,7 @@ from symlit.inference import FusedPlanes, fuse_planes
 from symlit.metrics import BIN_KEYS, SymmetryPR
 from symlit.model.module import SymmetryModule
 from symlit.paths import CONFIG_DIR
+from symlit.visualize import draw_instance_planes
 
 log = logging.getLogger(__name__)
 
@@ -259,6 +263,29 @@ def run_network(
             }
 
 
+def draw_examples(
+    dataset: SymmetryDataset, rows: list[dict[str, Any]], count: int, out: Path
+) -> None:
+    """``planes_<k>.png``: points with predicted and GT planes of ``count`` instances spread
+    evenly over the split."""
+    if count <= 0 or len(dataset) == 0:
+        return
+    import matplotlib.pyplot as plt
+
+    table = {(row["frame"], row["instance"]): row["planes"] for row in rows}
+    picks = np.unique(np.linspace(0, len(dataset) - 1, count).round().astype(int))
+    for number, (ref, frame, gt) in enumerate(dataset.observations(picks.tolist())):
+        figure = draw_instance_planes(
+            observed_points(frame, ref.class_id),
+            table.get((ref.frame, ref.instance), []),
+            gt.plane_normals,
+            gt.plane_points,
+            f"{ref.frame} class {ref.class_id}, occlusion {gt.occlusion:.0%}",
+        )
+        figure.savefig(out / f"planes_{number}.png", dpi=100)
+        plt.close(figure)
+
+
 def print_table(metrics: dict[str, Any], reference: DictConfig, d_th: str, console) -> None:
     """Table 1: P, R, PxR (and AP) per occlusion bin at ``d_th``, the paper's in brackets."""
     table = Table(
@@ -314,8 +341,8 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
             str(source),
             "Scoring predictions",
         )
-        scored = sum(1 for _ in rows)
-        log.info("scored %d instances from %s", scored, source)
+        written = list(rows)
+        log.info("scored %d instances from %s", len(written), source)
     else:
         if network:
             rows = run_network(module, datamodule, split, metric, device, cfg.seed)
@@ -327,15 +354,19 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
                 "the geometric baseline",
                 "Geometric baseline",
             )
+        written = []
         with (out / "predictions.jsonl").open("w") as stream:
             for row in rows:
                 stream.write(json.dumps(row) + "\n")
+                written.append(row)
     result = metric.compute()
     metrics = {key: result[key] for key in BIN_KEYS}
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     for key in BIN_KEYS:
         figure = metric.plot(result, bins=[key])
         figure.savefig(out / f"pr_{key}.png", dpi=110)
+        plt.close(figure)
+    draw_examples(datamodule.datasets[split], written, cfg.figures, out)
     first = f"{metric.distance_thresholds[0]:.2f}"
     print_table(metrics, cfg.paper_table1, first, Console(width=120))
     print(f"wrote {out / 'metrics.json'}")

@@ -123,6 +123,8 @@ def test_geometric_baseline_evaluation_of_the_real_sample(ycb_root, tmp_path):
     # Real planes are found on the real frame (seeded, so this is stable).
     assert metrics["all"]["0.05"]["recall"] > 0
     assert sorted(p.name for p in out.glob("pr_*.png")) == sorted(f"pr_{k}.png" for k in BIN_KEYS)
+    # Drawings of the planes: one per instance here (the default asks for up to 6).
+    assert len(list(out.glob("planes_*.png"))) == min(6, len(entries))
     # Its predictions file scores to the same figures.
     again = tmp_path / "again"
     result = evaluate(

@@ -34,7 +34,13 @@ import torch
 from scipy.spatial import cKDTree
 from torch import Tensor
 
-from symlit.geometry import normal_angle_deg, project, reflect_points, signed_distance
+from symlit.geometry import (
+    normal_angle_deg,
+    plane_basis,
+    project,
+    reflect_points,
+    signed_distance,
+)
 from symlit.inference import FusedPlanes
 
 
@@ -312,15 +318,7 @@ def symmetric_fit(
         targets, target_normals = points[index], normals[index]  # (H, M, 3)
         offsets = signed_distance(source_points[None], planes)  # (H, M)
 
-        # Tangent basis (u, v) of each plane normal.
-        helper = torch.where(
-            plane_normals[:, :1].abs() < 0.9,
-            torch.tensor([1.0, 0.0, 0.0], dtype=points.dtype),
-            torch.tensor([0.0, 1.0, 0.0], dtype=points.dtype),
-        )
-        u = torch.nn.functional.normalize(torch.cross(plane_normals, helper, dim=-1), dim=-1)
-        v = torch.cross(plane_normals, u, dim=-1)
-        basis = torch.stack([u, v], dim=-1)  # (H, 3, 2)
+        basis = torch.stack(plane_basis(plane_normals), dim=-1)  # (H, 3, 2) tangents u, v
 
         # Point-to-plane residual r = (S p - q) . n_q and its Jacobian in (u, v, d).
         residual = ((reflected - targets) * target_normals).sum(-1)  # (H, M)

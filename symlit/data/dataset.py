@@ -191,14 +191,18 @@ class SymmetryDataset(Dataset):
             self._frame_cache = (frame_id, frame)
         return self._frame_cache[1]
 
-    def observations(self) -> Iterator[tuple[InstanceRef, Frame, InstanceAnnotation]]:
-        """Every indexed instance with its frame (no colour decoded) and ground truth.
+    def observations(
+        self, indices: Iterable[int] | None = None
+    ) -> Iterator[tuple[InstanceRef, Frame, InstanceAnnotation]]:
+        """Every indexed instance (or those at ``indices``) with its frame (no colour
+        decoded) and ground truth.
 
         Instances of one frame share one :class:`Frame`. A frame that cannot be read raises,
         or is logged and its instances left out when ``skip_bad_frames``.
         """
+        refs = self.instances if indices is None else [self.instances[i] for i in indices]
         frame: Frame | None = None
-        for ref in self.instances:
+        for ref in refs:
             try:
                 if frame is None or frame.frame_id != ref.frame:
                     frame = read_frame(self.root, ref.frame, self.objects.num_classes, False)
