@@ -158,6 +158,20 @@ def test_frame_that_breaks_after_indexing_is_dropped_from_its_batch(ycb_copy, ca
     assert "000002-color.png" in caplog.text
 
 
+def test_observations_skip_a_frame_that_breaks_after_indexing(ycb_copy, caplog):
+    datamodule = make_datamodule(ycb_copy, "data.num_workers=0")
+    datamodule.setup("test")
+    dataset = datamodule.datasets["test"]
+    assert [ref.instance for ref, _, _ in dataset.observations([2, 0])] == [2, 0]
+    (ycb_copy / "data/sample/000002-depth.png").write_bytes(b"broken after indexing")
+    with caplog.at_level(logging.WARNING):
+        assert list(dataset.observations()) == []
+    assert "000002-depth.png" in caplog.text
+    dataset.skip_bad_frames = False
+    with pytest.raises(DatasetError, match=r"000002-depth\.png"):
+        next(dataset.observations())
+
+
 def test_small_instances_are_skipped(ycb_root):
     datamodule = make_datamodule(ycb_root, "data.num_workers=0", "data.min_valid_pixels=20000")
     datamodule.setup("test")
