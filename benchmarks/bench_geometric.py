@@ -5,8 +5,9 @@
 OVERRIDES are those of ``python -m symlit.evaluate`` (default: the default synthetic test
 split, rendered once into the cache if needed), e.g. ``data=ycb data.root=DIR`` or
 ``data.models_root=../shared/ycb/models data.symmetries=../shared/ycb/symmetries.txt``.
-Each measurement is ``detect_planes`` on one instance: normals, hypotheses, symmetric
-fitting, scoring against the depth image, merging. Reading the frame is not included.
+Each measurement is what ``method=geometric`` does per instance once its frame is read:
+lift its pixels, then normals, hypotheses, symmetric fitting, scoring against the depth
+image, merging. Reading the frame is not included.
 """
 
 from __future__ import annotations
@@ -14,15 +15,14 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
-import zlib
 
 import hydra
 import numpy as np
 import torch
 from hydra import compose, initialize_config_dir
 
-from symlit.baselines.geometric import GeometricConfig, detect_planes
-from symlit.data.samples import observed_points
+from symlit.baselines.geometric import GeometricConfig
+from symlit.evaluate import geometric_predictor
 from symlit.paths import CONFIG_DIR
 
 
@@ -39,18 +39,13 @@ def main() -> None:
     datamodule.prepare_data()
     datamodule.setup("test")
     config = GeometricConfig(**cfg.baseline)
+    predict = geometric_predictor(config, cfg.seed)
     timings, sizes = [], []
     for ref, frame, _ in datamodule.datasets["test"].observations():
-        points = observed_points(frame, ref.class_id)
-        depth = torch.from_numpy(frame.depth)
-        intrinsics = torch.as_tensor(frame.meta.intrinsics, dtype=torch.float32)
-        generator = torch.Generator().manual_seed(
-            zlib.crc32(f"{ref.frame}/{ref.instance}".encode())
-        )
         start = time.perf_counter()
-        detect_planes(points, config, depth, intrinsics, generator)
+        predict(ref, frame)
         timings.append(time.perf_counter() - start)
-        sizes.append(points.shape[0])
+        sizes.append(int(ref.valid_pixels))
         if len(timings) == args.instances + 1:
             break
     ms = np.array(timings[1:]) * 1e3  # the first call warms up torch and SciPy

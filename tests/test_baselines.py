@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -17,13 +18,13 @@ from symlit.baselines.geometric import (
     free_space_violations,
     mirror_pair_planes,
     plane_modes,
-    reflect_normals,
     score_planes,
     symmetric_fit,
 )
 from symlit.geometry import (
     normal_angle_deg,
     plane_from_normal_point,
+    reflect_normals,
     reflect_points,
 )
 from symlit.paths import CONFIG_DIR
@@ -71,7 +72,7 @@ def test_a_complete_cylinder_gives_true_planes_only(seed):
     shape = SHAPES["can_soup"]
     points, rotation = posed_shape(shape, seed)
     axis = rotation[:, 2]
-    config = GeometricConfig(**{**CONFIG.__dict__, "max_planes": 8})
+    config = replace(CONFIG, max_planes=8)
     planes = detect_planes(points, config, generator=torch.Generator().manual_seed(seed))
     found = detections(planes)
     across = [plane_errors(n, p, axis, OFFSET) for n, p, _ in found]
@@ -114,7 +115,7 @@ def test_mirrored_pairs_vote_for_their_plane():
     normals = torch.nn.functional.normalize(torch.randn(150, 3, generator=generator), dim=-1)
     points = torch.cat([half, reflect_points(half[None], plane[None])[0]])
     normals = torch.cat([normals, reflect_normals(normals[None], plane[None])[0]])
-    config = GeometricConfig(**{**CONFIG.__dict__, "pair_samples": 40000})
+    config = replace(CONFIG, pair_samples=40000)
     proposals = mirror_pair_planes(points, normals, config, generator)
     # 1 in 300 draws is a mirror pair; random normals rarely pass the 10 degree test.
     assert 0 < len(proposals) < 0.05 * config.pair_samples

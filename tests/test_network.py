@@ -5,8 +5,9 @@ from __future__ import annotations
 import torch
 from scipy.spatial.transform import Rotation
 
+from symlit.geometry import principal_frame
 from symlit.model.cnn import PSPEmbedding
-from symlit.model.network import SymmetryNet, principal_frame
+from symlit.model.network import SymmetryNet
 
 
 def small_net(principal_axes: bool) -> SymmetryNet:

@@ -37,7 +37,10 @@ from torch import Tensor
 from symlit.geometry import (
     normal_angle_deg,
     plane_basis,
+    plane_from_normal_point,
+    principal_frame,
     project,
+    reflect_normals,
     reflect_points,
     signed_distance,
 )
@@ -140,20 +143,6 @@ def estimate_normals(points: Tensor, neighbours: int) -> tuple[Tensor, Tensor]:
     return normals, distances[:, 1].median()
 
 
-def reflect_normals(normals: Tensor, planes: Tensor) -> Tensor:
-    """Mirror directions about planes: ``v' = v - 2 (n . v) n``.
-
-    Args:
-        normals: (*, N, 3) directions.
-        planes: (*, 4) planes ``(n, d)`` with unit ``n``.
-
-    Returns:
-        (*, N, 3).
-    """
-    plane_normals = planes[..., None, :3]
-    return normals - 2.0 * (normals * plane_normals).sum(-1, keepdim=True) * plane_normals
-
-
 def principal_planes(points: Tensor) -> Tensor:
     """The three planes through the centroid normal to the principal axes.
 
@@ -164,9 +153,8 @@ def principal_planes(points: Tensor) -> Tensor:
         (3, 4) planes ``(n, d)``, largest-variance axis first.
     """
     centroid = points.mean(dim=0)
-    centred = points - centroid
-    axes = torch.linalg.eigh(centred.T @ centred).eigenvectors.flip(-1).T  # (3, 3) rows
-    return torch.cat([axes, -(axes @ centroid)[:, None]], dim=1)
+    axes = principal_frame((points - centroid)[None])[0].T  # (3, 3), one axis per row
+    return plane_from_normal_point(axes, centroid.expand(3, 3))
 
 
 def mirror_pair_planes(
@@ -188,13 +176,10 @@ def mirror_pair_planes(
     first = torch.randint(count, (config.pair_samples,), generator=generator)
     second = torch.randint(count, (config.pair_samples,), generator=generator)
     difference = points[first] - points[second]
-    separation = difference.norm(dim=-1)
-    plane_normals = difference / separation.clamp_min(1e-12)[:, None]
-    midpoints = 0.5 * (points[first] + points[second])
-    planes = torch.cat([plane_normals, -(plane_normals * midpoints).sum(-1, keepdim=True)], 1)
+    planes = plane_from_normal_point(difference, 0.5 * (points[first] + points[second]))
     mirrored = reflect_normals(normals[first][:, None], planes)[:, 0]
     agreement = (mirrored * normals[second]).sum(-1).abs()
-    keep = (separation >= config.min_pair_separation) & (
+    keep = (difference.norm(dim=-1) >= config.min_pair_separation) & (
         agreement >= math.cos(math.radians(config.pair_normal_angle))
     )
     return planes[keep]

@@ -77,6 +77,40 @@ def reflect_points(points: Tensor, planes: Tensor) -> Tensor:
     return points - 2.0 * distance[..., None] * planes[..., None, :3]
 
 
+def reflect_normals(normals: Tensor, planes: Tensor) -> Tensor:
+    """Mirror directions about planes: ``v' = v - 2 (n . v) n``.
+
+    Args:
+        normals: (*, N, 3) directions.
+        planes: (*, 4) one plane per batch item, unit normals.
+
+    Returns:
+        (*, N, 3) reflected directions.
+    """
+    plane_normals = planes[..., None, :3]
+    return normals - 2.0 * (normals * plane_normals).sum(-1, keepdim=True) * plane_normals
+
+
+def principal_frame(points: Tensor) -> Tensor:
+    """Rotation into each cloud's principal axes, signs fixed by the third moment.
+
+    The columns are the principal axes (largest variance first), each flipped so that the
+    points' skewness along it is positive; ``points @ R`` are the points in that frame.
+    Not differentiated (a frame, not a feature).
+
+    Args:
+        points: (B, N, 3) centred points.
+
+    Returns:
+        (B, 3, 3) orthogonal matrices.
+    """
+    with torch.no_grad():
+        covariance = points.transpose(1, 2) @ points
+        axes = torch.linalg.eigh(covariance.double()).eigenvectors.flip(-1).to(points.dtype)
+        skew = ((points @ axes) ** 3).sum(dim=1)  # (B, 3)
+        return axes * torch.where(skew < 0, -1.0, 1.0).to(points.dtype)[:, None, :]
+
+
 def normal_angle_deg(normals_a: Tensor, normals_b: Tensor, eps: float = 1e-12) -> Tensor:
     """Angle between plane normals up to sign, degrees in [0, 90].
 

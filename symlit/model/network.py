@@ -15,6 +15,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from symlit.geometry import principal_frame
 from symlit.model.cnn import PSPEmbedding
 
 
@@ -53,26 +54,6 @@ def local_shape_features(points: Tensor, neighbours: int) -> Tensor:
     normalised = covariance[..., rows, cols] / spread[..., None]
     features = torch.cat([mean / spread.sqrt()[..., None], normalised], dim=-1)
     return features.transpose(1, 2)
-
-
-def principal_frame(points: Tensor) -> Tensor:
-    """Rotation into each cloud's principal axes, signs fixed by the third moment.
-
-    The columns are the principal axes (largest variance first), each flipped so that the
-    points' skewness along it is positive; ``points @ R`` are the points in that frame.
-    Not differentiated (a frame, not a feature).
-
-    Args:
-        points: (B, N, 3) centred points.
-
-    Returns:
-        (B, 3, 3) orthogonal matrices.
-    """
-    with torch.no_grad():
-        covariance = points.transpose(1, 2) @ points
-        axes = torch.linalg.eigh(covariance.double()).eigenvectors.flip(-1).to(points.dtype)
-        skew = ((points @ axes) ** 3).sum(dim=1)  # (B, 3)
-        return axes * torch.where(skew < 0, -1.0, 1.0).to(points.dtype)[:, None, :]
 
 
 class SymmetryNet(nn.Module):
