@@ -16,10 +16,12 @@ import time
 
 import numpy as np
 import torch
+from omegaconf import OmegaConf
 from scipy.optimize import minimize
 
 from symlit.geometry import normal_angle_deg
 from symlit.inference import RansacConfig, fuse_planes
+from symlit.paths import CONFIG_DIR
 from symlit.testing import box_predictions
 
 
@@ -83,7 +85,7 @@ def main() -> None:
     )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    config = RansacConfig()
+    config = RansacConfig(**OmegaConf.load(CONFIG_DIR / "inference" / "ransac.yaml"))
     points, confidence, normals, gt_normals, _ = box_predictions(
         args.objects, args.points, 5.0, seed=0
     )

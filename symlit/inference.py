@@ -32,22 +32,23 @@ from symlit.losses import sign_invariant_l1
 
 @dataclass(frozen=True)
 class RansacConfig:
-    """Thresholds of the fusion (defaults: the paper's authors' values; see conf/)."""
+    """Thresholds of the fusion (the values, the paper's authors', live in
+    ``conf/inference/ransac.yaml``; see the module docstring)."""
 
-    confidence_floor: float = 0.5
-    confidence_mix: float = 0.5
-    hypotheses: int = 10
-    inlier_distance: float = 0.002
-    loose_distance: float = 0.003
-    vote_distance: float = 0.6
-    removal_distance: float = 1.3
-    deviation_penalty: float = 4.5
-    min_points: int = 20
-    min_votes: int = 10
-    max_planes: int = 3
-    refine_iterations: int = 3
-    refine_distance: float = 0.006
-    normal_scale: float = 0.002
+    confidence_floor: float
+    confidence_mix: float
+    hypotheses: int
+    inlier_distance: float
+    loose_distance: float
+    vote_distance: float
+    removal_distance: float
+    deviation_penalty: float
+    min_points: int
+    min_votes: int
+    max_planes: int
+    refine_iterations: int
+    refine_distance: float
+    normal_scale: float
 
 
 @dataclass

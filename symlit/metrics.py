@@ -167,7 +167,7 @@ class SymmetryPR(Metric):
         self.num_thresholds = num_thresholds
         if isinstance(ransac, dict):
             ransac = RansacConfig(**ransac)
-        self.ransac = ransac or RansacConfig()
+        self.ransac = ransac
         shape = (len(BIN_KEYS), len(self.distance_thresholds), num_thresholds + 1)
         self.add_state("gt_hist", torch.zeros(shape, dtype=torch.long), dist_reduce_fx="sum")
         self.add_state("fp_hist", torch.zeros(shape, dtype=torch.long), dist_reduce_fx="sum")
@@ -200,6 +200,11 @@ class SymmetryPR(Metric):
             if points is None or confidence is None or normals is None:
                 raise ValueError(
                     "SymmetryPR.update needs planes, or points, confidence and normals"
+                )
+            if self.ransac is None:
+                raise ValueError(
+                    "SymmetryPR needs a ransac config (conf/inference/ransac.yaml) to fuse "
+                    "point-wise outputs"
                 )
             planes = fuse_planes(points, confidence, normals, self.ransac, generator=generator)
         distance = torch.tensor(

@@ -18,6 +18,7 @@ from symlit.metrics import BIN_KEYS, SymmetryPR
 from symlit.testing import box_predictions
 
 from .conftest import REPO_ROOT
+from .test_inference import ransac_config
 from .test_training import TINY
 from .test_ycb_reader import run_inspect
 
@@ -214,7 +215,9 @@ def _update(metric: SymmetryPR, rows: slice) -> None:
 
 
 def _metric() -> SymmetryPR:
-    return SymmetryPR([0.01, 0.02, 0.03, 0.04, 0.05], 20.0, [0.6, 0.8], [0.10, 0.15])
+    return SymmetryPR(
+        [0.01, 0.02, 0.03, 0.04, 0.05], 20.0, [0.6, 0.8], [0.10, 0.15], ransac=ransac_config()
+    )
 
 
 def _rank(rank: int, port: int, out: str) -> None:

@@ -10,6 +10,8 @@ import torch
 from symlit.inference import FusedPlanes
 from symlit.metrics import BIN_KEYS, SymmetryPR, pr_from_histograms
 
+from .test_inference import ransac_config
+
 X, Y, Z = torch.eye(3)
 
 
@@ -19,6 +21,7 @@ def make_metric() -> SymmetryPR:
         angle_threshold=20.0,
         occlusion_edges=[0.6, 0.8],
         circumference_edges=[0.10, 0.15],
+        ransac=ransac_config(),
     )
 
 
