@@ -9,7 +9,6 @@ second for rendering alone and for rendering plus writing the four YCB-Video fil
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import statistics
 import tempfile
 import time
@@ -17,9 +16,12 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from hydra import compose, initialize_config_dir
 
+from symlit.paths import CONFIG_DIR
+from symlit.synth import scene_config
 from symlit.synth.generate import SceneJob, model_classes, procedural_classes, render_scene
-from symlit.synth.scene import SceneConfig, render_frame, sample_camera, sample_layout
+from symlit.synth.scene import render_frame, sample_camera, sample_layout
 
 
 def main() -> None:
@@ -29,7 +31,9 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1, help="torch threads per process")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    config = dataclasses.replace(SceneConfig(), objects_per_scene=(5, 5))
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose("synth", overrides=["out=unused", "scene.objects_per_scene=[5,5]"])
+    config = scene_config(cfg.scene)
     if args.models_root is not None:
         root = args.models_root.resolve()
         classes = model_classes(root, root.parent / "symmetries.txt")

@@ -28,11 +28,11 @@ YCB_INTRINSICS = (
 
 @dataclass(frozen=True)
 class SceneConfig:
-    """How scenes are laid out, seen and degraded.
+    """How scenes are laid out, seen and degraded (the values live in
+    ``conf/scene/default.yaml``; the reader's visibility tolerance comes from ``conf/data``).
 
     Attributes:
         width, height: image size, pixels.
-        cameras: camera matrices to draw from, one per scene.
         objects_per_scene: inclusive range of the number of objects.
         spread: objects are placed within this radius of the table centre, metres.
         distance: camera distance range from the look-at point, metres.
@@ -48,25 +48,26 @@ class SceneConfig:
         color_noise: standard deviation of colour noise, 8-bit levels.
         visibility_tolerance: depth tolerance of the renderer's own visibility, metres.
         depth_factor: depth PNG units per metre.
+        cameras: camera matrices to draw from, one per scene (both of YCB-Video's).
     """
 
-    width: int = 640
-    height: int = 480
+    width: int
+    height: int
+    objects_per_scene: tuple[int, int]
+    spread: float
+    distance: tuple[float, float]
+    elevation_deg: tuple[float, float]
+    target_jitter: float
+    table_size: float
+    render_spacing: float
+    noise: bool
+    depth_noise: float
+    edge_threshold: float
+    edge_dropout: float
+    color_noise: float
+    visibility_tolerance: float
+    depth_factor: int
     cameras: tuple = YCB_INTRINSICS
-    objects_per_scene: tuple[int, int] = (3, 6)
-    spread: float = 0.18
-    distance: tuple[float, float] = (0.5, 1.2)
-    elevation_deg: tuple[float, float] = (8.0, 55.0)
-    target_jitter: float = 0.1
-    table_size: float = 1.2
-    render_spacing: float = 0.002
-    noise: bool = True
-    depth_noise: float = 0.0015
-    edge_threshold: float = 0.02
-    edge_dropout: float = 0.7
-    color_noise: float = 3.0
-    visibility_tolerance: float = 0.01
-    depth_factor: int = 10000
 
 
 @dataclass
