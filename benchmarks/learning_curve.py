@@ -44,16 +44,18 @@ def main() -> None:
     optimizer = module.optimizer_factory(params=module.parameters())
     start = time.perf_counter()
     for epoch in range(args.epochs):
-        losses, auroc = [], BinaryAUROC(thresholds=200)
+        losses, plane_losses, auroc = [], [], BinaryAUROC(thresholds=200)
         for batch in batches:
             result = module._step(batch)
             optimizer.zero_grad()
             result["loss"].backward()
             optimizer.step()
-            losses.append(float(result["loss_op"]))
+            losses.append(float(result["loss_op"].detach()))
+            plane_losses.append(float(result["loss_pl"].detach()))
             auroc.update(result["confidence"].detach().flatten(), result["labels"].flatten())
         print(
             f"epoch {epoch:2d}  L_op {sum(losses) / len(losses):.3f}  "
+            f"L_pl {sum(plane_losses) / len(plane_losses):.3f}  "
             f"train AUROC {float(auroc.compute()):.3f}  {time.perf_counter() - start:.0f} s",
             flush=True,
         )

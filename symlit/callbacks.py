@@ -5,8 +5,8 @@ that is a rule on a monitored, logged metric (by default the validation on-plane
 checked after every validation:
 
 - ``mode="stable"``: switch once the metric has reached ``min_value`` and has not improved
-  by more than ``min_delta`` over the last ``patience`` checks, or at ``max_epochs`` at the
-  latest;
+  by more than ``min_delta`` over the last ``patience`` checks, or after ``max_epochs``
+  (fractions allowed: 0.5 is halfway through the first epoch) at the latest;
 - ``mode="epoch"`` / ``mode="step"``: switch at a fixed epoch or global step.
 
 The stage lives in the LightningModule (``pl_module.stage``); the callback's state (stage,
@@ -16,6 +16,7 @@ history, the step it switched at) is saved in checkpoints and restored on resume
 from __future__ import annotations
 
 import logging
+import math
 from typing import Any
 
 import lightning as L
@@ -34,7 +35,8 @@ class StageSwitch(L.Callback):
         min_value: the metric must be at least this good before switching.
         min_delta: smallest change that counts as improvement.
         patience: checks without improvement that make the metric stable.
-        max_epochs: in ``stable`` mode, switch at this epoch at the latest (None: never).
+        max_epochs: in ``stable`` mode, switch after this many epochs at the latest (a
+            fraction counts training batches; None: never).
         switch_epoch: epoch to switch at in ``epoch`` mode.
         switch_step: global step to switch at in ``step`` mode.
         start_stage: 1 (two-stage schedule) or 2 (start with normals, e.g. from a stage-one
@@ -50,7 +52,7 @@ class StageSwitch(L.Callback):
         min_value: float = 0.0,
         min_delta: float = 0.005,
         patience: int = 2,
-        max_epochs: int | None = None,
+        max_epochs: float | None = None,
         switch_epoch: int | None = None,
         switch_step: int | None = None,
         start_stage: int = 1,
@@ -109,21 +111,23 @@ class StageSwitch(L.Callback):
         )
 
     def on_train_batch_start(self, trainer, pl_module, batch, batch_idx) -> None:
-        if (
-            self.mode == "step"
-            and self.stage < self.final_stage
-            and trainer.global_step >= self.switch_step
-        ):
-            self._switch(trainer, pl_module, f"step {self.switch_step} reached")
-
-    def on_train_epoch_start(self, trainer, pl_module) -> None:
         if self.stage >= self.final_stage:
             return
-        epoch = trainer.current_epoch
-        if self.mode == "epoch" and epoch >= self.switch_epoch:
+        if self.mode == "step" and trainer.global_step >= self.switch_step:
+            self._switch(trainer, pl_module, f"step {self.switch_step} reached")
+        elif self.mode == "stable" and self.max_epochs is not None:
+            per_epoch = trainer.num_training_batches
+            fraction = batch_idx / per_epoch if math.isfinite(per_epoch) and per_epoch else 0.0
+            if trainer.current_epoch + fraction >= self.max_epochs:
+                self._switch(trainer, pl_module, f"no stability after {self.max_epochs} epochs")
+
+    def on_train_epoch_start(self, trainer, pl_module) -> None:
+        if (
+            self.mode == "epoch"
+            and self.stage < self.final_stage
+            and trainer.current_epoch >= self.switch_epoch
+        ):
             self._switch(trainer, pl_module, f"epoch {self.switch_epoch} reached")
-        elif self.mode == "stable" and self.max_epochs is not None and epoch >= self.max_epochs:
-            self._switch(trainer, pl_module, f"no stability by epoch {self.max_epochs}")
 
     def on_validation_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         if trainer.sanity_checking or self.mode != "stable" or self.stage >= self.final_stage:

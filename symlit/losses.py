@@ -7,6 +7,8 @@
   (``P > P_th``), the L1 distance between the predicted normal and that plane's normal
   (the nearest plane when several), compared with whichever sign is closer.
 - ``L = L_op + lambda * L_nv``.
+- symlit's auxiliary ``L_pl`` (networks with plane proposals, both stages): a set loss
+  between the regressed planes and the GT planes, see :func:`plane_set_loss`.
 """
 
 from __future__ import annotations
@@ -115,3 +117,51 @@ def normal_loss(
         return normals.sum() * 0.0, gate
     target = torch.gather(plane_normals, 1, nearest[..., None].expand(-1, -1, 3))
     return sign_invariant_l1(normals[gate], target[gate]).mean(), gate
+
+
+def plane_set_loss(
+    proposal_normals: Tensor,
+    proposal_points: Tensor,
+    plane_normals: Tensor,
+    plane_points: Tensor,
+    plane_mask: Tensor,
+    reference: Tensor,
+    offset_scale: float,
+) -> Tensor:
+    """Set loss between regressed planes and GT planes, up to each normal's sign.
+
+    The error of a proposal against a GT plane is the sign-invariant L1 distance of their
+    normals plus the difference of the signed distances of ``reference`` to the two planes
+    in units of ``offset_scale``. Every GT plane is pulled to its closest proposal (so all
+    are covered) and every proposal to its closest GT plane (so none drifts off); samples
+    without GT planes add nothing.
+
+    Args:
+        proposal_normals: (B, P, 3) unit normals.
+        proposal_points: (B, P, 3) a point on each proposal, metres.
+        plane_normals: (B, K, 3) GT unit normals.
+        plane_points: (B, K, 3) a point on each GT plane, metres.
+        plane_mask: (B, K) bool, real GT planes.
+        reference: (B, 3) where offsets are compared (the cloud's centroid), metres.
+        offset_scale: metres of offset error that cost as much as an L1 normal error of 1.
+
+    Returns:
+        () mean of the covering and the accuracy terms.
+    """
+    has_planes = plane_mask.any(dim=1)
+    if not has_planes.any():
+        return proposal_normals.sum() * 0.0
+    reference = reference[:, None]
+    proposal_offsets = ((reference - proposal_points) * proposal_normals).sum(-1)  # (B, P)
+    plane_offsets = ((reference - plane_points) * plane_normals).sum(-1)  # (B, K)
+    cosine = proposal_normals @ plane_normals.transpose(1, 2)  # (B, P, K)
+    sign = torch.where(cosine < 0, -1.0, 1.0).to(cosine.dtype)
+    normal_error = (
+        (proposal_normals[:, :, None] - sign[..., None] * plane_normals[:, None]).abs().sum(-1)
+    )
+    offset_error = (proposal_offsets[:, :, None] - sign * plane_offsets[:, None]).abs()
+    error = normal_error + offset_error / offset_scale
+    error = torch.where(plane_mask[:, None], error, torch.full_like(error, torch.inf))
+    covering = error.min(dim=1).values[plane_mask].mean()
+    accuracy = error.min(dim=2).values[has_planes].mean()
+    return 0.5 * (covering + accuracy)

@@ -12,6 +12,7 @@ from symlit.losses import (
     onplane_loss,
     onplane_targets,
     plane_distances,
+    plane_set_loss,
     sign_invariant_l1,
 )
 
@@ -94,3 +95,61 @@ def test_sign_invariant_l1_is_symmetric_under_flips():
     torch.testing.assert_close(sign_invariant_l1(a, b), sign_invariant_l1(-a, b))
     torch.testing.assert_close(sign_invariant_l1(a, b), sign_invariant_l1(a, -b))
     assert torch.all(sign_invariant_l1(a, a) == 0)
+
+
+def _gt_planes():
+    """Two GT planes of one sample, x = 0.01 and y = -0.02, and an empty second sample."""
+    normals = torch.tensor([[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], [[0.0, 0.0, 1.0]] * 2])
+    points = torch.tensor([[[0.01, 0.0, 0.0], [0.0, -0.02, 0.0]], [[0.0, 0.0, 0.0]] * 2])
+    mask = torch.tensor([[True, True], [False, False]])
+    return normals, points, mask
+
+
+def test_plane_set_loss_is_zero_on_the_gt_planes_up_to_sign_and_point_choice():
+    normals, points, mask = _gt_planes()
+    reference = torch.tensor([[0.1, 0.2, 0.3], [0.0, 0.0, 0.0]])
+    # The same planes, flipped, through other points, in another order, plus a duplicate.
+    proposals = torch.tensor([[[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [1.0, 0.0, 0.0]]] * 2)
+    proposal_points = torch.tensor([[[0.3, -0.02, 0.5], [0.01, 0.7, -0.2], [0.01, 0, 0]]] * 2)
+    loss = plane_set_loss(proposals, proposal_points, normals, points, mask, reference, 0.01)
+    assert float(loss) < 1e-6
+
+
+def test_plane_set_loss_equals_the_hand_value():
+    normals, points, mask = _gt_planes()
+    reference = torch.zeros(2, 3)
+    # One proposal x = 0.015 (5 mm off the first plane), one z = 0 (normal L1 error 2 to
+    # both GT planes plus offsets 1 cm and 2 cm to them).
+    proposals = torch.tensor([[[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]] * 2)
+    proposal_points = torch.tensor([[[0.015, 0.0, 0.0], [0.0, 0.0, 0.0]]] * 2)
+    loss = plane_set_loss(proposals, proposal_points, normals, points, mask, reference, 0.01)
+    # x = 0.01 vs x = 0.015: 0.5; y = -0.02 vs z = 0: 2 + 2; vs x = 0.015: 2 + 3.5.
+    covering = (0.5 + min(4.0, 5.5)) / 2
+    accuracy = (0.5 + min(3.0, 4.0)) / 2
+    assert abs(float(loss) - 0.5 * (covering + accuracy)) < 1e-5
+
+
+def test_plane_set_loss_covers_every_gt_plane_and_ignores_samples_without_planes():
+    normals, points, mask = _gt_planes()
+    reference = torch.zeros(2, 3)
+    both = torch.tensor([[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]] * 2)
+    both_points = torch.tensor([[[0.01, 0.0, 0.0], [0.0, -0.02, 0.0]]] * 2)
+    one = both[:, :1].expand(-1, 2, -1)
+    one_points = both_points[:, :1].expand(-1, 2, -1)
+    assert float(plane_set_loss(both, both_points, normals, points, mask, reference, 0.01)) < 1e-6
+    missed = plane_set_loss(one, one_points, normals, points, mask, reference, 0.01)
+    assert float(missed) > 0.5  # the y plane is covered by nobody
+    # Whatever the proposals of the sample without GT planes, they cost nothing.
+    moved = both.clone()
+    moved[1] = torch.tensor([0.6, 0.8, 0.0])
+    again = plane_set_loss(moved, both_points, normals, points, mask, reference, 0.01)
+    assert float(again) < 1e-6
+    none = plane_set_loss(
+        both, both_points, normals, points, torch.zeros_like(mask), reference, 0.01
+    )
+    assert float(none) == 0.0
+    proposals = both.clone().requires_grad_()
+    plane_set_loss(
+        proposals, both_points, normals, points, torch.zeros_like(mask), reference, 0.01
+    ).backward()
+    assert proposals.grad is not None

@@ -10,7 +10,7 @@ from symlit.model.cnn import PSPEmbedding
 from symlit.model.network import SymmetryNet
 
 
-def small_net(principal_axes: bool) -> SymmetryNet:
+def small_net(principal_axes: bool, plane_proposals: int = 0) -> SymmetryNet:
     torch.manual_seed(0)
     cnn = PSPEmbedding(8, [8, 16], 1, 16, [1, 2], 16)
     net = SymmetryNet(
@@ -21,6 +21,8 @@ def small_net(principal_axes: bool) -> SymmetryNet:
         class_embedding=4,
         neighbours=8,
         principal_axes=principal_axes,
+        length_unit=0.003,
+        plane_proposals=plane_proposals,
     )
     return net.eval()
 
@@ -45,21 +47,36 @@ def test_principal_frame_is_orthogonal_and_follows_rotations():
     assert torch.allclose(centred @ frame, (centred @ rotation.T) @ rotated_frame, atol=1e-5)
 
 
-def test_principal_axes_make_the_network_rotation_equivariant():
-    net = small_net(principal_axes=True)
+def run_rotated(net: SymmetryNet, seed: int):
+    """The network's outputs on :func:`inputs` and on the cloud rotated about its centroid."""
     points, rgb, choose, class_id = inputs()
-    rotation = torch.tensor(Rotation.random(random_state=2).as_matrix(), dtype=torch.float32)
+    rotation = torch.tensor(Rotation.random(random_state=seed).as_matrix(), dtype=torch.float32)
     centre = points.mean(1, keepdim=True)
     rotated = (points - centre) @ rotation.T + centre
     with torch.no_grad():
         plain = net(points, rgb, choose, class_id)
         turned = net(rotated, rgb, choose, class_id)
+    return plain, turned, rotation, centre
+
+
+def test_principal_axes_make_the_network_rotation_equivariant():
+    plain, turned, rotation, _ = run_rotated(small_net(principal_axes=True), seed=2)
     assert torch.allclose(plain["onplane_logits"], turned["onplane_logits"], atol=1e-4)
     assert torch.allclose(plain["normals"] @ rotation.T, turned["normals"], atol=1e-4)
     # Without the option the network sees a different cloud.
-    net = small_net(principal_axes=False)
-    with torch.no_grad():
-        plain = net(points, rgb, choose, class_id)
-        turned = net(rotated, rgb, choose, class_id)
+    plain, turned, _, _ = run_rotated(small_net(principal_axes=False), seed=2)
     assert not torch.allclose(plain["onplane_logits"], turned["onplane_logits"], atol=1e-4)
     assert plain["normals"].shape == (2, 200, 3) and plain["onplane_logits"].shape == (2, 200)
+
+
+def test_plane_proposals_are_unit_planes_that_follow_rotations():
+    net = small_net(principal_axes=True, plane_proposals=3)
+    plain, turned, rotation, centre = run_rotated(net, seed=3)
+    normals, on_plane = plain["proposal_normals"], plain["proposal_points"]
+    assert normals.shape == (2, 3, 3) and on_plane.shape == (2, 3, 3)
+    assert torch.allclose(normals.norm(dim=-1), torch.ones(2, 3), atol=1e-5)
+    assert torch.allclose(normals @ rotation.T, turned["proposal_normals"], atol=1e-4)
+    assert torch.allclose(
+        (on_plane - centre) @ rotation.T + centre, turned["proposal_points"], atol=1e-5
+    )
+    assert torch.allclose(plain["onplane_logits"], turned["onplane_logits"], atol=1e-4)

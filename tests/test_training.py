@@ -129,6 +129,15 @@ def test_stage_switch_at_a_fixed_step_and_epoch(tmp_path):
         StageSwitch(mode="step")
 
 
+def test_stage_switch_falls_back_after_a_fraction_of_an_epoch(tmp_path):
+    """An improving signal never becomes stable: the fallback fires halfway through
+    epoch 1 (max_epochs=1.5, two batches per epoch), at the batch it names."""
+    fallback = StageSwitch(monitor="val/signal", min_delta=0.01, patience=2, max_epochs=1.5)
+    module = SignalModule([0.1, 0.2, 0.3, 0.4])
+    signal_trainer(tmp_path, fallback, epochs=3).fit(module, loader(), loader())
+    assert fallback.switched_at_step == 3 and module.stages_seen == [1, 1, 2]
+
+
 def test_a_few_real_training_steps_lower_the_loss(cache_dir):
     """Stage one lowers L_op; stage two then lowers L_nv on the points its gate lets in."""
     cfg = compose_train(cache_dir, "model.optimizer.lr=1e-3")

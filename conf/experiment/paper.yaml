@@ -11,3 +11,6 @@ data:
   batch_size: 8
 trainer:
   max_epochs: 50
+callbacks:
+  stage_switch:
+    max_epochs: 10           # room for the stability rule (the CPU default's 0.5 is a time budget)

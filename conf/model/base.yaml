@@ -6,6 +6,8 @@ eps2: 0.003                  # m: normal-loss distance
 confidence_threshold: 0.6    # P_th: the normal loss trains points with P(p) > P_th
 normal_weight: 10.0          # lambda
 pos_weight: null             # BCE weight of on-plane points; null balances each batch
+proposal_weight: 0.2         # weight of the plane proposals' set loss L_pl (symlit's; needs net.plane_proposals)
+proposal_offset_scale: 0.01  # m: plane offset error that costs as much as an L1 normal error of 1
 optimizer:
   _target_: torch.optim.Adam
   _partial_: true
@@ -18,4 +20,7 @@ net:
   class_embedding: 0
   neighbours: 0
   use_color: true
-  principal_axes: true      # points and normals in the cloud's principal frame (symlit's; false: the paper's)
+  principal_axes: true       # points and normals in the cloud's principal frame (symlit's; false: the paper's)
+  length_unit: 0.003         # m per unit of the coordinate inputs, about eps1 (symlit's; 1.0: the paper's metres)
+  plane_proposals: 3         # planes regressed from the global feature, distances fed to the heads (symlit's; 0: the paper's)
+  global_pool: max           # PointNet's max pooling (symlit's; mean: DenseFusion's)

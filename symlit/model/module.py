@@ -12,7 +12,13 @@ from torchmetrics import CatMetric, MetricCollection
 from torchmetrics.classification import BinaryAUROC, BinaryPrecision, BinaryRecall
 
 from symlit.geometry import normal_angle_deg
-from symlit.losses import normal_loss, onplane_loss, onplane_targets, plane_distances
+from symlit.losses import (
+    normal_loss,
+    onplane_loss,
+    onplane_targets,
+    plane_distances,
+    plane_set_loss,
+)
 from symlit.metrics import SymmetryPR
 from symlit.model.network import SymmetryNet
 
@@ -21,7 +27,8 @@ _IMAGENET_STD = torch.tensor([0.229, 0.224, 0.225])[:, None, None]
 
 
 class SymmetryModule(L.LightningModule):
-    """Trains :class:`SymmetryNet`: ``L = L_op`` in stage one, ``L_op + lambda L_nv`` in two.
+    """Trains :class:`SymmetryNet`: ``L = L_op`` in stage one, ``L_op + lambda L_nv`` in two;
+    a network with plane proposals adds ``proposal_weight * L_pl`` in both.
 
     The stage (``self.stage``) is set by the :class:`symlit.callbacks.StageSwitch` callback
     and saved in checkpoints.
@@ -34,6 +41,9 @@ class SymmetryModule(L.LightningModule):
         eps2: looser distance of the normal loss, metres.
         confidence_threshold: P_th, the normal loss gate on ``P(p)``.
         normal_weight: lambda.
+        proposal_weight: weight of the plane proposals' set loss
+            (:func:`symlit.losses.plane_set_loss`; networks with plane proposals only).
+        proposal_offset_scale: its offset scale, metres.
         pos_weight: BCE weight of on-plane points; None balances each batch.
         image_log_points: points of the cloud drawn to TensorBoard each validation.
         pr_metric: plane-level evaluation run at every validation (RANSAC fusion and the
@@ -48,6 +58,8 @@ class SymmetryModule(L.LightningModule):
         eps2: float,
         confidence_threshold: float,
         normal_weight: float,
+        proposal_weight: float,
+        proposal_offset_scale: float,
         pos_weight: float | None = None,
         scheduler: Callable[..., Any] | None = None,
         image_log_points: int = 1000,
@@ -64,6 +76,8 @@ class SymmetryModule(L.LightningModule):
         self.confidence_threshold = confidence_threshold
         self.normal_weight = normal_weight
         self.pos_weight = pos_weight
+        self.proposal_weight = proposal_weight
+        self.proposal_offset_scale = proposal_offset_scale
         self.image_log_points = image_log_points
         self.stage = 1
         #: The Hydra config that builds this module, stored in checkpoints (set by train).
@@ -102,10 +116,24 @@ class SymmetryModule(L.LightningModule):
             self.confidence_threshold,
         )
         loss = loss_op + (self.normal_weight * loss_nv if self.stage >= 2 else 0.0)
+        if "proposal_normals" in outputs:
+            loss_pl = plane_set_loss(
+                outputs["proposal_normals"],
+                outputs["proposal_points"],
+                batch["plane_normals"],
+                batch["plane_points"],
+                batch["plane_mask"],
+                batch["points"].mean(dim=1),
+                self.proposal_offset_scale,
+            )
+            loss = loss + self.proposal_weight * loss_pl
+        else:
+            loss_pl = loss.new_zeros(())
         return {
             "loss": loss,
             "loss_op": loss_op,
             "loss_nv": loss_nv,
+            "loss_pl": loss_pl,
             "gate": gate,
             "labels": labels,
             "nearest": nearest,
@@ -123,6 +151,7 @@ class SymmetryModule(L.LightningModule):
                 "train/loss": result["loss"],
                 "train/loss_op": result["loss_op"],
                 "train/loss_nv": result["loss_nv"],
+                "train/loss_pl": result["loss_pl"],
                 "stage": float(self.stage),
                 "train/gate_open": result["gate"].float().mean(),
             },
@@ -145,6 +174,7 @@ class SymmetryModule(L.LightningModule):
             {
                 "val/loss_op": result["loss_op"],
                 "val/loss_nv": result["loss_nv"],
+                "val/loss_pl": result["loss_pl"],
             },
             batch_size=size,
             sync_dist=True,

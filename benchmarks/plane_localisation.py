@@ -1,0 +1,119 @@
+"""How well planes must be located for the on-plane targets, and how well a model does it.
+
+    python benchmarks/plane_localisation.py [--ckpt CKPT] [--batches 11] [overrides ...]
+
+A diagnostic for issue 4, on the validation split of the configured dataset (any Hydra
+override of `conf/config.yaml` can follow):
+
+- how far the GT planes lie from the centroid of the visible points (what a network that
+  centres the cloud has to regress);
+- the on-plane AUROC of an oracle score ``exp(-d / 3 mm)``, ``d`` the distance to the GT
+  planes after shifting each plane along its normal by Gaussian noise of the given size:
+  the AUROC a point-wise predictor reaches with perfect normals and that plane offset error;
+- with ``--ckpt``: the median angle and offset error of the checkpoint's plane proposals
+  (for each GT plane, the proposal closest in angle).
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+
+import hydra
+import torch
+from hydra import compose, initialize_config_dir
+from torch.utils.data import DataLoader
+from torchmetrics.classification import BinaryAUROC
+
+from symlit.data.collate import collate_samples
+from symlit.geometry import normal_angle_deg
+from symlit.losses import onplane_targets, plane_distances
+from symlit.paths import CONFIG_DIR
+
+OFFSET_NOISE_MM = (0.0, 1.0, 2.0, 3.0, 5.0, 10.0)
+
+
+def signed_offsets(reference: torch.Tensor, normals: torch.Tensor, points: torch.Tensor):
+    """(B, K) signed distance of ``reference`` (B, 1, 3) to planes (B, K, 3) + (B, K, 3)."""
+    return ((reference - points) * normals).sum(-1)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--ckpt", default=None, help="a checkpoint with plane proposals")
+    parser.add_argument("--batches", type=int, default=11, help="validation batches of 32")
+    parser.add_argument("overrides", nargs="*", help="Hydra overrides of conf/config.yaml")
+    args = parser.parse_args()
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose("config", overrides=["data.num_workers=0", *args.overrides])
+    datamodule = hydra.utils.instantiate(cfg.data)
+    datamodule.prepare_data()
+    datamodule.setup("fit")
+    loader = DataLoader(datamodule.datasets["validate"], batch_size=32, collate_fn=collate_samples)
+    batches = list(itertools.islice(loader, args.batches))
+    eps1 = float(cfg.model.eps1)
+
+    centroid_offsets = []
+    for batch in batches:
+        centroid = batch["points"].mean(dim=1, keepdim=True)
+        offsets = signed_offsets(centroid, batch["plane_normals"], batch["plane_points"])
+        centroid_offsets.append(offsets.abs()[batch["plane_mask"]])
+    mm = torch.cat(centroid_offsets) * 1000
+    print(
+        f"GT planes from the visible centroid: median {mm.median():.1f} mm, "
+        f"p90 {mm.quantile(0.9):.1f} mm ({mm.numel()} planes)"
+    )
+
+    generator = torch.Generator().manual_seed(0)
+    for noise in OFFSET_NOISE_MM:
+        auroc = BinaryAUROC(thresholds=400)
+        for batch in batches:
+            points, normals, on_plane = (
+                batch["points"],
+                batch["plane_normals"],
+                batch["plane_points"],
+            )
+            labels, _ = onplane_targets(
+                plane_distances(points, normals, on_plane, batch["plane_mask"]), eps1
+            )
+            shift = torch.randn(normals.shape[:2], generator=generator) * noise / 1000
+            shifted = on_plane + shift[..., None] * normals
+            distance = plane_distances(points, normals, shifted, batch["plane_mask"])
+            if distance.shape[-1]:  # a batch without any GT plane has no distances
+                score = torch.exp(-distance.min(dim=-1).values / 0.003)
+                auroc.update(score.flatten(), labels.flatten())
+        print(f"oracle AUROC, plane offset noise {noise:4.1f} mm: {float(auroc.compute()):.3f}")
+
+    if args.ckpt is None:
+        return
+    from symlit.evaluate import load_module
+
+    module, _ = load_module(args.ckpt, torch.device("cpu"))
+    angles, offset_errors = [], []
+    with torch.no_grad():
+        for batch in batches:
+            outputs = module(batch)
+            if "proposal_normals" not in outputs:
+                raise SystemExit(f"{args.ckpt}: the network has no plane proposals")
+            normals, on_plane = outputs["proposal_normals"], outputs["proposal_points"]
+            gt_normals, gt_points = batch["plane_normals"], batch["plane_points"]
+            centroid = batch["points"].mean(dim=1, keepdim=True)
+            angle = normal_angle_deg(normals[:, :, None], gt_normals[:, None])  # (B, P, K)
+            sign = torch.where(normals @ gt_normals.transpose(1, 2) < 0, -1.0, 1.0)
+            predicted = signed_offsets(centroid, normals, on_plane)[:, :, None]
+            error = (
+                predicted - sign * signed_offsets(centroid, gt_normals, gt_points)[:, None]
+            ).abs()
+            closest = angle.argmin(dim=1, keepdim=True)  # (B, 1, K)
+            mask = batch["plane_mask"]
+            angles.append(angle.gather(1, closest)[:, 0][mask])
+            offset_errors.append(error.gather(1, closest)[:, 0][mask])
+    angle, offset = torch.cat(angles), torch.cat(offset_errors) * 1000
+    print(
+        f"proposals of {args.ckpt}: angle median {angle.median():.1f} deg, "
+        f"offset median {offset.median():.1f} mm (closest proposal in angle per GT plane)"
+    )
+
+
+if __name__ == "__main__":
+    main()
