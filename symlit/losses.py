@@ -130,9 +130,10 @@ def plane_set_loss(
 ) -> Tensor:
     """Set loss between regressed planes and GT planes, up to each normal's sign.
 
-    The error of a proposal against a GT plane is the sign-invariant L1 distance of their
-    normals plus the difference of the signed distances of ``reference`` to the two planes
-    in units of ``offset_scale``. Every GT plane is pulled to its closest proposal (so all
+    The error of a proposal against a GT plane is the L1 distance of their normals, the GT
+    normal taken with the sign that agrees with the proposal's (and its offset with it),
+    plus the difference of the signed distances of ``reference`` to the two planes in units
+    of ``offset_scale``. Every GT plane is pulled to its closest proposal (so all
     are covered) and every proposal to its closest GT plane (so none drifts off); samples
     without GT planes add nothing.
 
