@@ -26,16 +26,11 @@ from torch.utils.data import DataLoader
 from torchmetrics.classification import BinaryAUROC
 
 from symlit.data.collate import collate_samples
-from symlit.geometry import normal_angle_deg
-from symlit.losses import onplane_targets, plane_distances
+from symlit.geometry import normal_angle_deg, plane_from_normal_point, signed_distance
+from symlit.losses import onplane_targets, plane_distances, plane_pair_errors
 from symlit.paths import CONFIG_DIR
 
 OFFSET_NOISE_MM = (0.0, 1.0, 2.0, 3.0, 5.0, 10.0)
-
-
-def signed_offsets(reference: torch.Tensor, normals: torch.Tensor, points: torch.Tensor):
-    """(B, K) signed distance of ``reference`` (B, 1, 3) to planes (B, K, 3) + (B, K, 3)."""
-    return ((reference - points) * normals).sum(-1)
 
 
 def main() -> None:
@@ -55,8 +50,9 @@ def main() -> None:
 
     centroid_offsets = []
     for batch in batches:
-        centroid = batch["points"].mean(dim=1, keepdim=True)
-        offsets = signed_offsets(centroid, batch["plane_normals"], batch["plane_points"])
+        centroid = batch["points"].mean(dim=1)[:, None, None]  # (B, 1, 1, 3)
+        planes = plane_from_normal_point(batch["plane_normals"], batch["plane_points"])
+        offsets = signed_distance(centroid, planes)[..., 0]  # (B, K)
         centroid_offsets.append(offsets.abs()[batch["plane_mask"]])
     mm = torch.cat(centroid_offsets) * 1000
     print(
@@ -64,24 +60,26 @@ def main() -> None:
         f"p90 {mm.quantile(0.9):.1f} mm ({mm.numel()} planes)"
     )
 
+    labels = [
+        onplane_targets(
+            plane_distances(
+                batch["points"], batch["plane_normals"], batch["plane_points"], batch["plane_mask"]
+            ),
+            eps1,
+        )[0]
+        for batch in batches
+    ]
     generator = torch.Generator().manual_seed(0)
     for noise in OFFSET_NOISE_MM:
         auroc = BinaryAUROC(thresholds=400)
-        for batch in batches:
-            points, normals, on_plane = (
-                batch["points"],
-                batch["plane_normals"],
-                batch["plane_points"],
-            )
-            labels, _ = onplane_targets(
-                plane_distances(points, normals, on_plane, batch["plane_mask"]), eps1
-            )
+        for batch, batch_labels in zip(batches, labels, strict=True):
+            normals = batch["plane_normals"]
             shift = torch.randn(normals.shape[:2], generator=generator) * noise / 1000
-            shifted = on_plane + shift[..., None] * normals
-            distance = plane_distances(points, normals, shifted, batch["plane_mask"])
+            shifted = batch["plane_points"] + shift[..., None] * normals
+            distance = plane_distances(batch["points"], normals, shifted, batch["plane_mask"])
             if distance.shape[-1]:  # a batch without any GT plane has no distances
                 score = torch.exp(-distance.min(dim=-1).values / 0.003)
-                auroc.update(score.flatten(), labels.flatten())
+                auroc.update(score.flatten(), batch_labels.flatten())
         print(f"oracle AUROC, plane offset noise {noise:4.1f} mm: {float(auroc.compute()):.3f}")
 
     if args.ckpt is None:
@@ -95,15 +93,15 @@ def main() -> None:
             outputs = module(batch)
             if "proposal_normals" not in outputs:
                 raise SystemExit(f"{args.ckpt}: the network has no plane proposals")
-            normals, on_plane = outputs["proposal_normals"], outputs["proposal_points"]
-            gt_normals, gt_points = batch["plane_normals"], batch["plane_points"]
-            centroid = batch["points"].mean(dim=1, keepdim=True)
+            normals, gt_normals = outputs["proposal_normals"], batch["plane_normals"]
             angle = normal_angle_deg(normals[:, :, None], gt_normals[:, None])  # (B, P, K)
-            sign = torch.where(normals @ gt_normals.transpose(1, 2) < 0, -1.0, 1.0)
-            predicted = signed_offsets(centroid, normals, on_plane)[:, :, None]
-            error = (
-                predicted - sign * signed_offsets(centroid, gt_normals, gt_points)[:, None]
-            ).abs()
+            _, error = plane_pair_errors(
+                normals,
+                outputs["proposal_points"],
+                gt_normals,
+                batch["plane_points"],
+                batch["points"].mean(dim=1),
+            )
             closest = angle.argmin(dim=1, keepdim=True)  # (B, 1, K)
             mask = batch["plane_mask"]
             angles.append(angle.gather(1, closest)[:, 0][mask])

@@ -270,8 +270,6 @@ def draw_examples(
     evenly over the split."""
     if count <= 0 or len(dataset) == 0:
         return
-    import matplotlib.pyplot as plt
-
     table = {(row["frame"], row["instance"]): row["planes"] for row in rows}
     picks = np.unique(np.linspace(0, len(dataset) - 1, count).round().astype(int))
     for number, (ref, frame, gt) in enumerate(dataset.observations(picks.tolist())):

@@ -119,6 +119,40 @@ def normal_loss(
     return sign_invariant_l1(normals[gate], target[gate]).mean(), gate
 
 
+def plane_pair_errors(
+    proposal_normals: Tensor,
+    proposal_points: Tensor,
+    plane_normals: Tensor,
+    plane_points: Tensor,
+    reference: Tensor,
+) -> tuple[Tensor, Tensor]:
+    """Normal and offset errors of every proposal against every GT plane, up to sign.
+
+    The GT normal is taken with the sign that agrees with the proposal's (and its offset
+    with it); offsets are the signed distances of ``reference`` to each plane.
+
+    Args:
+        proposal_normals: (B, P, 3) unit normals.
+        proposal_points: (B, P, 3) a point on each proposal, metres.
+        plane_normals: (B, K, 3) GT unit normals.
+        plane_points: (B, K, 3) a point on each GT plane, metres.
+        reference: (B, 3) where offsets are compared, metres.
+
+    Returns:
+        (B, P, K) L1 distances of the normals and (B, P, K) offset differences, metres.
+    """
+    reference = reference[:, None]
+    proposal_offsets = ((reference - proposal_points) * proposal_normals).sum(-1)  # (B, P)
+    plane_offsets = ((reference - plane_points) * plane_normals).sum(-1)  # (B, K)
+    cosine = proposal_normals @ plane_normals.transpose(1, 2)  # (B, P, K)
+    sign = torch.where(cosine < 0, -1.0, 1.0).to(cosine.dtype)
+    normal_error = (
+        (proposal_normals[:, :, None] - sign[..., None] * plane_normals[:, None]).abs().sum(-1)
+    )
+    offset_error = (proposal_offsets[:, :, None] - sign * plane_offsets[:, None]).abs()
+    return normal_error, offset_error
+
+
 def plane_set_loss(
     proposal_normals: Tensor,
     proposal_points: Tensor,
@@ -130,20 +164,15 @@ def plane_set_loss(
 ) -> Tensor:
     """Set loss between regressed planes and GT planes, up to each normal's sign.
 
-    The error of a proposal against a GT plane is the L1 distance of their normals, the GT
-    normal taken with the sign that agrees with the proposal's (and its offset with it),
-    plus the difference of the signed distances of ``reference`` to the two planes in units
-    of ``offset_scale``. Every GT plane is pulled to its closest proposal (so all
-    are covered) and every proposal to its closest GT plane (so none drifts off); samples
-    without GT planes add nothing.
+    The error of a proposal against a GT plane is :func:`plane_pair_errors`' normal error
+    plus its offset error in units of ``offset_scale``. Every GT plane is pulled to its
+    closest proposal (so all are covered) and every proposal to its closest GT plane (so
+    none drifts off); samples without GT planes add nothing.
 
     Args:
-        proposal_normals: (B, P, 3) unit normals.
-        proposal_points: (B, P, 3) a point on each proposal, metres.
-        plane_normals: (B, K, 3) GT unit normals.
-        plane_points: (B, K, 3) a point on each GT plane, metres.
+        proposal_normals, proposal_points, plane_normals, plane_points, reference: as for
+            :func:`plane_pair_errors` (``reference``: the cloud's centroid).
         plane_mask: (B, K) bool, real GT planes.
-        reference: (B, 3) where offsets are compared (the cloud's centroid), metres.
         offset_scale: metres of offset error that cost as much as an L1 normal error of 1.
 
     Returns:
@@ -152,15 +181,9 @@ def plane_set_loss(
     has_planes = plane_mask.any(dim=1)
     if not has_planes.any():
         return proposal_normals.sum() * 0.0
-    reference = reference[:, None]
-    proposal_offsets = ((reference - proposal_points) * proposal_normals).sum(-1)  # (B, P)
-    plane_offsets = ((reference - plane_points) * plane_normals).sum(-1)  # (B, K)
-    cosine = proposal_normals @ plane_normals.transpose(1, 2)  # (B, P, K)
-    sign = torch.where(cosine < 0, -1.0, 1.0).to(cosine.dtype)
-    normal_error = (
-        (proposal_normals[:, :, None] - sign[..., None] * plane_normals[:, None]).abs().sum(-1)
+    normal_error, offset_error = plane_pair_errors(
+        proposal_normals, proposal_points, plane_normals, plane_points, reference
     )
-    offset_error = (proposal_offsets[:, :, None] - sign * plane_offsets[:, None]).abs()
     error = normal_error + offset_error / offset_scale
     error = torch.where(plane_mask[:, None], error, torch.full_like(error, torch.inf))
     covering = error.min(dim=1).values[plane_mask].mean()
