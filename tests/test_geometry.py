@@ -10,6 +10,7 @@ import torch
 from symlit.geometry import (
     backproject,
     convex_hull_perimeter,
+    knn_indices,
     normal_angle_deg,
     occlusion_degree,
     plane_circumference,
@@ -206,3 +207,17 @@ def test_shape_guards_name_the_argument():
         plane_from_normal_point(torch.zeros(2), torch.zeros(3))
     with pytest.raises(ValueError, match="intrinsics"):
         project(torch.zeros(4, 3), torch.eye(4))
+
+
+def test_knn_indices_match_the_dense_distances():
+    generator = torch.Generator().manual_seed(0)
+    points = torch.randn(3, 300, 3, generator=generator) * torch.tensor([0.05, 0.02, 0.01])
+    index = knn_indices(points, 8)
+    assert index.shape == (3, 300, 8) and index.dtype == torch.int64
+    distances = torch.cdist(points, points)
+    expected = distances.topk(9, largest=False).values[..., 1:]  # without the point itself
+    found = distances.gather(2, index)
+    assert torch.allclose(found, expected, atol=1e-7)
+    assert not (index == torch.arange(300)[None, :, None]).any()
+    with pytest.raises(ValueError, match="k must lie"):
+        knn_indices(points[:, :8], 8)

@@ -16,6 +16,7 @@ from hydra import compose, initialize_config_dir
 from lightning.pytorch.callbacks import ModelCheckpoint
 
 from symlit.callbacks import StageSwitch
+from symlit.model.schedule import warmup_cosine
 from symlit.paths import CONFIG_DIR
 
 TINY = [
@@ -136,6 +137,45 @@ def test_stage_switch_falls_back_after_a_fraction_of_an_epoch(tmp_path):
     module = SignalModule([0.1, 0.2, 0.3, 0.4])
     signal_trainer(tmp_path, fallback, epochs=3).fit(module, loader(), loader())
     assert fallback.switched_at_step == 3 and module.stages_seen == [1, 1, 2]
+
+
+def test_warmup_cosine_ramps_up_then_decays_to_the_final_factor():
+    optimizer = torch.optim.SGD([torch.zeros(1, requires_grad=True)], lr=2.0)
+    schedule = warmup_cosine(optimizer, total_steps=14, warmup_steps=4, final_factor=0.1)
+    rates = []
+    for _ in range(14):
+        rates.append(optimizer.param_groups[0]["lr"])
+        optimizer.step()
+        schedule.step()
+    assert rates[:4] == pytest.approx([0.5, 1.0, 1.5, 2.0])
+    # Half-way through the decay (step 4 + 5): the mean of the peak and the floor.
+    assert rates[9] == pytest.approx((2.0 + 0.2) / 2)
+    assert rates[4] == pytest.approx(2.0) and optimizer.param_groups[0]["lr"] == pytest.approx(0.2)
+    assert all(a >= b for a, b in zip(rates[4:], rates[5:]))
+    with pytest.raises(ValueError, match="warmup_steps"):
+        warmup_cosine(optimizer, total_steps=4, warmup_steps=4)
+
+
+def test_a_configured_schedule_steps_every_training_step(cache_dir):
+    cfg = compose_train(
+        cache_dir,
+        "model.optimizer.lr=1e-3",
+        "model.scheduler={_target_:symlit.model.schedule.warmup_cosine,_partial_:true,"
+        "warmup_steps:2,final_factor:0.5}",
+    )
+    datamodule = hydra.utils.instantiate(cfg.data)
+    model = hydra.utils.instantiate(cfg.model)
+    trainer = L.Trainer(
+        max_steps=4,
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        limit_val_batches=0,
+    )
+    trainer.fit(model, datamodule=datamodule)
+    # total_steps comes from the trainer (4): after them the rate is at its floor.
+    assert trainer.optimizers[0].param_groups[0]["lr"] == pytest.approx(0.5e-3)
 
 
 def test_a_few_real_training_steps_lower_the_loss(cache_dir):

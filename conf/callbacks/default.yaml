@@ -2,4 +2,5 @@ defaults:
   - stage_switch
   - model_checkpoint
   - progress
+  - lr_monitor
   - _self_

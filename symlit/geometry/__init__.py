@@ -1,6 +1,7 @@
 """Pure, batched geometry on torch tensors (metres, degrees)."""
 
 from symlit.geometry.camera import backproject, project
+from symlit.geometry.neighbours import knn_indices
 from symlit.geometry.planes import (
     normal_angle_deg,
     plane_from_normal_point,
@@ -25,6 +26,7 @@ from symlit.geometry.visibility import (
 __all__ = [
     "backproject",
     "convex_hull_perimeter",
+    "knn_indices",
     "near_plane_mask",
     "normal_angle_deg",
     "occlusion_degree",

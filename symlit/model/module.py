@@ -36,7 +36,9 @@ class SymmetryModule(L.LightningModule):
     Args:
         net: the network.
         optimizer: a partial optimiser, called with the parameters.
-        scheduler: an optional partial learning-rate scheduler, called with the optimiser.
+        scheduler: an optional partial learning-rate scheduler, called with the optimiser
+            and ``total_steps`` (the run's optimiser steps) and stepped every step, e.g.
+            :func:`symlit.model.schedule.warmup_cosine` or ``torch.optim.lr_scheduler.OneCycleLR``.
         eps1: on-plane distance of the labels, metres.
         eps2: looser distance of the normal loss, metres.
         confidence_threshold: P_th, the normal loss gate on ``P(p)``.
@@ -258,4 +260,9 @@ class SymmetryModule(L.LightningModule):
         optimizer = self.optimizer_factory(params=self.parameters())
         if self.scheduler_factory is None:
             return optimizer
-        return {"optimizer": optimizer, "lr_scheduler": self.scheduler_factory(optimizer)}
+        total_steps = int(self.trainer.estimated_stepping_batches)
+        scheduler = self.scheduler_factory(optimizer, total_steps=total_steps)
+        return {
+            "optimizer": optimizer,
+            "lr_scheduler": {"scheduler": scheduler, "interval": "step"},
+        }

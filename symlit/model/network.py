@@ -21,7 +21,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from symlit.geometry import principal_frame
+from symlit.geometry import knn_indices, principal_frame
 from symlit.model.cnn import PSPEmbedding
 
 
@@ -48,10 +48,9 @@ def local_shape_features(points: Tensor, neighbours: int) -> Tensor:
         (B, 9, N): mean offset (3, in units of the neighbourhood's spread) and the 6 unique
         entries of the normalised covariance.
     """
-    with torch.no_grad():
-        index = torch.cdist(points, points).topk(neighbours + 1, largest=False).indices
+    index = knn_indices(points, neighbours)
     batch = torch.arange(points.shape[0], device=points.device)[:, None, None]
-    offsets = points[batch, index[..., 1:]] - points[:, :, None]  # (B, N, k, 3)
+    offsets = points[batch, index] - points[:, :, None]  # (B, N, k, 3)
     mean = offsets.mean(dim=2)
     centred = offsets - mean[:, :, None]
     covariance = centred.transpose(-1, -2) @ centred / neighbours  # (B, N, 3, 3)
