@@ -11,7 +11,8 @@ override of `conf/config.yaml` can follow):
   planes after shifting each plane along its normal by Gaussian noise of the given size:
   the AUROC a point-wise predictor reaches with perfect normals and that plane offset error;
 - with ``--ckpt``: the median angle and offset error of the checkpoint's plane proposals
-  (for each GT plane, the proposal closest in angle).
+  (for each GT plane, the proposal closest in angle), and its on-plane AUROC per occlusion
+  bin of the evaluation protocol (``conf/bins``): where the points' labels are learnable.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from torchmetrics.classification import BinaryAUROC
 from symlit.data.collate import collate_samples
 from symlit.geometry import normal_angle_deg, plane_from_normal_point, signed_distance
 from symlit.losses import onplane_targets, plane_distances, plane_pair_errors
+from symlit.metrics import bin_membership
 from symlit.paths import CONFIG_DIR
 
 OFFSET_NOISE_MM = (0.0, 1.0, 2.0, 3.0, 5.0, 10.0)
@@ -88,9 +90,19 @@ def main() -> None:
 
     module, _ = load_module(args.ckpt, torch.device("cpu"))
     angles, offset_errors = [], []
+    edges = [float(edge) for edge in cfg.bins.occlusion]
+    names = [f"< {edges[0]:.0%}", f"{edges[0]:.0%}-{edges[1]:.0%}", f">= {edges[1]:.0%}", "all"]
+    bin_aurocs = [BinaryAUROC(thresholds=400) for _ in names]
+    bin_counts = [0 for _ in names]
     with torch.no_grad():
-        for batch in batches:
+        for batch, batch_labels in zip(batches, labels, strict=True):
             outputs = module(batch)
+            confidence = torch.sigmoid(outputs["onplane_logits"])
+            members = bin_membership(batch["occlusion"], edges)  # (B, 3)
+            for index, auroc in enumerate(bin_aurocs):
+                chosen = members[:, index] if index < members.shape[1] else slice(None)
+                auroc.update(confidence[chosen].flatten(), batch_labels[chosen].flatten())
+                bin_counts[index] += len(confidence[chosen])
             if "proposal_normals" not in outputs:
                 raise SystemExit(f"{args.ckpt}: the network has no plane proposals")
             normals, gt_normals = outputs["proposal_normals"], batch["plane_normals"]
@@ -111,6 +123,8 @@ def main() -> None:
         f"proposals of {args.ckpt}: angle median {angle.median():.1f} deg, "
         f"offset median {offset.median():.1f} mm (closest proposal in angle per GT plane)"
     )
+    for name, auroc, count in zip(names, bin_aurocs, bin_counts, strict=True):
+        print(f"on-plane AUROC, occlusion {name}: {float(auroc.compute()):.3f} ({count} objects)")
 
 
 if __name__ == "__main__":

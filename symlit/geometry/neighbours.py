@@ -11,9 +11,9 @@ from torch import Tensor
 def knn_indices(points: Tensor, k: int) -> Tensor:
     """Indices of each point's ``k`` nearest other points, nearest first.
 
-    On the CPU a k-d tree per cloud (O(N log N); about 2.5x faster than the dense
-    distances at N = 1000); on an accelerator the dense distances and ``topk``. Both are
-    exact; without gradients (indices only).
+    On the CPU a k-d tree per cloud (O(N log N); about twice as fast as the dense
+    distances and ``topk`` at N = 1000), on an accelerator those. Both are exact; the first
+    hit, the point itself (or a duplicate of it), is dropped. Indices only, no gradients.
 
     Args:
         points: (B, N, 3), any unit; N > k.
