@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import subprocess
@@ -151,7 +152,7 @@ def test_warmup_cosine_ramps_up_then_decays_to_the_final_factor():
     # Half-way through the decay (step 4 + 5): the mean of the peak and the floor.
     assert rates[9] == pytest.approx((2.0 + 0.2) / 2)
     assert rates[4] == pytest.approx(2.0) and optimizer.param_groups[0]["lr"] == pytest.approx(0.2)
-    assert all(a >= b for a, b in zip(rates[4:], rates[5:]))
+    assert all(a >= b for a, b in itertools.pairwise(rates[4:]))
     with pytest.raises(ValueError, match="warmup_steps"):
         warmup_cosine(optimizer, total_steps=4, warmup_steps=4)
 
