@@ -99,10 +99,11 @@ def main() -> None:
             outputs = module(batch)
             confidence = torch.sigmoid(outputs["onplane_logits"])
             members = bin_membership(batch["occlusion"], edges)  # (B, 3)
+            members = torch.cat([members, members.new_ones(len(members), 1)], dim=1)  # + all
             for index, auroc in enumerate(bin_aurocs):
-                chosen = members[:, index] if index < members.shape[1] else slice(None)
+                chosen = members[:, index]
                 auroc.update(confidence[chosen].flatten(), batch_labels[chosen].flatten())
-                bin_counts[index] += len(confidence[chosen])
+                bin_counts[index] += int(chosen.sum())
             if "proposal_normals" not in outputs:
                 raise SystemExit(f"{args.ckpt}: the network has no plane proposals")
             normals, gt_normals = outputs["proposal_normals"], batch["plane_normals"]

@@ -17,6 +17,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from symlit.geometry import plane_from_normal_point, signed_distance
+
 
 def plane_distances(
     points: Tensor, plane_normals: Tensor, plane_points: Tensor, plane_mask: Tensor
@@ -141,9 +143,11 @@ def plane_pair_errors(
     Returns:
         (B, P, K) L1 distances of the normals and (B, P, K) offset differences, metres.
     """
-    reference = reference[:, None]
-    proposal_offsets = ((reference - proposal_points) * proposal_normals).sum(-1)  # (B, P)
-    plane_offsets = ((reference - plane_points) * plane_normals).sum(-1)  # (B, K)
+    reference = reference[:, None, None]  # (B, 1, 1, 3): one point per plane
+    proposal_planes = plane_from_normal_point(proposal_normals, proposal_points)  # (B, P, 4)
+    gt_planes = plane_from_normal_point(plane_normals, plane_points)  # (B, K, 4)
+    proposal_offsets = signed_distance(reference, proposal_planes)[..., 0]  # (B, P)
+    plane_offsets = signed_distance(reference, gt_planes)[..., 0]  # (B, K)
     cosine = proposal_normals @ plane_normals.transpose(1, 2)  # (B, P, K)
     sign = torch.where(cosine < 0, -1.0, 1.0).to(cosine.dtype)
     normal_error = (
