@@ -1,13 +1,15 @@
-"""SymmetryNet's shapes and its principal-frame option."""
+"""SymmetryNet's shapes, its principal-frame option and its building blocks."""
 
 from __future__ import annotations
+
+from itertools import pairwise
 
 import torch
 from scipy.spatial.transform import Rotation
 
 from symlit.geometry import principal_frame
 from symlit.model.cnn import PSPEmbedding
-from symlit.model.network import SymmetryNet
+from symlit.model.network import PointBatchNorm, PointHead, SymmetryNet
 
 
 def small_net(principal_axes: bool, plane_proposals: int = 0) -> SymmetryNet:
@@ -80,3 +82,48 @@ def test_plane_proposals_are_unit_planes_that_follow_rotations():
         (on_plane - centre) @ rotation.T + centre, turned["proposal_points"], atol=1e-5
     )
     assert torch.allclose(plain["onplane_logits"], turned["onplane_logits"], atol=1e-4)
+
+
+def test_point_head_equals_an_mlp_on_the_broadcast_concatenation():
+    torch.manual_seed(0)
+    head = PointHead(5, 7, [6, 4], 2)
+    point_features, sample_features = torch.randn(3, 10, 5), torch.randn(3, 7)
+    joined = torch.cat([point_features, sample_features[:, None].expand(-1, 10, -1)], dim=-1)
+    first = torch.cat([head.point_input.weight, head.sample_input.weight], dim=1)
+    hidden = torch.relu(joined @ first.T + head.point_input.bias)
+    expected = head.layers(hidden)
+    assert torch.allclose(head(point_features, sample_features), expected, atol=1e-6)
+    # Initialised like one layer of fan-in 12.
+    assert float(first.abs().max()) <= 1 / 12**0.5
+
+
+def test_point_batch_norm_normalises_over_all_points_of_the_batch():
+    features = torch.randn(4, 50, 6) * 3 + 2
+    norm = PointBatchNorm(6).train()
+    reference = torch.nn.BatchNorm1d(6).train()
+    expected = reference(features.transpose(1, 2)).transpose(1, 2)
+    assert torch.allclose(norm(features), expected, atol=1e-5)
+    assert torch.allclose(norm.running_mean, reference.running_mean)
+
+
+def test_per_class_heads_select_the_sample_class_and_batch_norm_runs():
+    torch.manual_seed(0)
+    cnn = PSPEmbedding(8, [8, 16], 1, 16, [1, 2], 16)
+    net = SymmetryNet(
+        4,
+        cnn,
+        point_widths=(16, 16, 32, 64),
+        head_widths=(32,),
+        plane_proposals=2,
+        batch_norm=True,
+    ).eval()
+    points, rgb, choose, _ = inputs()
+    with torch.no_grad():
+        by_class = [net(points, rgb, choose, torch.tensor([c, c])) for c in (1, 2, 3, 4)]
+    # The class only selects a head (no class embedding): the proposals do not change.
+    assert torch.equal(by_class[0]["proposal_normals"], by_class[3]["proposal_normals"])
+    for first, second in pairwise(by_class):
+        assert not torch.allclose(first["onplane_logits"], second["onplane_logits"])
+    mixed = net(points, rgb, choose, torch.tensor([2, 4]))
+    assert torch.allclose(mixed["onplane_logits"][0], by_class[1]["onplane_logits"][0])
+    assert torch.allclose(mixed["normals"][1], by_class[3]["normals"][1])

@@ -8,8 +8,9 @@ stage_switch:
   min_delta: 0.01
   patience: 2
   # stable mode: switch after this many epochs at the latest (fractions allowed). The rule
-  # needs patience + 1 checks (1.5 epochs at two per epoch); the 3-epoch CPU default cannot
-  # wait that long, so its normals get more steps from switching at half an epoch.
+  # needs patience + 1 checks (3 epochs at the default one check an epoch); the 5-epoch CPU
+  # default does not wait that long, so its normals get more steps from switching at half
+  # an epoch.
   max_epochs: 0.5
   switch_epoch: null          # epoch mode
   switch_step: null           # step mode

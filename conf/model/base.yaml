@@ -24,3 +24,4 @@ net:
   length_unit: 0.003         # m per unit of the coordinate inputs, about eps1 (symlit's; 1.0: the paper's metres)
   plane_proposals: 3         # planes regressed from the global feature, distances fed to the heads (symlit's; 0: the paper's)
   global_pool: max           # PointNet's max pooling (symlit's; mean: DenseFusion's)
+  batch_norm: true           # point-wise batch normalisation (PointNet's, symlit's; false: DenseFusion's none)

@@ -10,10 +10,16 @@ planes, and every point's signed distance to each of them is computed exactly an
 both heads. Whether a point lies within 2 mm of a plane is then a threshold on an input
 instead of a bilinear function of the point and the global feature that the point-wise
 MLP has to learn.
+
+Point features are laid out (B, N, C) and the shared per-point layers are ``nn.Linear``
+(DenseFusion's 1x1 convolutions, computed faster on a CPU); the heads apply the per-sample
+part of their input (global feature, class embedding, proposal normals) once per sample
+(:class:`PointHead`).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from itertools import pairwise
 
@@ -25,14 +31,71 @@ from symlit.geometry import knn_indices, principal_frame
 from symlit.model.cnn import PSPEmbedding
 
 
-def _mlp(widths: Sequence[int], last_activation: bool = True) -> nn.Sequential:
-    """Point-wise (1x1 Conv1d) layers with ReLU between them."""
+class PointBatchNorm(nn.BatchNorm1d):
+    """Batch normalisation of (B, N, C) point features over all B x N points."""
+
+    def forward(self, features: Tensor) -> Tensor:
+        return super().forward(features.reshape(-1, features.shape[-1])).view_as(features)
+
+
+def _mlp(
+    widths: Sequence[int], last_activation: bool = True, batch_norm: bool = False
+) -> nn.Sequential:
+    """Shared per-point layers on (..., C) features (Linear layers, the same as 1x1
+    convolutions and faster on a CPU) with ReLU between them, and batch normalisation
+    before each ReLU when ``batch_norm``."""
     layers: list[nn.Module] = []
     for index, (a, b) in enumerate(pairwise(widths)):
-        layers.append(nn.Conv1d(a, b, 1))
-        if last_activation or index < len(widths) - 2:
+        activated = last_activation or index < len(widths) - 2
+        layers.append(nn.Linear(a, b, bias=not (batch_norm and activated)))
+        if activated:
+            if batch_norm:
+                layers.append(PointBatchNorm(b))
             layers.append(nn.ReLU(inplace=True))
     return nn.Sequential(*layers)
+
+
+class PointHead(nn.Module):
+    """A per-point MLP on each point's features joined with its sample's (global) features.
+
+    The same function as an MLP on the concatenation broadcast to every point, but the
+    sample part of the first layer is computed once per sample instead of once per point
+    (about half of the heads' operations: the global feature is the widest input).
+
+    Args:
+        point_dim: per-point input channels.
+        sample_dim: per-sample input channels.
+        widths: hidden widths.
+        out_dim: output channels.
+        batch_norm: batch normalisation before each ReLU.
+    """
+
+    def __init__(
+        self,
+        point_dim: int,
+        sample_dim: int,
+        widths: Sequence[int],
+        out_dim: int,
+        batch_norm: bool = False,
+    ) -> None:
+        super().__init__()
+        self.point_input = nn.Linear(point_dim, widths[0], bias=not batch_norm)
+        self.sample_input = nn.Linear(sample_dim, widths[0], bias=False)
+        # Initialised as one layer on the concatenation (PyTorch's default bounds).
+        bound = 1 / math.sqrt(point_dim + sample_dim)
+        for parameter in (*self.point_input.parameters(), self.sample_input.weight):
+            nn.init.uniform_(parameter, -bound, bound)
+        self.input_norm = PointBatchNorm(widths[0]) if batch_norm else None
+        self.layers = nn.Sequential(
+            _mlp(widths, batch_norm=batch_norm), nn.Linear(widths[-1], out_dim)
+        )
+
+    def forward(self, point_features: Tensor, sample_features: Tensor) -> Tensor:
+        """(B, N, point_dim) and (B, sample_dim) -> (B, N, out_dim)."""
+        hidden = self.point_input(point_features) + self.sample_input(sample_features)[:, None]
+        if self.input_norm is not None:
+            hidden = self.input_norm(hidden)
+        return self.layers(F.relu(hidden))
 
 
 def local_shape_features(points: Tensor, neighbours: int) -> Tensor:
@@ -45,7 +108,7 @@ def local_shape_features(points: Tensor, neighbours: int) -> Tensor:
         neighbours: k.
 
     Returns:
-        (B, 9, N): mean offset (3, in units of the neighbourhood's spread) and the 6 unique
+        (B, N, 9): mean offset (3, in units of the neighbourhood's spread) and the 6 unique
         entries of the normalised covariance.
     """
     index = knn_indices(points, neighbours)
@@ -57,8 +120,7 @@ def local_shape_features(points: Tensor, neighbours: int) -> Tensor:
     spread = covariance.diagonal(dim1=-2, dim2=-1).sum(-1).clamp_min(1e-12)  # (B, N)
     rows, cols = torch.triu_indices(3, 3)
     normalised = covariance[..., rows, cols] / spread[..., None]
-    features = torch.cat([mean / spread.sqrt()[..., None], normalised], dim=-1)
-    return features.transpose(1, 2)
+    return torch.cat([mean / spread.sqrt()[..., None], normalised], dim=-1)
 
 
 class SymmetryNet(nn.Module):
@@ -84,6 +146,8 @@ class SymmetryNet(nn.Module):
         plane_proposals: planes regressed from the global feature (0 for none); see the
             module docstring.
         global_pool: ``"mean"`` (DenseFusion's average pooling) or ``"max"`` (PointNet's).
+        batch_norm: batch normalisation in the point-wise layers (PointNet's; DenseFusion
+            has none). The proposal head, one vector per sample, stays without.
     """
 
     def __init__(
@@ -100,6 +164,7 @@ class SymmetryNet(nn.Module):
         length_unit: float = 1.0,
         plane_proposals: int = 0,
         global_pool: str = "mean",
+        batch_norm: bool = False,
     ) -> None:
         super().__init__()
         if len(point_widths) != 4:
@@ -116,11 +181,11 @@ class SymmetryNet(nn.Module):
         w1, w2, w3, w_global = point_widths
         geometry_in = 3 + (9 if neighbours > 0 else 0)
         color_in = cnn.embedding_dim
-        self.geometry1 = _mlp([geometry_in, w1])
-        self.geometry2 = _mlp([w1, w2])
-        self.color1 = _mlp([color_in, w1])
-        self.color2 = _mlp([w1, w2])
-        self.global_mlp = _mlp([2 * w2, w3, w_global])
+        self.geometry1 = _mlp([geometry_in, w1], batch_norm=batch_norm)
+        self.geometry2 = _mlp([w1, w2], batch_norm=batch_norm)
+        self.color1 = _mlp([color_in, w1], batch_norm=batch_norm)
+        self.color2 = _mlp([w1, w2], batch_norm=batch_norm)
+        self.global_mlp = _mlp([2 * w2, w3, w_global], batch_norm=batch_norm)
         self.class_embedding = (
             nn.Embedding(num_classes + 1, class_embedding) if class_embedding > 0 else None
         )
@@ -128,21 +193,19 @@ class SymmetryNet(nn.Module):
         self.proposal_head = (
             nn.Sequential(
                 _mlp([w_global + class_embedding, head_widths[0]]),
-                nn.Conv1d(head_widths[0], 4 * plane_proposals, 1),
+                nn.Linear(head_widths[0], 4 * plane_proposals),
             )
             if plane_proposals > 0
             else None
         )
-        # Per proposal: the point's signed distance and the plane's normal.
-        fused = 2 * w1 + 2 * w2 + w_global + class_embedding + 4 * plane_proposals
+        # Per point: both fused levels and the signed distance to each proposal; per
+        # sample: the global feature (and class embedding) and the proposals' normals.
+        point_dim = 2 * w1 + 2 * w2 + plane_proposals
+        sample_dim = w_global + class_embedding + 3 * plane_proposals
         outputs = num_classes if per_class_heads else 1
         self.per_class_heads = per_class_heads
-        self.onplane_head = nn.Sequential(
-            _mlp([fused, *head_widths]), nn.Conv1d(head_widths[-1], outputs, 1)
-        )
-        self.normal_head = nn.Sequential(
-            _mlp([fused, *head_widths]), nn.Conv1d(head_widths[-1], 3 * outputs, 1)
-        )
+        self.onplane_head = PointHead(point_dim, sample_dim, head_widths, outputs, batch_norm)
+        self.normal_head = PointHead(point_dim, sample_dim, head_widths, 3 * outputs, batch_norm)
 
     def forward(self, points: Tensor, rgb: Tensor, choose: Tensor, class_id: Tensor):
         """
@@ -169,26 +232,24 @@ class SymmetryNet(nn.Module):
         frame = principal_frame(centred) if self.principal_axes else None
         if frame is not None:
             centred = centred @ frame
-        geometry = (centred / self.length_unit).transpose(1, 2)
+        geometry = centred / self.length_unit  # (B, N, 3); features are (B, N, C) below
         if self.neighbours > 0:
             local = local_shape_features(centred, self.neighbours)
-            geometry = torch.cat([geometry, local], dim=1)
-        color = self.cnn(rgb, choose)
+            geometry = torch.cat([geometry, local], dim=-1)
+        color = self.cnn(rgb, choose).transpose(1, 2)
         if not self.use_color:
             color = torch.zeros_like(color)
         g1, c1 = self.geometry1(geometry), self.color1(color)
         g2, c2 = self.geometry2(g1), self.color2(c1)
-        level2 = torch.cat([g2, c2], dim=1)
+        level2 = torch.cat([g2, c2], dim=-1)
         global_feature = self.global_mlp(level2)
         if self.global_pool == "max":
-            global_feature = global_feature.amax(dim=2, keepdim=True)
+            global_feature = global_feature.amax(dim=1)
         else:
-            global_feature = global_feature.mean(dim=2, keepdim=True)
+            global_feature = global_feature.mean(dim=1)
         if self.class_embedding is not None:
-            global_feature = torch.cat(
-                [global_feature, self.class_embedding(class_id)[:, :, None]], dim=1
-            )
-        parts = [g1, c1, level2, global_feature.expand(-1, -1, num_points)]
+            global_feature = torch.cat([global_feature, self.class_embedding(class_id)], dim=-1)
+        point_parts, sample_parts = [g1, c1, level2], [global_feature]
         outputs: dict[str, Tensor] = {}
         if self.proposal_head is not None:
             raw = self.proposal_head(global_feature).view(batch, self.plane_proposals, 4)
@@ -197,22 +258,25 @@ class SymmetryNet(nn.Module):
             signed_distances = (
                 centred @ proposal_normals.transpose(1, 2) - proposal_offsets[:, None]
             )  # (B, N, P), metres
-            parts.append(signed_distances.transpose(1, 2) / self.length_unit)
-            parts.append(proposal_normals.reshape(batch, -1, 1).expand(-1, -1, num_points))
+            point_parts.append(signed_distances / self.length_unit)
+            sample_parts.append(proposal_normals.reshape(batch, -1))
             if frame is not None:
                 proposal_normals = proposal_normals @ frame.transpose(1, 2)
             outputs["proposal_normals"] = proposal_normals
             outputs["proposal_points"] = centroid + proposal_offsets[..., None] * proposal_normals
-        fused = torch.cat(parts, dim=1)
-        logits = self.onplane_head(fused)  # (B, C, N)
-        normals = self.normal_head(fused).view(batch, -1, 3, num_points)
+        point_features = torch.cat(point_parts, dim=-1)
+        sample_features = torch.cat(sample_parts, dim=-1)
+        logits = self.onplane_head(point_features, sample_features)  # (B, N, C)
+        normals = self.normal_head(point_features, sample_features).view(
+            batch, num_points, -1, 3
+        )  # (B, N, C, 3)
         if self.per_class_heads:
             select = (class_id - 1).view(batch, 1, 1)
-            logits = logits.gather(1, select.expand(-1, 1, num_points))
-            normals = normals.gather(1, select[..., None].expand(-1, 1, 3, num_points))
-        normals = normals[:, 0].transpose(1, 2)  # (B, N, 3)
+            logits = logits.gather(2, select.expand(-1, num_points, 1))
+            normals = normals.gather(2, select[..., None].expand(-1, num_points, 1, 3))
+        normals = normals[:, :, 0]  # (B, N, 3)
         if frame is not None:
             normals = normals @ frame.transpose(1, 2)
-        outputs["onplane_logits"] = logits[:, 0]
+        outputs["onplane_logits"] = logits[..., 0]
         outputs["normals"] = F.normalize(normals, dim=-1)
         return outputs
