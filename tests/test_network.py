@@ -12,7 +12,12 @@ from symlit.model.cnn import PSPEmbedding
 from symlit.model.network import PointBatchNorm, PointHead, SymmetryNet
 
 
-def small_net(principal_axes: bool, plane_proposals: int = 0) -> SymmetryNet:
+def small_net(
+    principal_axes: bool,
+    plane_proposals: int = 0,
+    class_embedding: int = 4,
+    batch_norm: bool = False,
+) -> SymmetryNet:
     torch.manual_seed(0)
     cnn = PSPEmbedding(8, [8, 16], 1, 16, [1, 2], 16)
     net = SymmetryNet(
@@ -20,11 +25,12 @@ def small_net(principal_axes: bool, plane_proposals: int = 0) -> SymmetryNet:
         cnn,
         point_widths=(16, 16, 32, 64),
         head_widths=(32,),
-        class_embedding=4,
+        class_embedding=class_embedding,
         neighbours=8,
         principal_axes=principal_axes,
         length_unit=0.003,
         plane_proposals=plane_proposals,
+        batch_norm=batch_norm,
     )
     return net.eval()
 
@@ -107,16 +113,7 @@ def test_point_batch_norm_normalises_over_all_points_of_the_batch():
 
 
 def test_per_class_heads_select_the_sample_class_and_batch_norm_runs():
-    torch.manual_seed(0)
-    cnn = PSPEmbedding(8, [8, 16], 1, 16, [1, 2], 16)
-    net = SymmetryNet(
-        4,
-        cnn,
-        point_widths=(16, 16, 32, 64),
-        head_widths=(32,),
-        plane_proposals=2,
-        batch_norm=True,
-    ).eval()
+    net = small_net(True, plane_proposals=2, class_embedding=0, batch_norm=True)
     points, rgb, choose, _ = inputs()
     with torch.no_grad():
         by_class = [net(points, rgb, choose, torch.tensor([c, c])) for c in (1, 2, 3, 4)]
