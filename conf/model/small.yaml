@@ -4,6 +4,11 @@ defaults:
 
 optimizer:
   lr: 3.0e-3
+scheduler:                   # linear warm-up, then cosine decay to 2 % over the whole run
+  _target_: symlit.model.schedule.warmup_cosine
+  _partial_: true
+  warmup_steps: 30
+  final_factor: 0.02
 net:
   point_widths: [64, 64, 128, 256]
   head_widths: [128, 64]
