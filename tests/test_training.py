@@ -142,19 +142,36 @@ def test_stage_switch_falls_back_after_a_fraction_of_an_epoch(tmp_path):
 
 def test_warmup_cosine_ramps_up_then_decays_to_the_final_factor():
     optimizer = torch.optim.SGD([torch.zeros(1, requires_grad=True)], lr=2.0)
-    schedule = warmup_cosine(optimizer, total_steps=14, warmup_steps=4, final_factor=0.1)
-    rates = []
-    for _ in range(14):
-        rates.append(optimizer.param_groups[0]["lr"])
-        optimizer.step()
-        schedule.step()
+    rates = run_schedule(optimizer, total_steps=44, warmup_steps=4, final_factor=0.1)
     assert rates[:4] == pytest.approx([0.5, 1.0, 1.5, 2.0])
-    # Half-way through the decay (step 4 + 5): the mean of the peak and the floor.
-    assert rates[9] == pytest.approx((2.0 + 0.2) / 2)
+    # Half-way through the decay (step 4 + 20): the mean of the peak and the floor.
+    assert rates[24] == pytest.approx((2.0 + 0.2) / 2)
     assert rates[4] == pytest.approx(2.0) and optimizer.param_groups[0]["lr"] == pytest.approx(0.2)
     assert all(a >= b for a, b in itertools.pairwise(rates[4:]))
     with pytest.raises(ValueError, match="warmup_steps"):
-        warmup_cosine(optimizer, total_steps=4, warmup_steps=4)
+        warmup_cosine(optimizer, total_steps=4, warmup_steps=-1)
+
+
+def test_warmup_cosine_shortens_the_ramp_to_a_tenth_of_a_short_run():
+    optimizer = torch.optim.SGD([torch.zeros(1, requires_grad=True)], lr=2.0)
+    # 30 warm-up steps asked, 25 in the run: a 2-step ramp, then the decay.
+    rates = run_schedule(optimizer, total_steps=25, warmup_steps=30, final_factor=0.0)
+    assert rates[:3] == pytest.approx([1.0, 2.0, 2.0])
+    assert all(a > b for a, b in itertools.pairwise(rates[2:]))
+    # Fewer than 10 steps: no ramp at all.
+    optimizer = torch.optim.SGD([torch.zeros(1, requires_grad=True)], lr=2.0)
+    assert run_schedule(optimizer, total_steps=4, warmup_steps=30)[0] == pytest.approx(2.0)
+
+
+def run_schedule(optimizer: torch.optim.Optimizer, total_steps: int, **options) -> list[float]:
+    """The learning rate of each of ``total_steps`` steps under :func:`warmup_cosine`."""
+    schedule = warmup_cosine(optimizer, total_steps=total_steps, **options)
+    rates = []
+    for _ in range(total_steps):
+        rates.append(optimizer.param_groups[0]["lr"])
+        optimizer.step()
+        schedule.step()
+    return rates
 
 
 def test_a_configured_schedule_steps_every_training_step(cache_dir):

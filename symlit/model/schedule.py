@@ -17,18 +17,22 @@ def warmup_cosine(
     """Linear warm-up from 0 to the optimiser's learning rate over ``warmup_steps``, then a
     cosine decay to ``final_factor`` times it at ``total_steps``.
 
+    A run too short for the ramp (a few-step test or sweep) ramps over a tenth of its steps
+    instead, so that the same configuration serves short and full runs.
+
     Args:
         optimizer: its learning rate is the peak.
         total_steps: optimiser steps of the whole run (the trainer's
             ``estimated_stepping_batches``).
-        warmup_steps: steps of the linear ramp.
+        warmup_steps: steps of the linear ramp (at most a tenth of ``total_steps``).
         final_factor: learning rate at the last step, as a fraction of the peak.
     """
-    if total_steps < 1 or not 0 <= warmup_steps < total_steps:
+    if total_steps < 1 or warmup_steps < 0:
         raise ValueError(
-            f"warmup_cosine needs 0 <= warmup_steps < total_steps, got {warmup_steps} "
-            f"and {total_steps}"
+            f"warmup_cosine needs total_steps >= 1 and warmup_steps >= 0, got {total_steps} "
+            f"and {warmup_steps}"
         )
+    warmup_steps = min(warmup_steps, total_steps // 10)
     if not 0.0 <= final_factor <= 1.0:
         raise ValueError(f"final_factor must lie in [0, 1], got {final_factor}")
 
