@@ -27,6 +27,7 @@ from torch.utils.data import DataLoader
 from torchmetrics.classification import BinaryAUROC
 
 from symlit.data.collate import collate_samples
+from symlit.data.stats import bin_labels
 from symlit.geometry import normal_angle_deg, plane_from_normal_point, signed_distance
 from symlit.losses import onplane_targets, plane_distances, plane_pair_errors
 from symlit.metrics import bin_membership
@@ -91,14 +92,14 @@ def main() -> None:
     module, _ = load_module(args.ckpt, torch.device("cpu"))
     angles, offset_errors = [], []
     edges = [float(edge) for edge in cfg.bins.occlusion]
-    names = [f"< {edges[0]:.0%}", f"{edges[0]:.0%}-{edges[1]:.0%}", f">= {edges[1]:.0%}", "all"]
+    names = [*bin_labels(edges, 100, " %"), "all"]
     bin_aurocs = [BinaryAUROC(thresholds=400) for _ in names]
     bin_counts = [0 for _ in names]
     with torch.no_grad():
         for batch, batch_labels in zip(batches, labels, strict=True):
             outputs = module(batch)
             confidence = torch.sigmoid(outputs["onplane_logits"])
-            members = bin_membership(batch["occlusion"], edges)  # (B, 3)
+            members = bin_membership(batch["occlusion"], edges)  # (B, bins)
             members = torch.cat([members, members.new_ones(len(members), 1)], dim=1)  # + all
             for index, auroc in enumerate(bin_aurocs):
                 chosen = members[:, index]
