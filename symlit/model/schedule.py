@@ -32,9 +32,9 @@ def warmup_cosine(
             f"warmup_cosine needs total_steps >= 1 and warmup_steps >= 0, got {total_steps} "
             f"and {warmup_steps}"
         )
-    warmup_steps = min(warmup_steps, total_steps // 10)
     if not 0.0 <= final_factor <= 1.0:
         raise ValueError(f"final_factor must lie in [0, 1], got {final_factor}")
+    warmup_steps = min(warmup_steps, total_steps // 10)
 
     def factor(step: int) -> float:
         if step < warmup_steps:
