@@ -1,4 +1,5 @@
-"""`SymmetryPR`: precision-recall of detected planes per occlusion and circumference bin.
+"""`SymmetryPR`: precision-recall of detected planes per occlusion and circumference bin;
+`BinnedAUROC`: the point-wise on-plane AUROC, updated from histograms.
 
 The protocol of DESIGN.md section 4. A prediction ``(c1, n1)`` matches GT ``(c2, n2)`` at
 ``d_th`` when ``angle(n1, +-n2) <= angle_th`` and ``|n2 . (c1 - c2)| <= d_th``; each
@@ -22,6 +23,7 @@ from typing import Any
 import torch
 from torch import Tensor
 from torchmetrics import Metric
+from torchmetrics.classification import BinaryAUROC
 
 from symlit.geometry import normal_angle_deg
 from symlit.inference import FusedPlanes, RansacConfig, fuse_planes
@@ -124,6 +126,58 @@ def pr_from_histograms(gt_hist: Tensor, fp_hist: Tensor, num_gt: Tensor) -> dict
         "best_threshold": torch.where(has_any, thresholds[best[..., 0]], torch.nan),
         "ap": ap,
     }
+
+
+def binned_confusion_matrix(scores: Tensor, labels: Tensor, thresholds: Tensor) -> Tensor:
+    """Confusion matrices of ``scores >= t`` against ``labels`` at every threshold ``t``.
+
+    The state of torchmetrics' binned curves, from two histograms of the scores
+    (O(N log T) instead of an (N, T) comparison).
+
+    Args:
+        scores: (N,) scores.
+        labels: (N,) bool or 0/1 targets.
+        thresholds: (T,) increasing thresholds.
+
+    Returns:
+        (T, 2, 2) int64 counts indexed [threshold, target, prediction]:
+        ``[[TN, FP], [FN, TP]]``.
+    """
+    passed = torch.bucketize(scores, thresholds, right=True)  # thresholds <= score
+    labels = labels.bool()
+    size = len(thresholds) + 1
+    positives = torch.bincount(passed[labels], minlength=size)
+    negatives = torch.bincount(passed[~labels], minlength=size)
+    # A score passes threshold j when more than j thresholds lie at or below it.
+    tp = positives.flip(0).cumsum(0).flip(0)[1:]
+    fp = negatives.flip(0).cumsum(0).flip(0)[1:]
+    fn, tn = positives.sum() - tp, negatives.sum() - fp
+    return torch.stack([torch.stack([tn, fp], dim=-1), torch.stack([fn, tp], dim=-1)], dim=-2)
+
+
+class BinnedAUROC(BinaryAUROC):
+    """torchmetrics' ``BinaryAUROC(thresholds=T)``, the same state and figures, with an
+    update that costs O(N log T) instead of O(N T) (:func:`binned_confusion_matrix`):
+    about 20 ms less per training step of 16 000 points at T = 200.
+
+    ``update`` takes probabilities in [0, 1] (no logits) and no ``ignore_index``.
+    """
+
+    def __init__(self, thresholds: int = 200, **kwargs: Any) -> None:
+        if kwargs.get("ignore_index") is not None:
+            raise ValueError("BinnedAUROC does not support ignore_index")
+        super().__init__(thresholds=thresholds, **kwargs)
+
+    def update(self, preds: Tensor, target: Tensor) -> None:
+        preds, target = preds.flatten(), target.flatten()
+        if preds.shape != target.shape:
+            raise ValueError(
+                f"preds and target need the same number of values, got {preds.numel()} "
+                f"and {target.numel()}"
+            )
+        if preds.numel() and (preds.min() < 0 or preds.max() > 1):
+            raise ValueError("BinnedAUROC takes probabilities in [0, 1], not logits")
+        self.confmat += binned_confusion_matrix(preds, target, self.thresholds)
 
 
 class SymmetryPR(Metric):

@@ -115,6 +115,19 @@ def test_evaluation_samples_are_deterministic_and_training_ones_seeded(ycb_root)
     assert not torch.allclose(train_set[0]["points"], test_set[0]["points"])
 
 
+def test_second_read_of_an_item_reuses_its_ground_truth_unchanged(ycb_root):
+    datamodule = make_datamodule(ycb_root, "data.num_workers=0")
+    datamodule.setup("test")
+    dataset = datamodule.datasets["test"]
+    first = dataset[1]
+    assert set(dataset._annotations) == {1}
+    second = dataset[1]  # from the stored annotation
+    for key, value in first.items():
+        if isinstance(value, torch.Tensor):
+            torch.testing.assert_close(second[key], value, msg=key)
+    assert 0 <= float(first["occlusion"]) <= 1 and bool(first["plane_mask"].any())
+
+
 def test_translation_noise_moves_the_planes_with_the_points(ycb_root):
     clean = make_datamodule(ycb_root, "data.num_workers=0", "data.augmentation=null")
     clean.setup("fit")

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from symlit.inference import FusedPlanes
-from symlit.metrics import BIN_KEYS, SymmetryPR, pr_from_histograms
+from symlit.metrics import BIN_KEYS, BinnedAUROC, SymmetryPR, pr_from_histograms
 
 from .test_inference import ransac_config
 
@@ -180,3 +180,26 @@ def test_pr_from_histograms_skips_empty_thresholds_and_breaks_ties_low():
     assert float(result["ap"]) == pytest.approx(1.0)
     empty = pr_from_histograms(torch.zeros(5, dtype=torch.long), fp_hist, torch.tensor(2))
     assert float(empty["pxr"]) == 0.0 and float(empty["ap"]) == 0.0
+
+
+def test_binned_auroc_equals_torchmetrics_binned_auroc() -> None:
+    from torchmetrics.classification import BinaryAUROC
+
+    generator = torch.Generator().manual_seed(0)
+    fast, reference = BinnedAUROC(thresholds=50), BinaryAUROC(thresholds=50)
+    for size in (3000, 500):
+        labels = torch.rand(size, generator=generator) < 0.1
+        # Informative but imperfect scores, with values exactly on thresholds and at 0 and 1.
+        scores = (labels.float() * 0.3 + torch.rand(size, generator=generator) * 0.7).clamp(0, 1)
+        scores[:60] = fast.thresholds[torch.arange(60) % 50]
+        scores[60:70], scores[70:80] = 0.0, 1.0
+        fast.update(scores, labels)
+        reference.update(scores, labels.long())
+    assert torch.equal(fast.confmat, reference.confmat)
+    assert 0.7 < float(fast.compute()) < 1.0
+    assert float(fast.compute()) == pytest.approx(float(reference.compute()), abs=1e-7)
+
+
+def test_binned_auroc_rejects_logits() -> None:
+    with pytest.raises(ValueError, match="probabilities"):
+        BinnedAUROC().update(torch.tensor([-2.0, 3.0]), torch.tensor([0, 1]))

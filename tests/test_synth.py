@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import cv2
 import hydra
 import numpy as np
 import pytest
@@ -135,6 +136,23 @@ def test_same_seed_gives_byte_identical_files(tmp_path, synth_cfg):
         assert (first / relative).read_bytes() == (second / relative).read_bytes(), relative
     color = "data/0000/000001-color.png"
     assert (first / color).read_bytes() != (other / color).read_bytes()
+
+
+def test_png_compression_changes_file_sizes_not_pixels(tmp_path, synth_cfg):
+    scene = scene_config(synth_cfg.scene)
+    stored, packed = tmp_path / "stored", tmp_path / "packed"
+    generate_dataset(stored, 2, 1, seed=7, config=scene, progress=False, png_compression=0)
+    generate_dataset(packed, 2, 1, seed=7, config=scene, progress=False, png_compression=9)
+    for suffix in ("color", "depth", "label"):
+        relative = f"data/0001/000001-{suffix}.png"
+        a = cv2.imread(str(stored / relative), cv2.IMREAD_UNCHANGED)
+        b = cv2.imread(str(packed / relative), cv2.IMREAD_UNCHANGED)
+        assert a.dtype == b.dtype and np.array_equal(a, b), relative
+    for suffix in ("color", "depth"):
+        relative = f"data/0001/000001-{suffix}.png"
+        assert (stored / relative).stat().st_size > 1.5 * (packed / relative).stat().st_size
+    with pytest.raises(ValueError, match="png_compression"):
+        generate_dataset(tmp_path / "bad", 1, 1, seed=7, config=scene, png_compression=10)
 
 
 def test_noise_degrades_depth_like_a_sensor(tmp_path, synth_cfg):

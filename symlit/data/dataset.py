@@ -180,6 +180,9 @@ class SymmetryDataset(Dataset):
             None if cache_dir is None else Path(cache_dir),
         )
         self._frame_cache: tuple[str, Frame] | None = None
+        # Ground truth and visibility do not change between epochs: worked out once per
+        # item (in each worker process).
+        self._annotations: dict[int, InstanceAnnotation] = {}
 
     def __len__(self) -> int:
         return len(self.instances)
@@ -233,8 +236,20 @@ class SymmetryDataset(Dataset):
         try:
             frame = self._frame(ref.frame)
             model = self.objects[ref.class_id]
+            annotation = self._annotations.get(index)
+            if annotation is None:
+                annotation = annotate_instance(
+                    frame, ref.instance, model, self.config.visibility_tolerance
+                )
+                self._annotations[index] = annotation
             return build_sample(
-                frame, ref.instance, model, self.config, self._rng(index), self.augmentation
+                frame,
+                ref.instance,
+                model,
+                self.config,
+                self._rng(index),
+                self.augmentation,
+                annotation,
             )
         except DatasetError as error:
             if not self.skip_bad_frames:

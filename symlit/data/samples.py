@@ -221,6 +221,7 @@ def build_sample(
     config: SampleConfig,
     rng: np.random.Generator,
     augmentation: Augmentation | None = None,
+    annotation: InstanceAnnotation | None = None,
 ) -> Sample:
     """Cut one instance's training sample from a frame (colour must be loaded).
 
@@ -231,10 +232,12 @@ def build_sample(
         config: sampling options.
         rng: source of randomness for point choice and augmentation.
         augmentation: training-time perturbations, or None.
+        annotation: the instance's :func:`annotate_instance`, if already worked out.
     """
     if frame.color is None:
         raise ValueError(f"{frame.frame_id}: build_sample needs the colour image")
-    annotation = annotate_instance(frame, instance, model, config.visibility_tolerance)
+    if annotation is None:
+        annotation = annotate_instance(frame, instance, model, config.visibility_tolerance)
     class_id = annotation.class_id
     valid = valid_pixel_mask(frame, class_id)
     if annotation.valid_pixels == 0:
@@ -251,7 +254,6 @@ def build_sample(
     translation = np.zeros(3, dtype=np.float32)
     if augmentation is not None:
         depth = augmentation.perturb_depth(depth, rng)
-        crop = augmentation.jitter_color(crop, rng)
         translation = augmentation.draw_translation(rng)
     points = backproject(
         torch.from_numpy(cols.astype(np.float32)),
@@ -266,6 +268,8 @@ def build_sample(
         crop_rows = crop_rows * size // crop_height
         crop_cols = crop_cols * size // crop_width
         crop_choose = crop_rows * size + crop_cols
+    if augmentation is not None:  # after resizing: the same jitter on fewer pixels
+        crop = augmentation.jitter_color(crop, rng)
     rgb = (crop.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
 
     has_axis = annotation.axis is not None

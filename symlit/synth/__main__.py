@@ -29,6 +29,7 @@ def main(cfg: DictConfig) -> None:
             symmetries=cfg.symmetries,
             classes_file=cfg.classes,
             workers=cfg.workers,
+            png_compression=cfg.png_compression,
         )
     except (DatasetError, ValueError) as error:
         print(f"error: {error}", file=sys.stderr)

@@ -37,8 +37,9 @@ def synth_cache_key(
     models_root: str | Path | None,
     symmetries: str | Path | None,
     classes: str | Path | None,
+    png_compression: int = 1,
 ) -> str:
-    """Hash of everything the rendered dataset depends on."""
+    """Hash of everything the rendered dataset's files depend on."""
     description = {
         "generator_version": GENERATOR_VERSION,
         "scenes": scenes,
@@ -48,6 +49,7 @@ def synth_cache_key(
         "models_root": _source_stamp(models_root),
         "symmetries": _source_stamp(symmetries),
         "classes": _source_stamp(classes),
+        "png_compression": png_compression,
     }
     return hashlib.sha1(json.dumps(description, sort_keys=True).encode()).hexdigest()[:16]
 
@@ -66,6 +68,8 @@ class SyntheticDataModule(SymmetryDataModule):
         models_root, symmetries, classes: render these real models instead of the
             procedural library (``symmetries`` is required with ``models_root``).
         render_workers: processes used for rendering.
+        png_compression: zlib level of the colour and depth PNGs (see
+            :func:`symlit.synth.generate.generate_dataset`).
         cache_dir: cache root (``synth/`` and ``index/`` inside); required.
         **reader: the :class:`SymmetryDataModule` reader and loader settings.
     """
@@ -81,6 +85,7 @@ class SyntheticDataModule(SymmetryDataModule):
         symmetries: str | Path | None = None,
         classes: str | Path | None = None,
         render_workers: int = 2,
+        png_compression: int = 1,
         **reader: Any,
     ) -> None:
         if cache_dir is None:
@@ -90,7 +95,14 @@ class SyntheticDataModule(SymmetryDataModule):
         if not isinstance(scene, SceneConfig):
             scene = scene_config(scene)
         key = synth_cache_key(
-            scenes, frames_per_scene, generator_seed, scene, models_root, symmetries, classes
+            scenes,
+            frames_per_scene,
+            generator_seed,
+            scene,
+            models_root,
+            symmetries,
+            classes,
+            png_compression,
         )
         root = Path(cache_dir).expanduser() / "synth" / key
         super().__init__(
@@ -113,6 +125,7 @@ class SyntheticDataModule(SymmetryDataModule):
             "symmetries": symmetries,
             "classes_file": classes,
             "workers": render_workers,
+            "png_compression": png_compression,
         }
 
     @property

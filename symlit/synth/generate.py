@@ -149,8 +149,8 @@ def write_meta(path: Path, fields: dict[str, np.ndarray]) -> None:
     path.write_bytes(bytes(data))
 
 
-def _write_png(path: Path, image: np.ndarray) -> None:
-    if not cv2.imwrite(str(path), image):
+def _write_png(path: Path, image: np.ndarray, compression: int = 1) -> None:
+    if not cv2.imwrite(str(path), image, [cv2.IMWRITE_PNG_COMPRESSION, compression]):
         raise OSError(f"{path}: could not write image")
 
 
@@ -160,6 +160,7 @@ class SceneJob:
     scene: int
     frames: int
     seed: int
+    png_compression: int
 
 
 def render_scene(job: SceneJob, classes: list[ObjectClass], config: SceneConfig) -> list[dict]:
@@ -174,9 +175,9 @@ def render_scene(job: SceneJob, classes: list[ObjectClass], config: SceneConfig)
         world_to_camera, translation = sample_camera(layout, config, rng)
         frame = render_frame(classes, layout, world_to_camera, translation, intrinsics, config, rng)
         stem = folder / f"{frame_number:06d}"
-        _write_png(Path(f"{stem}-color.png"), frame.color)
-        _write_png(Path(f"{stem}-depth.png"), frame.depth)
-        _write_png(Path(f"{stem}-label.png"), frame.label)
+        _write_png(Path(f"{stem}-color.png"), frame.color, job.png_compression)
+        _write_png(Path(f"{stem}-depth.png"), frame.depth, job.png_compression)
+        _write_png(Path(f"{stem}-label.png"), frame.label)  # a few values: level 1 is enough
         centres = frame.poses[:, :, 3] @ intrinsics.T
         write_meta(
             Path(f"{stem}-meta.mat"),
@@ -236,6 +237,7 @@ def generate_dataset(
     classes_file: str | Path | None = None,
     workers: int = 1,
     progress: bool = True,
+    png_compression: int = 1,
 ) -> list[dict]:
     """Render ``scenes x frames_per_scene`` frames into ``out`` (YCB-Video layout).
 
@@ -251,6 +253,9 @@ def generate_dataset(
         classes_file: class order of the real models (default: see :func:`model_classes`).
         workers: processes rendering scenes in parallel (output does not depend on it).
         progress: show a progress bar.
+        png_compression: zlib level (0-9) of the colour and depth PNGs. The pixels do not
+            depend on it; 0 (stored) files are about twice the size of level 1 ones and
+            decode about 4 times faster, which matters when a CPU both reads and trains.
 
     Returns:
         One dict per rendered instance: ``frame``, ``class_id``, ``occlusion`` (the
@@ -260,6 +265,8 @@ def generate_dataset(
         raise ValueError(
             f"scenes and frames_per_scene must be >= 1, got {scenes}, {frames_per_scene}"
         )
+    if not 0 <= png_compression <= 9:
+        raise ValueError(f"png_compression must lie in 0..9, got {png_compression}")
     out = Path(out)
     if models_root is not None:
         if symmetries is None:
@@ -269,7 +276,9 @@ def generate_dataset(
         classes = procedural_classes(config.render_spacing)
     out.mkdir(parents=True, exist_ok=True)
     write_annotation(out, classes)
-    jobs = [SceneJob(out, scene, frames_per_scene, seed) for scene in range(scenes)]
+    jobs = [
+        SceneJob(out, scene, frames_per_scene, seed, png_compression) for scene in range(scenes)
+    ]
     stats: list[dict] = []
     with Progress(disable=not progress, transient=False) as bar:
         task = bar.add_task(f"Rendering {scenes * frames_per_scene} frames", total=scenes)
@@ -300,6 +309,7 @@ def generate_dataset(
         "scenes": scenes,
         "frames_per_scene": frames_per_scene,
         "seed": seed,
+        "png_compression": png_compression,
         "models_root": None if models_root is None else str(models_root),
         "symmetries": None if symmetries is None else str(symmetries),
         "scene": asdict(config),
