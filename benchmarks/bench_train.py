@@ -1,17 +1,19 @@
 """Training throughput of the network: samples per second, both sizes.
 
-    python benchmarks/bench_train.py [--steps 10] [--device cpu|cuda]
+    python benchmarks/bench_train.py [--steps 10] [--device cpu|cuda] [--precision 32 bf16]
 
 Times forward + backward + Adam steps of the real `SymmetryModule` (stage two: both losses)
 built from `conf/model/small.yaml` and `conf/model/densefusion.yaml`, on batches of the
 shapes each is trained with (small: 16 samples, 1000 points, 64 x 64 crops; densefusion:
 8 samples, 1000 points, 160 x 160 crops, DenseFusion's typical size). Data loading is not
-included: `benchmarks/bench_reader.py` measures it.
+included: `benchmarks/bench_reader.py` measures it. Each size runs in float32 and in bfloat16
+autocast (Lightning's ``bf16-mixed``), one after the other.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import statistics
 import time
 
@@ -43,9 +45,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=10)
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    parser.add_argument("--precision", nargs="+", default=["32", "bf16"], choices=["32", "bf16"])
     args = parser.parse_args()
     device = torch.device(args.device)
-    for name, (size, points, crop) in SIZES.items():
+    for (name, (size, points, crop)), precision in itertools.product(SIZES.items(), args.precision):
         with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
             cfg = compose("config", overrides=[f"model={name}"])
         module = hydra.utils.instantiate(cfg.model).to(device)
@@ -57,7 +60,8 @@ def main() -> None:
             if device.type == "cuda":
                 torch.cuda.synchronize()
             start = time.perf_counter()
-            loss = module._step(batch)["loss"]
+            with torch.autocast(device.type, torch.bfloat16, enabled=precision == "bf16"):
+                loss = module._step(batch)["loss"]
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
@@ -69,7 +73,8 @@ def main() -> None:
         rate = size / statistics.median(timings)
         print(
             f"{name:12s} {parameters:5.2f} M parameters, batch {size} x {points} points, "
-            f"{crop}x{crop} crops, {device.type} ({torch.get_num_threads()} threads): "
+            f"{crop}x{crop} crops, {device.type} ({torch.get_num_threads()} threads), "
+            f"{'bf16 autocast' if precision == 'bf16' else 'float32'}: "
             f"{rate:.1f} samples/s"
         )
 

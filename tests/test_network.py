@@ -7,7 +7,7 @@ from itertools import pairwise
 import torch
 from scipy.spatial.transform import Rotation
 
-from symlit.geometry import principal_frame
+from symlit.geometry import normal_angle_deg, principal_frame
 from symlit.model.cnn import PSPEmbedding
 from symlit.model.network import PointBatchNorm, PointHead, SymmetryNet
 
@@ -124,3 +124,29 @@ def test_per_class_heads_select_the_sample_class_and_batch_norm_runs():
     mixed = net(points, rgb, choose, torch.tensor([2, 4]))
     assert torch.allclose(mixed["onplane_logits"][0], by_class[1]["onplane_logits"][0])
     assert torch.allclose(mixed["normals"][1], by_class[3]["normals"][1])
+
+
+def test_mixed_precision_outputs_float32_close_to_full_precision():
+    net = small_net(principal_axes=True, plane_proposals=3, batch_norm=True)
+    points, rgb, choose, class_id = inputs()
+    with torch.no_grad():
+        full = net(points, rgb, choose, class_id)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            mixed = net(points, rgb, choose, class_id)
+    assert {key: value.dtype for key, value in mixed.items()} == dict.fromkeys(full, torch.float32)
+    # bfloat16 keeps about 3 significant digits in the learned layers.
+    assert torch.allclose(mixed["onplane_logits"], full["onplane_logits"], rtol=0.05, atol=0.05)
+    assert float(normal_angle_deg(mixed["normals"], full["normals"]).max()) < 3.0
+    assert float(normal_angle_deg(mixed["proposal_normals"], full["proposal_normals"]).max()) < 3.0
+
+
+def test_default_precision_is_what_the_trainer_config_resolves_to():
+    from hydra import compose, initialize_config_dir
+
+    from symlit.paths import CONFIG_DIR
+    from symlit.resolvers import default_precision
+
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose("config")
+    assert cfg.trainer.precision == default_precision()
+    assert default_precision() in ("bf16-mixed", "32-true")

@@ -10,7 +10,7 @@ import lightning as L
 import torch
 from torch import Tensor
 from torchmetrics import CatMetric, MetricCollection
-from torchmetrics.classification import BinaryAUROC, BinaryPrecision, BinaryRecall
+from torchmetrics.classification import BinaryPrecision, BinaryRecall
 
 from symlit.geometry import normal_angle_deg
 from symlit.losses import (
@@ -20,7 +20,7 @@ from symlit.losses import (
     plane_distances,
     plane_set_loss,
 )
-from symlit.metrics import SymmetryPR
+from symlit.metrics import BinnedAUROC, SymmetryPR
 from symlit.model.network import SymmetryNet
 
 _IMAGENET_MEAN = torch.tensor([0.485, 0.456, 0.406])[:, None, None]
@@ -89,7 +89,7 @@ class SymmetryModule(L.LightningModule):
         self.input_config: dict[str, Any] | None = None
         metrics = MetricCollection(
             {
-                "onplane_auroc": BinaryAUROC(thresholds=200),
+                "onplane_auroc": BinnedAUROC(thresholds=200),
                 "onplane_precision": BinaryPrecision(threshold=confidence_threshold),
                 "onplane_recall": BinaryRecall(threshold=confidence_threshold),
             }
@@ -191,17 +191,19 @@ class SymmetryModule(L.LightningModule):
             self.val_angles.update(normal_angle_deg(result["normals"][labels], target[labels]))
         if self.pr_metric is not None:
             generator = torch.Generator(device=self.device).manual_seed(batch_idx)
-            self.pr_metric.update(
-                batch["plane_normals"],
-                batch["plane_points"],
-                batch["plane_mask"],
-                batch["occlusion"],
-                batch["visible_circumference"],
-                points=batch["points"],
-                confidence=result["confidence"],
-                normals=result["normals"],
-                generator=generator,
-            )
+            # The fusion measures millimetres: float32 even under mixed precision.
+            with torch.autocast(self.device.type, enabled=False):
+                self.pr_metric.update(
+                    batch["plane_normals"],
+                    batch["plane_points"],
+                    batch["plane_mask"],
+                    batch["occlusion"],
+                    batch["visible_circumference"],
+                    points=batch["points"],
+                    confidence=result["confidence"],
+                    normals=result["normals"],
+                    generator=generator,
+                )
         if batch_idx == 0:
             self._log_images(batch, result)
 

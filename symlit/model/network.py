@@ -31,6 +31,11 @@ from symlit.geometry import knn_indices, principal_frame
 from symlit.model.cnn import PSPEmbedding
 
 
+def _full_precision(tensor: Tensor) -> torch.autocast:
+    """A region where autocast (mixed-precision training) is off, on ``tensor``'s device."""
+    return torch.autocast(tensor.device.type, enabled=False)
+
+
 class PointBatchNorm(nn.BatchNorm1d):
     """Batch normalisation of (B, N, C) point features over all B x N points."""
 
@@ -226,16 +231,20 @@ class SymmetryNet(nn.Module):
                 "set model.num_classes to the dataset's class count"
             )
         batch, num_points, _ = points.shape
-        # On-plane-ness and normals do not depend on where the object is: centre the cloud.
-        centroid = points.mean(dim=1, keepdim=True)
-        centred = points - centroid
-        frame = principal_frame(centred) if self.principal_axes else None
-        if frame is not None:
-            centred = centred @ frame
-        geometry = centred / self.length_unit  # (B, N, 3); features are (B, N, C) below
-        if self.neighbours > 0:
-            local = local_shape_features(centred, self.neighbours)
-            geometry = torch.cat([geometry, local], dim=-1)
+        # Geometry stays in float32 under mixed precision (bf16 keeps 3 significant digits:
+        # a tenth of a millimetre at 5 cm); only the learned layers run in lower precision.
+        with _full_precision(points):
+            points = points.float()
+            # On-plane-ness and normals do not depend on where the object is: centre the cloud.
+            centroid = points.mean(dim=1, keepdim=True)
+            centred = points - centroid
+            frame = principal_frame(centred) if self.principal_axes else None
+            if frame is not None:
+                centred = centred @ frame
+            geometry = centred / self.length_unit  # (B, N, 3); features are (B, N, C) below
+            if self.neighbours > 0:
+                local = local_shape_features(centred, self.neighbours)
+                geometry = torch.cat([geometry, local], dim=-1)
         color = self.cnn(rgb, choose).transpose(1, 2)
         if not self.use_color:
             color = torch.zeros_like(color)
@@ -253,17 +262,21 @@ class SymmetryNet(nn.Module):
         outputs: dict[str, Tensor] = {}
         if self.proposal_head is not None:
             raw = self.proposal_head(global_feature).view(batch, self.plane_proposals, 4)
-            proposal_normals = F.normalize(raw[..., :3], dim=-1)  # (B, P, 3), network frame
-            proposal_offsets = raw[..., 3] * self.length_unit  # (B, P), metres from centroid
-            signed_distances = (
-                centred @ proposal_normals.transpose(1, 2) - proposal_offsets[:, None]
-            )  # (B, N, P), metres
-            point_parts.append(signed_distances / self.length_unit)
-            sample_parts.append(proposal_normals.reshape(batch, -1))
-            if frame is not None:
-                proposal_normals = proposal_normals @ frame.transpose(1, 2)
-            outputs["proposal_normals"] = proposal_normals
-            outputs["proposal_points"] = centroid + proposal_offsets[..., None] * proposal_normals
+            with _full_precision(raw):
+                raw = raw.float()
+                proposal_normals = F.normalize(raw[..., :3], dim=-1)  # (B, P, 3), network frame
+                proposal_offsets = raw[..., 3] * self.length_unit  # (B, P), metres from centroid
+                signed_distances = (
+                    centred @ proposal_normals.transpose(1, 2) - proposal_offsets[:, None]
+                )  # (B, N, P), metres
+                point_parts.append(signed_distances / self.length_unit)
+                sample_parts.append(proposal_normals.reshape(batch, -1))
+                if frame is not None:
+                    proposal_normals = proposal_normals @ frame.transpose(1, 2)
+                outputs["proposal_normals"] = proposal_normals
+                outputs["proposal_points"] = (
+                    centroid + proposal_offsets[..., None] * proposal_normals
+                )
         point_features = torch.cat(point_parts, dim=-1)
         sample_features = torch.cat(sample_parts, dim=-1)
         logits = self.onplane_head(point_features, sample_features)  # (B, N, C)
@@ -274,9 +287,10 @@ class SymmetryNet(nn.Module):
             select = (class_id - 1).view(batch, 1, 1)
             logits = logits.gather(2, select.expand(-1, num_points, 1))
             normals = normals.gather(2, select[..., None].expand(-1, num_points, 1, 3))
-        normals = normals[:, :, 0]  # (B, N, 3)
-        if frame is not None:
-            normals = normals @ frame.transpose(1, 2)
-        outputs["onplane_logits"] = logits[..., 0]
-        outputs["normals"] = F.normalize(normals, dim=-1)
+        with _full_precision(normals):
+            normals = normals[:, :, 0].float()  # (B, N, 3)
+            if frame is not None:
+                normals = normals @ frame.transpose(1, 2)
+            outputs["onplane_logits"] = logits[..., 0].float()
+            outputs["normals"] = F.normalize(normals, dim=-1)
         return outputs
