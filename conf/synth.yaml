@@ -13,7 +13,7 @@ models_root: null            # render these models (<class>/points.xyz) instead 
 symmetries: null             # their symmetries.txt (needed with models_root)
 classes: null                # their classes.txt (default: beside models_root, else folder names)
 workers: 2                   # rendering processes (the output does not depend on it)
-png_compression: 1           # zlib level of colour and depth PNGs (0: twice the size, 4x faster to decode)
+png_compression: 1           # zlib level of colour and depth PNGs (0: twice the size, 3.7x faster to decode)
 scene:
   visibility_tolerance: ${reader.visibility_tolerance}
 

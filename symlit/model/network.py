@@ -223,7 +223,8 @@ class SymmetryNet(nn.Module):
         Returns:
             dict with ``onplane_logits`` (B, N) and ``normals`` (B, N, 3) unit vectors; with
             plane proposals also ``proposal_normals`` (B, P, 3) unit vectors and
-            ``proposal_points`` (B, P, 3) a point on each plane, metres (camera frame).
+            ``proposal_points`` (B, P, 3) a point on each plane, metres (camera frame). All
+            float32, also under autocast.
         """
         if int(class_id.max()) > self.num_classes or int(class_id.min()) < 1:
             raise ValueError(
