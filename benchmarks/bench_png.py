@@ -34,8 +34,7 @@ def main() -> None:
     ]
     for level in (0, 1):
         encoded = [
-            cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, level])[1]
-            for image in images
+            cv2.imencode(".png", image, [cv2.IMWRITE_PNG_COMPRESSION, level])[1] for image in images
         ]
         timings = []
         for start in range(0, len(encoded), 2):
