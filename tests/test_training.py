@@ -298,6 +298,27 @@ def test_stage_one_experiment_never_switches(cache_dir, tmp_path):
     assert json.loads((run / "metrics.json").read_text())["stage_switch_step"] is None
 
 
+def test_paper_experiment_trains_the_paper_size_on_densefusion_crops(cache_dir, tmp_path):
+    """The GPU command, a few steps on the CPU: the paper's network on unresized crops."""
+    result = run_train(
+        tmp_path,
+        f"data.cache_dir={cache_dir}",
+        "experiment=paper",
+        "data.crop_size=null",
+        "trainer.max_epochs=1",
+        "+trainer.limit_train_batches=2",
+        "+trainer.limit_val_batches=1",
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    (run,) = (tmp_path / "outputs" / "paper" / "runs").iterdir()
+    checkpoint = torch.load(run / "checkpoints" / "last.ckpt", weights_only=True)
+    assert checkpoint["model_config"]["net"]["point_widths"] == [64, 128, 512, 1024]
+    assert checkpoint["input_config"]["crop_size"] is None
+    parameters = sum(v.numel() for k, v in checkpoint["state_dict"].items() if "weight" in k)
+    assert parameters > 5_000_000
+    assert "val/onplane_auroc" in json.loads((run / "metrics.json").read_text())
+
+
 @pytest.mark.slow
 @pytest.mark.ddp
 def test_ddp_on_two_cpu_processes_writes_one_run_folder(cache_dir, tmp_path):
