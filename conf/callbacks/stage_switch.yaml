@@ -8,7 +8,7 @@ stage_switch:
   min_delta: 0.01
   patience: 2
   # stable mode: switch after this many epochs at the latest (fractions allowed). The rule
-  # needs patience + 1 checks (3 epochs at the default one check an epoch); the 5-epoch CPU
+  # needs patience + 1 checks (3 epochs at the default one check an epoch); the 9-epoch CPU
   # default does not wait that long, so its normals get more steps from switching at half
   # an epoch.
   max_epochs: 0.5

@@ -37,7 +37,7 @@ def synth_cache_key(
     models_root: str | Path | None,
     symmetries: str | Path | None,
     classes: str | Path | None,
-    png_compression: int = 1,
+    png_compression: int,
 ) -> str:
     """Hash of everything the rendered dataset's files depend on."""
     description = {
@@ -81,11 +81,11 @@ class SyntheticDataModule(SymmetryDataModule):
         generator_seed: int,
         scene: SceneConfig | Mapping[str, Any],
         cache_dir: str | Path,
+        png_compression: int,
         models_root: str | Path | None = None,
         symmetries: str | Path | None = None,
         classes: str | Path | None = None,
         render_workers: int = 2,
-        png_compression: int = 1,
         **reader: Any,
     ) -> None:
         if cache_dir is None:

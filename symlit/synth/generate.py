@@ -255,7 +255,8 @@ def generate_dataset(
         progress: show a progress bar.
         png_compression: zlib level (0-9) of the colour and depth PNGs. The pixels do not
             depend on it; 0 (stored) files are about twice the size of level 1 ones and
-            decode about 4 times faster, which matters when a CPU both reads and trains.
+            decode about 3.7 times faster (``benchmarks/bench_png.py``), which matters when
+            a CPU both reads and trains.
 
     Returns:
         One dict per rendered instance: ``frame``, ``class_id``, ``occlusion`` (the
