@@ -85,7 +85,7 @@ def main() -> None:
     )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    config = RansacConfig(**OmegaConf.load(CONFIG_DIR / "inference" / "ransac.yaml"))
+    config = RansacConfig(**OmegaConf.load(CONFIG_DIR / "ransac" / "paper.yaml"))
     points, confidence, normals, gt_normals, _ = box_predictions(
         args.objects, args.points, 5.0, seed=0
     )

@@ -16,9 +16,11 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from omegaconf import OmegaConf
 
 from symlit.data import Augmentation, ObjectLibrary, SampleConfig, build_sample, read_frame
 from symlit.data.ycb import read_frame_list
+from symlit.paths import CONFIG_DIR
 
 
 def main() -> None:
@@ -31,7 +33,14 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     root = args.root.resolve()
     objects = ObjectLibrary(root / "classes.txt", root / "symmetries.txt", root / "models", 0.004)
-    config = SampleConfig(num_points=1000, min_valid_pixels=50, visibility_tolerance=0.01)
+    data = OmegaConf.load(CONFIG_DIR / "data" / "base.yaml")
+    config = SampleConfig(
+        num_points=1000,
+        min_valid_pixels=50,
+        visibility_tolerance=0.01,
+        depth_window=data.depth_window,
+        depth_window_scale=data.depth_window_scale,
+    )
     augmentation = Augmentation(0.2, 0.2, 0.2, 0.05, 0.001, 0.03)
     rng = np.random.default_rng(0)
     frame_ids = read_frame_list(root / args.frames)

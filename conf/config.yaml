@@ -7,7 +7,7 @@ defaults:
   - callbacks: default
   - logger: tensorboard
   - bins: paper
-  - inference: ransac
+  - inference: default
   - metric: symmetry_pr
   - experiment: null
 

@@ -4,7 +4,7 @@
 defaults:
   - data: synth
   - bins: paper
-  - inference: ransac
+  - inference: default
   - metric: symmetry_pr
   - baseline: geometric
   - _self_

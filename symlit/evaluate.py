@@ -25,7 +25,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import torch
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 from rich.console import Console
 from rich.progress import track
 from rich.table import Table
@@ -35,10 +35,11 @@ from symlit.data.datamodule import SymmetryDataModule
 from symlit.data.dataset import InstanceRef, SymmetryDataset
 from symlit.data.samples import InstanceAnnotation, observed_points, pad_planes, plane_mask
 from symlit.data.ycb import DatasetError, Frame, normalise_frame_id
-from symlit.inference import FusedPlanes, fuse_planes
+from symlit.inference import FusedPlanes
 from symlit.metrics import BIN_KEYS, SymmetryPR
 from symlit.model.module import SymmetryModule
 from symlit.paths import CONFIG_DIR
+from symlit.verification import InferenceConfig, detect_network_planes
 from symlit.visualize import draw_instance_planes
 
 log = logging.getLogger(__name__)
@@ -227,10 +228,12 @@ def run_network(
     datamodule: SymmetryDataModule,
     split: str,
     metric: SymmetryPR,
+    inference: InferenceConfig,
     device: torch.device,
     seed: int,
 ) -> Iterator[dict[str, Any]]:
-    """Predict, fuse and score every instance of a split; yields predictions-file rows."""
+    """Predict, detect planes and score every instance of a split; yields
+    predictions-file rows."""
     loader = datamodule.test_dataloader() if split == "test" else datamodule.val_dataloader()
     generator = torch.Generator(device=device).manual_seed(seed)
     for batch in track(loader, description="Evaluating", transient=True):
@@ -239,13 +242,14 @@ def run_network(
         tensors = {k: v.to(device) for k, v in batch.items() if isinstance(v, torch.Tensor)}
         with torch.no_grad():
             outputs = module(tensors)
-        planes = fuse_planes(
-            tensors["points"],
-            torch.sigmoid(outputs["onplane_logits"]),
-            outputs["normals"],
-            metric.ransac,
-            generator=generator,
-        )
+            planes = detect_network_planes(
+                tensors["points"],
+                {key: value.float() for key, value in outputs.items()},
+                tensors["depth_window"],
+                tensors["window_intrinsics"],
+                inference,
+                generator,
+            )
         metric.update(
             tensors["plane_normals"],
             tensors["plane_points"],
@@ -343,7 +347,8 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
         log.info("scored %d instances from %s", len(written), source)
     else:
         if network:
-            rows = run_network(module, datamodule, split, metric, device, cfg.seed)
+            inference = InferenceConfig.from_mapping(OmegaConf.to_container(cfg.inference))
+            rows = run_network(module, datamodule, split, metric, inference, device, cfg.seed)
         else:
             rows = score_instances(
                 datamodule.datasets[split],

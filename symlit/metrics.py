@@ -26,7 +26,7 @@ from torchmetrics import Metric
 from torchmetrics.classification import BinaryAUROC
 
 from symlit.geometry import normal_angle_deg
-from symlit.inference import FusedPlanes, RansacConfig, fuse_planes
+from symlit.inference import FusedPlanes
 
 #: Bin keys of the metrics file (DESIGN.md section 5), in order.
 BIN_KEYS = ("all", "occ_lt60", "occ_60_80", "occ_ge80", "circ_lt10", "circ_10_15", "circ_ge15")
@@ -183,8 +183,8 @@ class BinnedAUROC(BinaryAUROC):
 class SymmetryPR(Metric):
     """Precision-recall of reflective-plane detection per bin and distance threshold.
 
-    ``update`` takes the network's point-wise outputs (fused here by the three-step
-    RANSAC) or already fused planes with confidences, together with the GT. ``compute``
+    ``update`` takes detected planes with confidences (:class:`FusedPlanes`, e.g. from
+    :func:`symlit.verification.detect_network_planes`) together with the GT. ``compute``
     returns, per bin key of :data:`BIN_KEYS` and ``d_th``, the precision and recall at the
     threshold maximising their product, that product, AP and the GT count, plus the curves.
 
@@ -194,7 +194,6 @@ class SymmetryPR(Metric):
         occlusion_edges: occlusion bin edges (0.6, 0.8).
         circumference_edges: visible-circumference bin edges, metres (0.10, 0.15).
         num_thresholds: confidence grid size (1000: 0.001 ... 1.000).
-        ransac: fusion settings for point-wise inputs.
     """
 
     is_differentiable = False
@@ -208,7 +207,6 @@ class SymmetryPR(Metric):
         occlusion_edges: Sequence[float],
         circumference_edges: Sequence[float],
         num_thresholds: int = 1000,
-        ransac: RansacConfig | dict[str, Any] | None = None,
         **kwargs: Any,
     ) -> None:
         super().__init__(**kwargs)
@@ -219,9 +217,6 @@ class SymmetryPR(Metric):
         self.occlusion_edges = [float(e) for e in occlusion_edges]
         self.circumference_edges = [float(e) for e in circumference_edges]
         self.num_thresholds = num_thresholds
-        if isinstance(ransac, dict):
-            ransac = RansacConfig(**ransac)
-        self.ransac = ransac
         shape = (len(BIN_KEYS), len(self.distance_thresholds), num_thresholds + 1)
         self.add_state("gt_hist", torch.zeros(shape, dtype=torch.long), dist_reduce_fx="sum")
         self.add_state("fp_hist", torch.zeros(shape, dtype=torch.long), dist_reduce_fx="sum")
@@ -234,11 +229,7 @@ class SymmetryPR(Metric):
         gt_mask: Tensor,
         occlusion: Tensor,
         visible_circumference: Tensor,
-        planes: FusedPlanes | None = None,
-        points: Tensor | None = None,
-        confidence: Tensor | None = None,
-        normals: Tensor | None = None,
-        generator: torch.Generator | None = None,
+        planes: FusedPlanes,
     ) -> None:
         """Add a batch of instances.
 
@@ -246,21 +237,8 @@ class SymmetryPR(Metric):
             gt_normals, gt_points: (B, G, 3) GT planes; gt_mask (B, G) real ones.
             occlusion: (B,) occlusion degree of each instance.
             visible_circumference: (B, G) metres.
-            planes: fused predictions; or, instead, the point-wise outputs
-            points: (B, N, 3), confidence: (B, N) and normals: (B, N, 3), fused here.
-            generator: seeds the fusion.
+            planes: the detections of the B instances.
         """
-        if planes is None:
-            if points is None or confidence is None or normals is None:
-                raise ValueError(
-                    "SymmetryPR.update needs planes, or points, confidence and normals"
-                )
-            if self.ransac is None:
-                raise ValueError(
-                    "SymmetryPR needs a ransac config (conf/inference/ransac.yaml) to fuse "
-                    "point-wise outputs"
-                )
-            planes = fuse_planes(points, confidence, normals, self.ransac, generator=generator)
         distance = torch.tensor(
             self.distance_thresholds, device=gt_points.device, dtype=gt_points.dtype
         )

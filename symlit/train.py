@@ -36,7 +36,11 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     """
     L.seed_everything(cfg.seed, workers=True)
     datamodule = hydra.utils.instantiate(cfg.data)
-    model = hydra.utils.instantiate(cfg.model, pr_metric=hydra.utils.instantiate(cfg.metric))
+    model = hydra.utils.instantiate(
+        cfg.model,
+        pr_metric=hydra.utils.instantiate(cfg.metric),
+        inference=OmegaConf.to_container(cfg.inference, resolve=True),
+    )
     model.model_config = OmegaConf.to_container(cfg.model, resolve=True)
     model.input_config = {"num_points": cfg.data.num_points, "crop_size": cfg.data.crop_size}
     if cfg.init_from:

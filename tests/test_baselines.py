@@ -14,14 +14,14 @@ from scipy.spatial.transform import Rotation
 from symlit.baselines.geometric import (
     GeometricConfig,
     detect_planes,
-    estimate_normals,
-    free_space_violations,
     mirror_pair_planes,
     plane_modes,
     score_planes,
     symmetric_fit,
 )
 from symlit.geometry import (
+    estimate_normals,
+    free_space_violations,
     normal_angle_deg,
     plane_from_normal_point,
     reflect_normals,
@@ -98,7 +98,7 @@ def test_a_complete_mug_gives_its_handle_plane_first(seed):
 def test_symmetric_fit_recovers_a_box_plane_from_a_tilted_start():
     shape = SHAPES["box_sugar"]
     points = torch.tensor(shape.sample(0.003).points, dtype=torch.float32)
-    normals, _ = estimate_normals(points, CONFIG.normal_neighbours)
+    normals = estimate_normals(points[None], CONFIG.normal_neighbours)[0][0]
     tilt = torch.tensor([1.0, math.tan(math.radians(8.0)), 0.0])
     start = plane_from_normal_point(tilt, torch.tensor([0.006, 0.0, 0.0]))[None]
     fitted = symmetric_fit(points, normals, start, CONFIG, torch.Generator().manual_seed(0))
@@ -145,7 +145,7 @@ def test_free_space_is_in_front_of_the_measured_depth():
             [-0.025, 0.0, 0.5],  # column 7: no reading there
         ]
     )
-    violating = free_space_violations(points, depth, intrinsics, 0.01)
+    violating = free_space_violations(points[None], depth[None], intrinsics[None], 0.01)[0]
     assert violating.tolist() == [True, False, False, False, False, False]
 
 

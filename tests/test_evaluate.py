@@ -14,6 +14,7 @@ import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
 
+from symlit.inference import fuse_planes
 from symlit.metrics import BIN_KEYS, SymmetryPR
 from symlit.testing import box_predictions
 
@@ -207,17 +208,18 @@ def _update(metric: SymmetryPR, rows: slice) -> None:
         gt_m[rows],
         occ[rows],
         circ[rows],
-        points=points[rows],
-        confidence=confidence[rows],
-        normals=normals[rows],
-        generator=torch.Generator().manual_seed(0),
+        planes=fuse_planes(
+            points[rows],
+            confidence[rows],
+            normals[rows],
+            ransac_config(),
+            generator=torch.Generator().manual_seed(0),
+        ),
     )
 
 
 def _metric() -> SymmetryPR:
-    return SymmetryPR(
-        [0.01, 0.02, 0.03, 0.04, 0.05], 20.0, [0.6, 0.8], [0.10, 0.15], ransac=ransac_config()
-    )
+    return SymmetryPR([0.01, 0.02, 0.03, 0.04, 0.05], 20.0, [0.6, 0.8], [0.10, 0.15])
 
 
 def _rank(rank: int, port: int, out: str) -> None:

@@ -13,10 +13,10 @@ from symlit.testing import box_predictions
 
 
 def ransac_config() -> RansacConfig:
-    """The real `conf/inference/ransac.yaml`."""
+    """The real `conf/ransac/paper.yaml`, as the default inference config composes it."""
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose("evaluate")
-    return RansacConfig(**cfg.inference)
+    return RansacConfig(**cfg.inference.ransac)
 
 
 def test_recovers_the_three_planes_of_a_box_ordered_by_confidence():
@@ -60,9 +60,18 @@ def test_no_confident_points_give_no_planes():
 def test_batched_fusion_equals_per_object_fusion():
     config = ransac_config()
     points, confidence, normals, _, _ = box_predictions(4, 600, 5.0, 2)
-    together = fuse_planes(points, confidence, normals, config)
+    # Seeded: the draws of a batch and of one object differ, and rarely pick another plane.
+    together = fuse_planes(
+        points, confidence, normals, config, generator=torch.Generator().manual_seed(1)
+    )
     for b in range(4):
-        alone = fuse_planes(points[b : b + 1], confidence[b : b + 1], normals[b : b + 1], config)
+        alone = fuse_planes(
+            points[b : b + 1],
+            confidence[b : b + 1],
+            normals[b : b + 1],
+            config,
+            generator=torch.Generator().manual_seed(1),
+        )
         for k in range(3):
             if alone.mask[0, k]:
                 angle = normal_angle_deg(alone.normals[0, k], together.normals[b]).min()

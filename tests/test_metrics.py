@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-from symlit.inference import FusedPlanes
+from symlit.inference import FusedPlanes, fuse_planes
 from symlit.metrics import BIN_KEYS, BinnedAUROC, SymmetryPR, pr_from_histograms
 
 from .test_inference import ransac_config
@@ -21,7 +21,6 @@ def make_metric() -> SymmetryPR:
         angle_threshold=20.0,
         occlusion_edges=[0.6, 0.8],
         circumference_edges=[0.10, 0.15],
-        ransac=ransac_config(),
     )
 
 
@@ -145,7 +144,7 @@ def test_instances_without_reflective_planes_are_not_counted():
     assert result["num_gt"] == 0 and result["precision"] == 0.0
 
 
-def test_pointwise_inputs_are_fused_by_ransac():
+def test_ransac_planes_of_exact_votes_score_one():
     """Exact votes for the plane x = 0.01 on 200 points: one confident, correct plane."""
     generator = torch.Generator().manual_seed(0)
     points = torch.rand(1, 400, 3, generator=generator) * 0.1
@@ -161,9 +160,7 @@ def test_pointwise_inputs_are_fused_by_ransac():
         gt_mask,
         torch.tensor([0.5]),
         circumference,
-        points=points,
-        confidence=confidence,
-        normals=normals,
+        planes=fuse_planes(points, confidence, normals, ransac_config()),
     )
     result = metric.compute()["all"]["0.01"]
     assert result["recall"] == 1.0 and result["precision"] == 1.0

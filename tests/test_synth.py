@@ -77,7 +77,11 @@ def test_round_trip_points_lie_on_the_posed_shapes(clean_dataset, synth_cfg):
     )
     shapes = {shape.name: shape for shape in procedural_library()}
     config = SampleConfig(
-        1000, synth_cfg.reader.min_valid_pixels, synth_cfg.reader.visibility_tolerance
+        1000,
+        synth_cfg.reader.min_valid_pixels,
+        synth_cfg.reader.visibility_tolerance,
+        synth_cfg.reader.depth_window,
+        synth_cfg.reader.depth_window_scale,
     )
     checked = 0
     for frame_id in all_frames(clean_dataset):
@@ -188,7 +192,13 @@ def test_real_models_render_through_the_same_reader(tmp_path, ycb_root, synth_cf
     )
     assert (out / "classes.txt").read_text() == (ycb_root / "classes.txt").read_text()
     objects = ObjectLibrary(out / "classes.txt", out / "symmetries.txt", out / "models", 0.004)
-    config = SampleConfig(1000, 50, synth_cfg.reader.visibility_tolerance)
+    config = SampleConfig(
+        1000,
+        50,
+        synth_cfg.reader.visibility_tolerance,
+        synth_cfg.reader.depth_window,
+        synth_cfg.reader.depth_window_scale,
+    )
     checked = 0
     for frame_id in all_frames(out):
         frame = read_frame(out, frame_id, objects.num_classes)

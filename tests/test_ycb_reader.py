@@ -68,7 +68,11 @@ def test_sample_frame_is_read_with_its_own_meta(sample_frame):
 
 def test_backprojected_points_lie_on_the_posed_models(sample_frame, objects, data_cfg):
     config = SampleConfig(
-        data_cfg.num_points, data_cfg.min_valid_pixels, data_cfg.visibility_tolerance
+        data_cfg.num_points,
+        data_cfg.min_valid_pixels,
+        data_cfg.visibility_tolerance,
+        data_cfg.depth_window,
+        data_cfg.depth_window_scale,
     )
     for instance, class_id in enumerate(sample_frame.meta.class_ids.tolist()):
         sample = build_sample(

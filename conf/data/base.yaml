@@ -5,6 +5,8 @@ num_points: 1000             # N points per sample (the paper's)
 min_valid_pixels: 50         # instances with fewer labelled pixels with depth are skipped
 visibility_tolerance: 0.01   # m: a posed model point is visible if the depth agrees this well
 circumference_band: 0.004    # m: model points this close to a plane make up its cut
+depth_window: 64             # pixels: depth around each instance, for verifying planes against free space
+depth_window_scale: 2.5      # the window spans 2.5 x the instance's box side
 crop_size: 64                # int: crops resized to this square (fast on a CPU); null: DenseFusion's crops, padded per batch
 batch_size: 16
 num_workers: 2

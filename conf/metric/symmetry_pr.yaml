@@ -5,4 +5,3 @@ angle_threshold: 20.0                                  # degrees
 occlusion_edges: ${bins.occlusion}
 circumference_edges: ${bins.circumference}
 num_thresholds: 1000                                   # confidence grid 0.001 ... 1.000
-ransac: ${inference}

@@ -31,19 +31,17 @@ import math
 from dataclasses import dataclass, replace
 
 import torch
-from scipy.spatial import cKDTree
 from torch import Tensor
 
 from symlit.geometry import (
+    estimate_normals,
+    mirror_evidence,
     normal_angle_deg,
-    plane_basis,
     plane_from_normal_point,
     principal_frame,
-    project,
     reflect_normals,
-    reflect_points,
-    signed_distance,
 )
+from symlit.geometry import symmetric_fit as geometry_symmetric_fit
 from symlit.inference import FusedPlanes
 
 
@@ -123,24 +121,6 @@ class PlaneScores:
     violation: Tensor
     informative: Tensor
     confidence: Tensor
-
-
-def estimate_normals(points: Tensor, neighbours: int) -> tuple[Tensor, Tensor]:
-    """Unit normals by PCA of each point's neighbourhood, and the cloud's point spacing.
-
-    Args:
-        points: (N, 3), metres, N > ``neighbours``.
-        neighbours: k nearest neighbours (besides the point itself).
-
-    Returns:
-        normals (N, 3), sign arbitrary; spacing () median nearest-neighbour distance, metres.
-    """
-    k = min(neighbours + 1, points.shape[0])
-    distances, index = torch.cdist(points, points).topk(k, dim=1, largest=False)
-    neighbourhood = points[index]  # (N, k, 3)
-    centred = neighbourhood - neighbourhood.mean(dim=1, keepdim=True)
-    normals = torch.linalg.eigh(centred.transpose(1, 2) @ centred).eigenvectors[..., 0]
-    return normals, distances[:, 1].median()
 
 
 def principal_planes(points: Tensor) -> Tensor:
@@ -235,33 +215,6 @@ def plane_modes(planes: Tensor, count: int, angle: float, distance: float) -> Te
     return torch.stack(modes)
 
 
-def _correspondences(
-    reflected: Tensor,
-    reflected_normals: Tensor,
-    tree: cKDTree,
-    normals: Tensor,
-    radius: float,
-) -> tuple[Tensor, Tensor, Tensor]:
-    """Nearest observed point of each reflected point, and how well the normals agree.
-
-    Args:
-        reflected, reflected_normals: (H, M, 3); tree: k-d tree of the observed points
-            (N, 3); normals: (N, 3) their normals.
-        radius: search radius, metres (the search stops there: far points cost nothing).
-
-    Returns:
-        distance (H, M), inf beyond ``radius``; index (H, M) into the observed points (any
-        valid index beyond ``radius``); |cos| of the angle between each reflected normal
-        and its match's (H, M).
-    """
-    queries = reflected.reshape(-1, 3).numpy()
-    distance, index = tree.query(queries, k=1, distance_upper_bound=radius)
-    distance = torch.from_numpy(distance).to(reflected.dtype).reshape(reflected.shape[:2])
-    index = torch.from_numpy(index).reshape(reflected.shape[:2]).clamp_max(normals.shape[0] - 1)
-    agreement = (reflected_normals * normals[index]).sum(-1).abs()
-    return distance, index, agreement
-
-
 def symmetric_fit(
     points: Tensor,
     normals: Tensor,
@@ -269,118 +222,30 @@ def symmetric_fit(
     config: GeometricConfig,
     generator: torch.Generator | None = None,
 ) -> Tensor:
-    """Refine planes so that the reflected cloud lands on the observed one.
-
-    Gauss-Newton on ``sum_i w_i [((S p_i - q_i) . n_qi)^2 + s^2 |S n_i - +-n_qi|^2]`` over
-    the normal (two tangent angles) and offset of each plane, where ``S`` reflects about the
-    plane, ``q_i`` is the nearest observed point of ``S p_i``, ``w_i`` keeps correspondences
-    within the current radius whose normals agree, and ``s = normal_weight``.
+    """Refine planes by symmetric fitting (:func:`symlit.geometry.symmetric_fit`) of a random
+    subset of ``refine_points`` points, the radius shrinking linearly from
+    ``correspondence_start`` to ``correspondence_end`` over ``refine_iterations`` steps.
 
     Args:
         points: (N, 3) object-centred, metres; normals: (N, 3) unit.
         planes: (H, 4) initial planes (object-centred frame).
-        config: parameters.
-        generator: draws the subset of reflected points.
 
     Returns:
         (H, 4) refined planes, unit normals.
     """
-    count = points.shape[0]
-    sources = torch.randperm(count, generator=generator)[: config.refine_points]
-    source_points, source_normals = points[sources], normals[sources]
-    min_agreement = math.cos(math.radians(config.correspondence_angle))
+    sources = torch.randperm(points.shape[0], generator=generator)[: config.refine_points]
     radii = torch.linspace(
         config.correspondence_start, config.correspondence_end, config.refine_iterations
     )
-    eye = torch.eye(3, dtype=points.dtype)
-    tree = cKDTree(points.numpy())
-    for radius in radii.tolist():
-        plane_normals = planes[:, :3]  # (H, 3)
-        reflected = reflect_points(source_points[None], planes)  # (H, M, 3)
-        mirrored = reflect_normals(source_normals[None], planes)
-        distance, index, agreement = _correspondences(reflected, mirrored, tree, normals, radius)
-        weight = ((distance <= radius) & (agreement >= min_agreement)).to(points.dtype)
-        targets, target_normals = points[index], normals[index]  # (H, M, 3)
-        offsets = signed_distance(source_points[None], planes)  # (H, M)
-
-        basis = torch.stack(plane_basis(plane_normals), dim=-1)  # (H, 3, 2) tangents u, v
-
-        # Point-to-plane residual r = (S p - q) . n_q and its Jacobian in (u, v, d).
-        residual = ((reflected - targets) * target_normals).sum(-1)  # (H, M)
-        normal_dot = (target_normals * plane_normals[:, None]).sum(-1)  # m . n_q
-        gradient_m = -2.0 * (
-            normal_dot[..., None] * source_points[None] + offsets[..., None] * target_normals
-        )  # (H, M, 3)
-        jacobian = torch.cat([gradient_m @ basis, -2.0 * normal_dot[..., None]], dim=-1)
-
-        # Mirrored-normal residual R = s (S n - sign n_q); with m . u = m . v = 0 its
-        # Jacobian column along a tangent direction b is -2 s ((n . b) m + (m . n) b).
-        sign = torch.sign((mirrored * target_normals).sum(-1, keepdim=True))
-        normal_residual = mirrored - sign * target_normals  # (H, M, 3), unscaled
-        source_dot = (source_normals[None] * plane_normals[:, None]).sum(-1)  # m . n_i
-        tangent_dot = source_normals[None] @ basis  # (H, M, 2): n_i . u, n_i . v
-        scale2 = config.normal_weight**2
-        normal_hessian = (
-            4.0
-            * scale2
-            * (
-                torch.einsum("hma,hmb,hm->hab", tangent_dot, tangent_dot, weight)
-                + ((source_dot**2) * weight).sum(1)[:, None, None]
-                * torch.eye(2, dtype=points.dtype)
-            )
-        )
-        residual_m = (normal_residual * plane_normals[:, None]).sum(-1)  # m . R
-        residual_b = normal_residual @ basis  # (H, M, 2): b . R
-        normal_rhs = (
-            -2.0
-            * scale2
-            * (
-                (tangent_dot * (weight * residual_m)[..., None])
-                + residual_b * (weight * source_dot)[..., None]
-            ).sum(1)
-        )  # (H, 2)
-
-        w = weight[..., None]
-        hessian = (jacobian * w).transpose(1, 2) @ jacobian  # (H, 3, 3)
-        hessian[:, :2, :2] += normal_hessian
-        rhs = (jacobian * (w * residual[..., None])).sum(1)
-        rhs[:, :2] += normal_rhs
-        damping = 1e-9 + 1e-6 * hessian.diagonal(dim1=1, dim2=2).mean(-1)
-        hessian = hessian + damping[:, None, None] * eye
-        step = -torch.linalg.solve(hessian, rhs[..., None])[..., 0]  # (H, 3)
-        usable = (weight.sum(1) >= 6)[:, None]
-        step = torch.where(usable, step, torch.zeros_like(step))
-        new_normals = plane_normals + (basis @ step[:, :2, None])[..., 0]
-        norm = new_normals.norm(dim=-1, keepdim=True)
-        planes = torch.cat([new_normals / norm, (planes[:, 3:] + step[:, 2:]) / norm], dim=-1)
-    return planes
-
-
-def free_space_violations(
-    points: Tensor, depth: Tensor, intrinsics: Tensor, margin: float
-) -> Tensor:
-    """Whether points lie in space the camera saw as empty.
-
-    A point contradicts the depth image when it projects inside the image onto a pixel
-    with a reading and lies more than ``margin`` in front of it: the camera saw through it.
-
-    Args:
-        points: (*, N, 3) camera frame, metres.
-        depth: (H, W) metres, 0 where missing.
-        intrinsics: (3, 3).
-        margin: metres.
-
-    Returns:
-        (*, N) bool.
-    """
-    height, width = depth.shape
-    pixels = project(points, intrinsics.to(points.dtype)).nan_to_num(-1.0, -1.0, -1.0).round()
-    columns, rows = pixels[..., 0], pixels[..., 1]
-    inside = (points[..., 2] > 0) & (columns >= 0) & (columns < width) & (rows >= 0)
-    inside &= rows < height
-    flat = (rows.clamp(0, height - 1) * width + columns.clamp(0, width - 1)).long()
-    measured = depth.reshape(-1).to(points.dtype)[flat]
-    return inside & (measured > 0) & (points[..., 2] < measured - margin)
+    return geometry_symmetric_fit(
+        points[None],
+        normals[None],
+        planes[None],
+        sources[None],
+        radii.tolist(),
+        config.correspondence_angle,
+        config.normal_weight,
+    )[0]
 
 
 def score_planes(
@@ -393,10 +258,9 @@ def score_planes(
     depth: Tensor | None = None,
     intrinsics: Tensor | None = None,
 ) -> PlaneScores:
-    """Correspondence quality and occlusion consistency of planes (module docstring, 4).
-
-    A point is informative when its reflection moves it by more than twice the match
-    distance (points near the plane match themselves whatever its normal).
+    """Correspondence quality and occlusion consistency of planes (module docstring, 4):
+    :func:`symlit.geometry.mirror_evidence` at a match distance of ``match_spacing`` point
+    spacings (at least ``min_match_distance``).
 
     Args:
         points: (N, 3) object-centred, metres; normals: (N, 3) unit.
@@ -407,34 +271,24 @@ def score_planes(
         depth: (H_img, W_img) metres, or None (no free-space test, e.g. complete models).
         intrinsics: (3, 3), with ``depth``.
     """
-    match_distance = max(config.min_match_distance, config.match_spacing * float(spacing))
-    reflected = reflect_points(points[None], planes)
-    mirrored = reflect_normals(normals[None], planes)
-    distance, _, agreement = _correspondences(
-        reflected, mirrored, cKDTree(points.numpy()), normals, match_distance
-    )
-    informative = signed_distance(points[None], planes).abs() > match_distance
-    matched = (
-        informative
-        & (distance <= match_distance)
-        & (agreement >= math.cos(math.radians(config.correspondence_angle)))
-    )
+    match_distance = torch.clamp(config.match_spacing * spacing, min=config.min_match_distance)
+    free_space = None
     if depth is not None and intrinsics is not None:
-        violating = free_space_violations(
-            reflected + centroid, depth, intrinsics, config.free_space_margin
-        )
-        violating &= informative & ~matched
-    else:
-        violating = torch.zeros_like(matched)
-    informative_count = informative.sum(1).clamp_min(1).to(points.dtype)
-    fit = matched.sum(1) / informative_count
-    violation = violating.sum(1) / informative_count
-    informative_share = informative.sum(1).to(points.dtype) / points.shape[0]
+        free_space = (centroid[None], depth[None], intrinsics[None], config.free_space_margin)
+    evidence = mirror_evidence(
+        points[None],
+        normals[None],
+        planes[None],
+        match_distance.reshape(1).to(points.dtype),
+        config.correspondence_angle,
+        free_space=free_space,
+    )
+    fit, violation, informative = evidence.fit[0], evidence.violation[0], evidence.informative[0]
     confidence = (fit - config.violation_weight * violation).clamp(0.0, 1.0)
     confidence = torch.where(
-        informative_share >= config.min_informative, confidence, torch.zeros_like(confidence)
+        informative >= config.min_informative, confidence, torch.zeros_like(confidence)
     )
-    return PlaneScores(fit, violation, informative_share, confidence)
+    return PlaneScores(fit, violation, informative, confidence)
 
 
 def suppress_duplicates(planes: Tensor, confidence: Tensor, config: GeometricConfig) -> list[int]:
@@ -499,7 +353,8 @@ def detect_planes(
         points = points[torch.randperm(points.shape[0], generator=generator)[: config.num_points]]
     centroid = points.mean(dim=0)
     centred = points - centroid
-    normals, spacing = estimate_normals(centred, config.normal_neighbours)
+    normals, spacing = estimate_normals(centred[None], config.normal_neighbours)
+    normals, spacing = normals[0], spacing[0]
 
     pair_planes = mirror_pair_planes(centred, normals, config, generator)
     hypotheses = torch.cat(

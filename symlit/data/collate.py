@@ -30,6 +30,8 @@ _STACKED = (
     "plane_mask",
     "circumference",
     "visible_circumference",
+    "depth_window",
+    "window_intrinsics",
     "axis",
     "has_axis",
     "occlusion",

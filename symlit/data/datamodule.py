@@ -47,6 +47,8 @@ class SymmetryDataModule(L.LightningDataModule):
         min_valid_pixels: instances with fewer valid pixels are skipped.
         visibility_tolerance: depth tolerance of a visible model point, metres.
         circumference_band: near-plane band of a plane's cut, metres.
+        depth_window, depth_window_scale: the depth window of each sample (pixels, and
+            times the instance's box side) for verifying planes against free space.
         crop_size: None keeps DenseFusion crops; an int resizes crops to that square size.
         batch_size: samples per batch.
         num_workers: DataLoader worker processes.
@@ -69,6 +71,8 @@ class SymmetryDataModule(L.LightningDataModule):
         min_valid_pixels: int,
         visibility_tolerance: float,
         circumference_band: float,
+        depth_window: int,
+        depth_window_scale: float,
         crop_size: int | None = None,
         batch_size: int = 8,
         num_workers: int = 0,
@@ -88,6 +92,8 @@ class SymmetryDataModule(L.LightningDataModule):
             num_points=num_points,
             min_valid_pixels=min_valid_pixels,
             visibility_tolerance=visibility_tolerance,
+            depth_window=depth_window,
+            depth_window_scale=depth_window_scale,
             crop_size=crop_size,
         )
         if isinstance(augmentation, Mapping):

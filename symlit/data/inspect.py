@@ -41,6 +41,8 @@ def inspect_frames(cfg: DictConfig) -> list[dict[str, Any]]:
         num_points=cfg.data.num_points,
         min_valid_pixels=cfg.data.min_valid_pixels,
         visibility_tolerance=cfg.data.visibility_tolerance,
+        depth_window=cfg.data.depth_window,
+        depth_window_scale=cfg.data.depth_window_scale,
     )
     dataset = SymmetryDataset(
         root, frames, objects, config, skip_bad_frames=cfg.data.skip_bad_frames

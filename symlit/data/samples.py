@@ -45,6 +45,9 @@ class SampleConfig:
         min_valid_pixels: instances with fewer valid pixels are skipped.
         visibility_tolerance: a posed model point is visible when the measured depth at its
             pixel is within this distance of its own depth, metres.
+        depth_window: side of the depth window each sample carries, pixels (see
+            :func:`depth_window`).
+        depth_window_scale: the window covers this many times the instance's box side.
         crop_size: None keeps DenseFusion's crop (side from :data:`CROP_LADDER`); an integer
             resizes every crop to ``crop_size x crop_size`` pixels.
     """
@@ -52,11 +55,18 @@ class SampleConfig:
     num_points: int
     min_valid_pixels: int
     visibility_tolerance: float
+    depth_window: int
+    depth_window_scale: float
     crop_size: int | None = None
 
     def __post_init__(self) -> None:
         if self.num_points < 1:
             raise ValueError(f"num_points must be >= 1, got {self.num_points}")
+        if self.depth_window < 1 or self.depth_window_scale <= 0:
+            raise ValueError(
+                f"depth_window must be >= 1 pixel and depth_window_scale > 0, got "
+                f"{self.depth_window} and {self.depth_window_scale}"
+            )
         if self.crop_size is not None and self.crop_size < 8:
             raise ValueError(f"crop_size must be None or >= 8 pixels, got {self.crop_size}")
 
@@ -73,6 +83,8 @@ class Sample(TypedDict):
     plane_mask: Tensor  # (K_max,) bool, True for real planes
     circumference: Tensor  # (K_max,) float32 metres
     visible_circumference: Tensor  # (K_max,) float32 metres
+    depth_window: Tensor  # (S, S) float32 metres around the instance, 0 = no reading
+    window_intrinsics: Tensor  # (3, 3) float32 camera matrix of depth_window
     axis: Tensor  # (3,) float32 unit rotation axis, zeros if none
     has_axis: Tensor  # () bool
     occlusion: Tensor  # () float32 in [0, 1]
@@ -189,6 +201,50 @@ def densefusion_bbox(
     return row_min, row_max, col_min, col_max
 
 
+def depth_window(
+    depth: np.ndarray, mask: np.ndarray, intrinsics: np.ndarray, size: int, scale: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The depth around an instance, resampled to ``size x size`` pixels (nearest).
+
+    The window is the square of side ``scale`` times the larger side of the mask's box
+    (at least ``size``) centred on it; pixels outside the image read 0 (no reading). The
+    returned camera matrix projects camera-frame points into the window's pixels, so the
+    free-space test of mirrored points (:func:`symlit.geometry.free_space_violations`)
+    sees the object's surroundings without carrying the whole frame.
+
+    Args:
+        depth: (H, W) metres, 0 where missing.
+        mask: (H, W) bool, the instance's pixels (at least one).
+        intrinsics: (3, 3) the frame's camera matrix.
+        size: window side, pixels.
+        scale: window side over the box side.
+
+    Returns:
+        window (size, size) float32 metres and its (3, 3) float32 camera matrix.
+    """
+    rows = np.flatnonzero(mask.any(axis=1))
+    cols = np.flatnonzero(mask.any(axis=0))
+    side = max(scale * max(rows[-1] - rows[0] + 1, cols[-1] - cols[0] + 1), size)
+    step = side / size  # source pixels per window pixel
+    row0 = 0.5 * (rows[0] + rows[-1]) - 0.5 * side + 0.5 * step
+    col0 = 0.5 * (cols[0] + cols[-1]) - 0.5 * side + 0.5 * step
+    source_rows = np.round(row0 + step * np.arange(size)).astype(np.int64)
+    source_cols = np.round(col0 + step * np.arange(size)).astype(np.int64)
+    height, width = depth.shape
+    inside = ((source_rows >= 0) & (source_rows < height))[:, None] & (
+        (source_cols >= 0) & (source_cols < width)
+    )[None]
+    window = depth[source_rows.clip(0, height - 1)][:, source_cols.clip(0, width - 1)]
+    window = np.where(inside, window, 0.0).astype(np.float32)
+    # Window pixel j sits at source pixel col0 + step j: u_window = (u - col0) / step.
+    camera = np.asarray(intrinsics, dtype=np.float64).copy()
+    camera[0] = camera[0] / step
+    camera[1] = camera[1] / step
+    camera[0, 2] -= col0 / step
+    camera[1, 2] -= row0 / step
+    return window, camera.astype(np.float32)
+
+
 def choose_indices(num_valid: int, num_points: int, rng: np.random.Generator) -> np.ndarray:
     """Pick ``num_points`` of ``num_valid`` items: distinct at random, or all, wrapped.
 
@@ -272,6 +328,13 @@ def build_sample(
         crop = augmentation.jitter_color(crop, rng)
     rgb = (crop.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
 
+    window, window_camera = depth_window(
+        frame.depth,
+        frame.label == class_id,
+        frame.meta.intrinsics,
+        config.depth_window,
+        config.depth_window_scale,
+    )
     has_axis = annotation.axis is not None
     return Sample(
         points=points.to(torch.float32),
@@ -283,6 +346,8 @@ def build_sample(
         plane_mask=plane_mask(annotation.plane_normals.shape[0]),
         circumference=pad_planes(annotation.circumference),
         visible_circumference=pad_planes(annotation.visible_circumference),
+        depth_window=torch.from_numpy(window),
+        window_intrinsics=torch.from_numpy(window_camera),
         axis=annotation.axis.to(torch.float32) if has_axis else torch.zeros(3),
         has_axis=torch.tensor(has_axis),
         occlusion=torch.tensor(annotation.occlusion, dtype=torch.float32),

@@ -1,7 +1,7 @@
 """Pure, batched geometry on torch tensors (metres, degrees)."""
 
 from symlit.geometry.camera import backproject, project
-from symlit.geometry.neighbours import knn_indices
+from symlit.geometry.neighbours import knn_indices, nearest_neighbours
 from symlit.geometry.planes import (
     normal_angle_deg,
     plane_from_normal_point,
@@ -12,6 +12,14 @@ from symlit.geometry.planes import (
     reflect_points,
     signed_distance,
     transform_points,
+)
+from symlit.geometry.symmetry import (
+    MirrorEvidence,
+    estimate_normals,
+    free_space_violations,
+    mirror_correspondences,
+    mirror_evidence,
+    symmetric_fit,
 )
 from symlit.geometry.visibility import (
     convex_hull_perimeter,
@@ -24,10 +32,16 @@ from symlit.geometry.visibility import (
 )
 
 __all__ = [
+    "MirrorEvidence",
     "backproject",
     "convex_hull_perimeter",
+    "estimate_normals",
+    "free_space_violations",
     "knn_indices",
+    "mirror_correspondences",
+    "mirror_evidence",
     "near_plane_mask",
+    "nearest_neighbours",
     "normal_angle_deg",
     "occlusion_degree",
     "plane_basis",
@@ -40,6 +54,7 @@ __all__ = [
     "reflect_normals",
     "reflect_points",
     "signed_distance",
+    "symmetric_fit",
     "transform_points",
     "visible_circumference",
     "visible_points",

@@ -34,3 +34,34 @@ def knn_indices(points: Tensor, k: int) -> Tensor:
             tree = cKDTree(cloud, balanced_tree=False, compact_nodes=False)
             index[b] = tree.query(cloud, k + 1)[1]
         return torch.from_numpy(index[..., 1:])
+
+
+def nearest_neighbours(queries: Tensor, points: Tensor, radius: float) -> tuple[Tensor, Tensor]:
+    """The nearest of ``points`` to each query, within ``radius``.
+
+    On the CPU a k-d tree per cloud whose search stops at ``radius`` (far queries cost
+    nothing), on an accelerator the dense distances. Both are exact. No gradients.
+
+    Args:
+        queries: (B, Q, 3); points: (B, N, 3), N >= 1, same unit as ``radius``.
+        radius: search radius.
+
+    Returns:
+        distance (B, Q), inf where no point lies within ``radius``; index (B, Q) int64 into
+        N (a valid index, arbitrary, where the distance is inf).
+    """
+    with torch.no_grad():
+        if points.device.type != "cpu":
+            distance, index = torch.cdist(queries, points).min(dim=-1)
+            distance = torch.where(distance <= radius, distance, torch.inf)
+            return distance, index
+        batch, count, _ = queries.shape
+        query = queries.detach().numpy()
+        clouds = points.detach().numpy()
+        distance = np.empty((batch, count), dtype=np.float64)
+        index = np.empty((batch, count), dtype=np.int64)
+        for b in range(batch):
+            tree = cKDTree(clouds[b])
+            distance[b], index[b] = tree.query(query[b], k=1, distance_upper_bound=radius)
+        index = np.minimum(index, points.shape[1] - 1)
+        return torch.from_numpy(distance).to(queries.dtype), torch.from_numpy(index)

@@ -22,6 +22,7 @@ from symlit.losses import (
 )
 from symlit.metrics import BinnedAUROC, SymmetryPR
 from symlit.model.network import SymmetryNet
+from symlit.verification import InferenceConfig, detect_network_planes
 
 _IMAGENET_MEAN = torch.tensor([0.485, 0.456, 0.406])[:, None, None]
 _IMAGENET_STD = torch.tensor([0.229, 0.224, 0.225])[:, None, None]
@@ -49,8 +50,10 @@ class SymmetryModule(L.LightningModule):
         proposal_offset_scale: its offset scale, metres.
         pos_weight: BCE weight of on-plane points; None balances each batch.
         image_log_points: points of the cloud drawn to TensorBoard each validation.
-        pr_metric: plane-level evaluation run at every validation (RANSAC fusion and the
-            Table-1 figures), or None.
+        pr_metric: plane-level evaluation run at every validation (the Table-1 figures of
+            the planes detected with ``inference``), or None.
+        inference: how planes are detected from the outputs (``conf/inference/``; a
+            mapping or :class:`InferenceConfig`), needed with ``pr_metric``.
     """
 
     def __init__(
@@ -67,10 +70,18 @@ class SymmetryModule(L.LightningModule):
         scheduler: Callable[..., Any] | None = None,
         image_log_points: int = 1000,
         pr_metric: SymmetryPR | None = None,
+        inference: InferenceConfig | dict[str, Any] | None = None,
     ) -> None:
         super().__init__()
         # Plain values only: checkpoints stay loadable with torch.load(weights_only=True).
-        self.save_hyperparameters(ignore=["net", "optimizer", "scheduler", "pr_metric"])
+        self.save_hyperparameters(
+            ignore=["net", "optimizer", "scheduler", "pr_metric", "inference"]
+        )
+        if isinstance(inference, dict):
+            inference = InferenceConfig.from_mapping(inference)
+        if pr_metric is not None and inference is None:
+            raise ValueError("SymmetryModule: a pr_metric needs an inference config")
+        self.inference = inference
         self.net = net
         self.optimizer_factory = optimizer
         self.scheduler_factory = scheduler
@@ -142,6 +153,7 @@ class SymmetryModule(L.LightningModule):
             "nearest": nearest,
             "confidence": confidence,
             "normals": outputs["normals"],
+            "outputs": outputs,
         }
 
     def training_step(self, batch: dict[str, Any] | None, batch_idx: int):
@@ -193,16 +205,21 @@ class SymmetryModule(L.LightningModule):
             generator = torch.Generator(device=self.device).manual_seed(batch_idx)
             # The fusion measures millimetres: float32 even under mixed precision.
             with torch.autocast(self.device.type, enabled=False):
+                planes = detect_network_planes(
+                    batch["points"],
+                    {key: value.float() for key, value in result["outputs"].items()},
+                    batch["depth_window"],
+                    batch["window_intrinsics"],
+                    self.inference,
+                    generator,
+                )
                 self.pr_metric.update(
                     batch["plane_normals"],
                     batch["plane_points"],
                     batch["plane_mask"],
                     batch["occlusion"],
                     batch["visible_circumference"],
-                    points=batch["points"],
-                    confidence=result["confidence"],
-                    normals=result["normals"],
-                    generator=generator,
+                    planes=planes,
                 )
         if batch_idx == 0:
             self._log_images(batch, result)

@@ -1,0 +1,82 @@
+"""Time plane detection from network outputs: the paper's fusion and the verified default.
+
+    python benchmarks/bench_verification.py --ckpt RUN/checkpoints/best.ckpt \
+        [--threads 2] [--repeats 3] [hydra overrides of conf/evaluate.yaml]
+
+Runs the network once on every instance of the evaluation split (by default the shared
+real validation frames), then times :func:`symlit.verification.detect_network_planes` on
+those outputs in batches of ``data.batch_size`` for ``inference=paper`` (RANSAC alone) and
+``inference=default`` (RANSAC + verification). Prints milliseconds per object (the best of
+``--repeats`` passes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import hydra
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from symlit.evaluate import load_module
+from symlit.paths import CONFIG_DIR
+from symlit.verification import InferenceConfig, detect_network_planes
+
+REAL_VAL = [
+    "data=ycb",
+    "data.root=../shared/ycb",
+    "data.test_list=image_sets/real_val.txt",
+]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--ckpt", required=True)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=3)
+    args, overrides = parser.parse_known_args()
+    torch.set_num_threads(args.threads)
+    configs = {}
+    for name in ("paper", "default"):
+        with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+            cfg = compose(
+                "evaluate",
+                overrides=[*(overrides or REAL_VAL), "data.num_workers=0", f"inference={name}"],
+            )
+        configs[name] = InferenceConfig.from_mapping(
+            OmegaConf.to_container(cfg.inference, resolve=True)
+        )
+    module, sample_settings = load_module(args.ckpt, torch.device("cpu"))
+    datamodule = hydra.utils.instantiate(cfg.data, **sample_settings)
+    datamodule.setup("test")
+    batches = []
+    with torch.no_grad():
+        for batch in datamodule.test_dataloader():
+            if batch is not None:
+                outputs = {k: v.float() for k, v in module(batch).items()}
+                batches.append((batch, outputs))
+    objects = sum(len(batch["points"]) for batch, _ in batches)
+    print(f"{objects} objects in {len(batches)} batches, {args.threads} thread(s)")
+    for name, inference in configs.items():
+        best = float("inf")
+        for _ in range(args.repeats):
+            generator = torch.Generator().manual_seed(0)
+            start = time.perf_counter()
+            with torch.no_grad():
+                for batch, outputs in batches:
+                    detect_network_planes(
+                        batch["points"],
+                        outputs,
+                        batch["depth_window"],
+                        batch["window_intrinsics"],
+                        inference,
+                        generator,
+                    )
+            best = min(best, time.perf_counter() - start)
+        print(f"inference={name}: {1000 * best / objects:.2f} ms per object")
+
+
+if __name__ == "__main__":
+    main()

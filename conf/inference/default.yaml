@@ -1,0 +1,7 @@
+# From the network's outputs to planes (symlit.verification.InferenceConfig): the RANSAC's
+# planes, the network's proposals and the cloud's principal planes, each refined on the
+# observed points and scored by the frame's evidence. inference=paper: the paper's fusion.
+defaults:
+  - /ransac@ransac: paper
+  - /verification@verification: default
+  - _self_

@@ -1,0 +1,7 @@
+# The paper's fusion: the three-step RANSAC with the authors' constants, its planes and
+# confidences as they are (symlit.verification.InferenceConfig). inference=paper
+defaults:
+  - /ransac@ransac: paper
+  - _self_
+
+verification: null

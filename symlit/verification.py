@@ -1,0 +1,442 @@
+"""Verification of candidate planes against the frame, and their calibrated confidence.
+
+Batched over objects ``B`` and candidates ``H`` (CPU or GPU). Every candidate plane of an
+object (the RANSAC planes of the network's votes, the network's plane proposals, the three
+principal planes of the observed cloud) is
+
+1. refined on the observed points by symmetric fitting
+   (:func:`symlit.geometry.symmetric_fit`: the reflected cloud is pulled onto the observed
+   one), with normals estimated from the points themselves;
+2. scored with evidence from the frame (:class:`CandidateFeatures`): the share of points
+   whose mirror image lands on the observed surface with a compatible normal, the share
+   whose mirror image lands in space the depth image saw as empty, the share of points far
+   enough from the plane to tell, and the agreement of the network's point-wise votes;
+3. given a calibrated confidence, ``sigmoid(bias + sum_k w_k feature_k)``: a logistic model
+   fitted on candidates of the synthetic validation split labelled by Table 1's matching
+   rule (``benchmarks/calibrate_verification.py``; the weights live in
+   ``conf/verification/default.yaml``);
+4. kept unless a more confident kept plane is a near-duplicate of it or oblique to it
+   (a bounded object's reflective planes are mutually perpendicular).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, fields
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from symlit.geometry import (
+    estimate_normals,
+    mirror_evidence,
+    plane_from_normal_point,
+    plane_normal_point,
+    principal_frame,
+    symmetric_fit,
+)
+from symlit.inference import FusedPlanes, RansacConfig, fuse_planes
+
+#: Where a candidate comes from (the ``sources`` codes of :func:`verify_planes`).
+RANSAC, PROPOSAL, PRINCIPAL = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class VerificationConfig:
+    """Settings of the verification (the values live in ``conf/verification/default.yaml``).
+
+    Attributes:
+        evidence_points: points per object scored (a random subset of the sample's).
+        fit_points: of those, points reflected in each fitting step.
+        neighbours: k of the normal estimate.
+        fit_radii: correspondence radius of each symmetric-fitting step, metres (empty:
+            no refinement).
+        correspondence_angle: a correspondence's normals must agree this well, degrees.
+        normal_weight: metres per unit of mirrored-normal residual in the fit.
+        match_spacing: a mirrored point lands on the surface within this many point
+            spacings ...
+        min_match_distance: ... and at least this distance, metres.
+        free_space_margin: a mirrored point this far (metres) in front of the measured
+            depth contradicts the plane.
+        vote_distance: points this close to a plane (metres) are its votes.
+        vote_angle: a vote's predicted normal agrees within this many degrees.
+        principal_planes: add the observed cloud's three principal planes as candidates.
+        calibration: the logistic model, ``bias`` and one weight per
+            :class:`CandidateFeatures` field.
+        merge_angle: kept planes closer than this (degrees) ...
+        merge_distance: ... and this (metres, offsets at the centroid) are duplicates.
+        orthogonal_tolerance: kept planes are perpendicular within this, degrees.
+        min_confidence: candidates below this confidence are dropped.
+        max_planes: planes returned per object.
+    """
+
+    evidence_points: int
+    fit_points: int
+    neighbours: int
+    fit_radii: Sequence[float]
+    correspondence_angle: float
+    normal_weight: float
+    match_spacing: float
+    min_match_distance: float
+    free_space_margin: float
+    vote_distance: float
+    vote_angle: float
+    principal_planes: bool
+    calibration: Mapping[str, float]
+    merge_angle: float
+    merge_distance: float
+    orthogonal_tolerance: float
+    min_confidence: float
+    max_planes: int
+
+    def __post_init__(self) -> None:
+        expected = {"bias", *CandidateFeatures.names()}
+        given = set(self.calibration)
+        if given != expected:
+            raise ValueError(
+                f"verification.calibration needs exactly the keys {sorted(expected)}, got "
+                f"{sorted(given)}"
+            )
+        if not 0 < self.fit_points <= self.evidence_points:
+            raise ValueError(
+                f"verification.fit_points must lie in 1..evidence_points "
+                f"({self.evidence_points}), got {self.fit_points}"
+            )
+
+
+@dataclass
+class CandidateFeatures:
+    """The evidence for each candidate, (B, H) each, the inputs of the calibrated score.
+
+    Attributes:
+        fit: share of the informative points whose mirror image lands on the surface.
+        violation: share of the informative points whose mirror image lands in free space.
+        informative: share of the points far enough from the plane to tell.
+        onplane: mean on-plane probability of the points near the plane.
+        support: share of the object's on-plane probability mass near the plane with
+            agreeing predicted normals.
+        ransac_score: the RANSAC's own confidence (0 for other candidates).
+        is_ransac, is_proposal, is_principal: the candidate's origin, 0 or 1.
+    """
+
+    fit: Tensor
+    violation: Tensor
+    informative: Tensor
+    onplane: Tensor
+    support: Tensor
+    ransac_score: Tensor
+    is_ransac: Tensor
+    is_proposal: Tensor
+    is_principal: Tensor
+
+    @classmethod
+    def names(cls) -> list[str]:
+        return [field.name for field in fields(cls)]
+
+    def stack(self) -> Tensor:
+        """(B, H, F) in :meth:`names` order."""
+        return torch.stack([getattr(self, name) for name in self.names()], dim=-1)
+
+
+def calibrated_confidence(features: CandidateFeatures, calibration: Mapping[str, float]) -> Tensor:
+    """``sigmoid(bias + sum_k w_k f_k)``: (B, H) in (0, 1)."""
+    logit = torch.full_like(features.fit, float(calibration["bias"]))
+    for name in features.names():
+        logit = logit + float(calibration[name]) * getattr(features, name)
+    return torch.sigmoid(logit)
+
+
+def principal_candidates(points: Tensor, valid: Tensor | None = None) -> Tensor:
+    """The three planes through each cloud's centroid normal to its principal axes.
+
+    Args:
+        points: (B, N, 3) camera frame, metres; valid: optional (B, N) bool.
+
+    Returns:
+        (B, 3, 4) planes, largest-variance axis first.
+    """
+    weight = torch.ones_like(points[..., 0]) if valid is None else valid.to(points.dtype)
+    centroid = (points * weight[..., None]).sum(1) / weight.sum(1, keepdim=True).clamp_min(1)
+    centred = (points - centroid[:, None]) * weight[..., None]
+    axes = principal_frame(centred).transpose(1, 2)  # (B, 3, 3), one axis per row
+    return plane_from_normal_point(axes, centroid[:, None].expand(-1, 3, -1))
+
+
+def vote_features(
+    points: Tensor,
+    onplane: Tensor,
+    predicted_normals: Tensor,
+    planes: Tensor,
+    config: VerificationConfig,
+    valid: Tensor | None = None,
+) -> tuple[Tensor, Tensor]:
+    """How the network's point-wise votes agree with each plane.
+
+    Args:
+        points: (B, N, 3), onplane: (B, N) probabilities, predicted_normals: (B, N, 3).
+        planes: (B, H, 4) in the points' frame.
+        valid: optional (B, N) bool.
+
+    Returns:
+        onplane (B, H): mean probability of the points within ``vote_distance``; support
+        (B, H): their probability mass whose normals agree within ``vote_angle``, over the
+        object's whole mass.
+    """
+    distance = (planes[..., None, :3] * points[:, None]).sum(-1) + planes[..., 3:]  # (B, H, N)
+    near = distance.abs() < config.vote_distance
+    if valid is not None:
+        near &= valid[:, None]
+        onplane = onplane * valid
+    agreement = (predicted_normals[:, None] * planes[..., None, :3]).sum(-1).abs()
+    agrees = near & (agreement >= math.cos(math.radians(config.vote_angle)))
+    mass = onplane[:, None]
+    near_count = near.sum(-1).clamp_min(1).to(points.dtype)
+    mean_onplane = (mass * near).sum(-1) / near_count
+    support = (mass * agrees).sum(-1) / onplane.sum(-1, keepdim=True).clamp_min(1e-9)
+    return mean_onplane, support
+
+
+def suppress(
+    planes: Tensor, confidence: Tensor, candidate_mask: Tensor, config: VerificationConfig
+) -> Tensor:
+    """Greedy selection per object: (B, K) indices into H of the kept planes (most
+    confident first) and their validity, ``K = max_planes``.
+
+    A candidate is kept when it is real, its confidence is at least ``min_confidence``, and
+    no more confident kept plane is a near-duplicate (``merge_angle`` and ``merge_distance``)
+    of it or more than ``orthogonal_tolerance`` from perpendicular to it.
+
+    Args:
+        planes: (B, H, 4) object-centred planes; confidence (B, H); candidate_mask (B, H).
+
+    Returns:
+        (B, K) int64 indices and (B, K) bool, True where a plane was kept.
+    """
+    cosine = (planes[:, :, None, :3] * planes[:, None, :, :3]).sum(-1)  # (B, H, H)
+    sign = torch.where(cosine >= 0, 1.0, -1.0).to(planes.dtype)
+    offsets = (planes[:, :, None, 3] - sign * planes[:, None, :, 3]).abs()
+    duplicate = (cosine.abs() >= math.cos(math.radians(config.merge_angle))) & (
+        offsets <= config.merge_distance
+    )
+    oblique = cosine.abs() > math.sin(math.radians(config.orthogonal_tolerance))
+    conflict = duplicate | oblique  # a plane conflicts with itself: removed once kept
+    open_ = candidate_mask & (confidence >= config.min_confidence)
+    rows = torch.arange(planes.shape[0], device=planes.device)
+    picks, kept = [], []
+    for _ in range(config.max_planes):
+        score = torch.where(open_, confidence, torch.full_like(confidence, -1.0))
+        best = score.argmax(dim=1)
+        found = open_[rows, best]
+        picks.append(best)
+        kept.append(found)
+        open_ = open_ & ~(conflict[rows, best] & found[:, None])
+    return torch.stack(picks, dim=1), torch.stack(kept, dim=1)
+
+
+def verify_planes(
+    points: Tensor,
+    onplane: Tensor,
+    predicted_normals: Tensor,
+    candidates: Tensor,
+    candidate_mask: Tensor,
+    sources: Tensor,
+    ransac_score: Tensor,
+    depth: Tensor,
+    intrinsics: Tensor,
+    config: VerificationConfig,
+    generator: torch.Generator | None = None,
+) -> tuple[FusedPlanes, CandidateFeatures, Tensor]:
+    """Refine, score and select candidate planes (see the module docstring).
+
+    Args:
+        points: (B, N, 3) the objects' observed points, camera frame, metres.
+        onplane: (B, N) the network's on-plane probabilities; predicted_normals (B, N, 3).
+        candidates: (B, H, 4) camera-frame planes; candidate_mask (B, H) real ones.
+        sources: (B, H) int64 origin codes (:data:`RANSAC`, :data:`PROPOSAL`,
+            :data:`PRINCIPAL`); ransac_score (B, H) the RANSAC's confidence (0 elsewhere).
+        depth: (B, S, S) each object's depth window, metres (0: no reading);
+            intrinsics (B, 3, 3) its camera matrix.
+        config: settings.
+        generator: draws the point subsets (on the points' device).
+
+    Returns:
+        the kept planes (``max_planes`` slots, best first), the features of every refined
+        candidate, and the refined candidates (B, H, 4), camera frame.
+    """
+    batch, count, _ = points.shape
+    device, dtype = points.device, points.dtype
+    centroid = points.mean(dim=1)
+    centred = points - centroid[:, None]
+    # Padded slots carry any plane (their normals may be zero); they are never kept.
+    placeholder = plane_from_normal_point(torch.eye(3, dtype=dtype, device=device)[0], centroid)
+    candidates = torch.where(candidate_mask[..., None], candidates, placeholder[:, None])
+    # Planes in the object-centred frame: n . (x + c) + d = n . x + (d + n . c).
+    planes = torch.cat(
+        [
+            candidates[..., :3],
+            candidates[..., 3:] + (candidates[..., :3] * centroid[:, None]).sum(-1, keepdim=True),
+        ],
+        dim=-1,
+    )
+    keep = min(config.evidence_points, count)
+    order = torch.rand(batch, count, generator=generator, device=device).argsort(dim=1)
+    subset = order[:, :keep]
+    evidence_points = centred.gather(1, subset[..., None].expand(-1, -1, 3))
+    normals, spacing = estimate_normals(evidence_points, min(config.neighbours, keep - 1))
+    if config.fit_radii:
+        planes = symmetric_fit(
+            evidence_points,
+            normals,
+            planes,
+            subset.new_tensor(range(min(config.fit_points, keep))).expand(batch, -1),
+            [float(r) for r in config.fit_radii],
+            config.correspondence_angle,
+            config.normal_weight,
+        )
+    match_distance = torch.clamp(config.match_spacing * spacing, min=config.min_match_distance)
+    evidence = mirror_evidence(
+        evidence_points,
+        normals,
+        planes,
+        match_distance.to(dtype),
+        config.correspondence_angle,
+        free_space=(centroid, depth, intrinsics, config.free_space_margin),
+    )
+    mean_onplane, support = vote_features(centred, onplane, predicted_normals, planes, config)
+    features = CandidateFeatures(
+        fit=evidence.fit,
+        violation=evidence.violation,
+        informative=evidence.informative,
+        onplane=mean_onplane,
+        support=support,
+        ransac_score=ransac_score.to(dtype),
+        is_ransac=(sources == RANSAC).to(dtype),
+        is_proposal=(sources == PROPOSAL).to(dtype),
+        is_principal=(sources == PRINCIPAL).to(dtype),
+    )
+    confidence = calibrated_confidence(features, config.calibration)
+    confidence = torch.where(candidate_mask, confidence, torch.zeros_like(confidence))
+    picks, kept = suppress(planes, confidence, candidate_mask, config)
+    chosen = planes.gather(1, picks[..., None].expand(-1, -1, 4))
+    normals_out, closest = plane_normal_point(chosen)
+    detected = FusedPlanes(
+        normals=normals_out,
+        points=closest + centroid[:, None],
+        confidence=torch.where(
+            kept, confidence.gather(1, picks), torch.zeros_like(kept, dtype=dtype)
+        ),
+        mask=kept,
+    )
+    camera_planes = torch.cat(
+        [
+            planes[..., :3],
+            planes[..., 3:] - (planes[..., :3] * centroid[:, None]).sum(-1, keepdim=True),
+        ],
+        dim=-1,
+    )
+    return detected, features, camera_planes
+
+
+@dataclass(frozen=True)
+class InferenceConfig:
+    """From the network's outputs to planes (the values live in ``conf/inference/``).
+
+    Attributes:
+        ransac: the three-step RANSAC of the point-wise votes.
+        verification: the verification of its planes and of the other candidates, or
+            None for the RANSAC's planes and confidences alone (the paper's fusion).
+    """
+
+    ransac: RansacConfig
+    verification: VerificationConfig | None
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any]) -> InferenceConfig:
+        """Build from ``conf/inference/*.yaml`` (``ransac`` and ``verification`` keys)."""
+        missing = {"ransac", "verification"} - set(values)
+        if missing:
+            raise ValueError(f"the inference config needs the keys {sorted(missing)}")
+        verification = values["verification"]
+        return cls(
+            ransac=RansacConfig(**values["ransac"]),
+            verification=None if verification is None else VerificationConfig(**verification),
+        )
+
+
+def candidate_planes(
+    points: Tensor,
+    fused: FusedPlanes,
+    proposal_normals: Tensor | None,
+    proposal_points: Tensor | None,
+    principal: bool,
+) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """Every candidate of each object: the RANSAC planes, the proposals, the principal planes.
+
+    Returns:
+        planes (B, H, 4) camera frame, mask (B, H), source codes (B, H), RANSAC scores
+        (B, H).
+    """
+    parts = [plane_from_normal_point(fused.normals, fused.points)]
+    masks = [fused.mask]
+    codes = [torch.full_like(fused.mask, RANSAC, dtype=torch.int64)]
+    scores = [fused.confidence]
+    extra = []
+    if proposal_normals is not None and proposal_points is not None:
+        extra.append((plane_from_normal_point(proposal_normals, proposal_points), PROPOSAL))
+    if principal:
+        extra.append((principal_candidates(points), PRINCIPAL))
+    for planes, code in extra:
+        parts.append(planes.to(points.dtype))
+        masks.append(torch.ones_like(planes[..., 0], dtype=torch.bool))
+        codes.append(torch.full_like(planes[..., 0], code, dtype=torch.int64))
+        scores.append(torch.zeros_like(planes[..., 0]))
+    return torch.cat(parts, 1), torch.cat(masks, 1), torch.cat(codes, 1), torch.cat(scores, 1)
+
+
+def detect_network_planes(
+    points: Tensor,
+    outputs: Mapping[str, Tensor],
+    depth: Tensor,
+    intrinsics: Tensor,
+    config: InferenceConfig,
+    generator: torch.Generator | None = None,
+) -> FusedPlanes:
+    """The network's planes: RANSAC fusion of its votes, then (unless
+    ``config.verification`` is None) verification of every candidate.
+
+    Args:
+        points: (B, N, 3) camera frame, metres.
+        outputs: the network's outputs (``onplane_logits``, ``normals``, optionally
+            ``proposal_normals`` and ``proposal_points``), float32.
+        depth: (B, S, S) depth windows, metres; intrinsics (B, 3, 3) their camera matrices.
+        config: settings.
+        generator: seeds the hypothesis draws and point subsets (on the points' device).
+    """
+    onplane = torch.sigmoid(outputs["onplane_logits"].to(points.dtype))
+    normals = outputs["normals"].to(points.dtype)
+    fused = fuse_planes(points, onplane, normals, config.ransac, generator=generator)
+    if config.verification is None:
+        return fused
+    planes, mask, sources, scores = candidate_planes(
+        points,
+        fused,
+        outputs.get("proposal_normals"),
+        outputs.get("proposal_points"),
+        config.verification.principal_planes,
+    )
+    detected, _, _ = verify_planes(
+        points,
+        onplane,
+        normals,
+        planes,
+        mask,
+        sources,
+        scores,
+        depth,
+        intrinsics,
+        config.verification,
+        generator,
+    )
+    return detected

@@ -1,0 +1,232 @@
+"""Verification of candidate planes against a depth image, and the paper preset."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+from scipy.spatial.transform import Rotation
+
+from symlit.data.samples import depth_window
+from symlit.geometry import backproject, normal_angle_deg, plane_from_normal_point, project
+from symlit.metrics import match_planes
+from symlit.paths import CONFIG_DIR
+from symlit.testing import box_predictions
+from symlit.verification import (
+    PROPOSAL,
+    InferenceConfig,
+    VerificationConfig,
+    calibrated_confidence,
+    detect_network_planes,
+    verify_planes,
+)
+
+INTRINSICS = np.array([[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]])
+SIZE = np.array([0.10, 0.06, 0.04])  # box sides, metres: its planes are x = 0, y = 0, z = 0
+CENTRE = np.array([0.01, -0.02, 0.7])  # box centre, camera frame, metres (a wall at 1 m)
+
+
+def inference_config(name: str) -> InferenceConfig:
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose("evaluate", overrides=[f"inference={name}"])
+    return InferenceConfig.from_mapping(OmegaConf.to_container(cfg.inference, resolve=True))
+
+
+def box_view(seed: int, num_points: int = 1000):
+    """A box in a random pose 0.7 m in front of a wall at 1 m, z-buffered.
+
+    Returns:
+        points (N, 3) of the box's pixels, its depth window and camera matrix, and the
+        box's three camera-frame symmetry planes (3, 4).
+    """
+    rotation = Rotation.random(random_state=seed).as_matrix()
+    centre = CENTRE
+    grid = np.stack(np.meshgrid(*[np.linspace(-0.5, 0.5, 60)] * 2, indexing="ij"), -1)
+    faces = []
+    for axis in range(3):
+        for side in (-0.5, 0.5):
+            local = np.insert(grid.reshape(-1, 2), axis, side, axis=1) * SIZE
+            faces.append(local)
+    surface = np.concatenate(faces) @ rotation.T + centre
+    depth = np.full((480, 640), 1.0)
+    label = np.zeros((480, 640), dtype=bool)
+    pixels = np.round(project(torch.from_numpy(surface), torch.from_numpy(INTRINSICS)).numpy())
+    cols, rows = pixels[:, 0].astype(int), pixels[:, 1].astype(int)
+    for col, row, z in sorted(zip(cols, rows, surface[:, 2], strict=True), key=lambda t: -t[2]):
+        depth[row, col] = z
+        label[row, col] = True
+    rows, cols = np.nonzero(label)
+    points = backproject(
+        torch.from_numpy(cols.astype(np.float32)),
+        torch.from_numpy(rows.astype(np.float32)),
+        torch.from_numpy(depth[rows, cols].astype(np.float32)),
+        torch.from_numpy(INTRINSICS.astype(np.float32)),
+    )
+    choice = torch.randperm(len(points), generator=torch.Generator().manual_seed(seed))
+    window, camera = depth_window(depth, label, INTRINSICS, 64, 2.5)
+    planes = plane_from_normal_point(
+        torch.from_numpy(rotation.T.astype(np.float32)),
+        torch.from_numpy(centre.astype(np.float32)).expand(3, 3),
+    )
+    return points[choice[:num_points]], torch.from_numpy(window), torch.from_numpy(camera), planes
+
+
+def tilted(plane: torch.Tensor, degrees: float, shift: float) -> torch.Tensor:
+    """The plane rotated about an in-plane axis through the box centre's projection onto
+    it, then moved along its normal."""
+    normal, offset = plane[:3], plane[3]
+    centre = torch.tensor(CENTRE, dtype=plane.dtype)
+    point = centre - (normal @ centre + offset) * normal
+    helper = torch.tensor([0.0, 0.0, 1.0]) if normal[2].abs() < 0.9 else torch.tensor([1.0, 0, 0])
+    axis = torch.nn.functional.normalize(torch.linalg.cross(normal, helper), dim=0)
+    angle = math.radians(degrees)
+    turned = normal * math.cos(angle) + torch.linalg.cross(axis, normal) * math.sin(angle)
+    return plane_from_normal_point(turned, point + shift * normal)
+
+
+def verify(points, window, camera, candidates, config: VerificationConfig):
+    """verify_planes on one object with uninformative network votes."""
+    count = candidates.shape[0]
+    return verify_planes(
+        points[None],
+        torch.full((1, points.shape[0]), 0.5),
+        torch.nn.functional.normalize(torch.ones(1, points.shape[0], 3), dim=-1),
+        candidates[None],
+        torch.ones(1, count, dtype=torch.bool),
+        torch.full((1, count), PROPOSAL),
+        torch.zeros(1, count),
+        window[None],
+        camera[None],
+        config,
+        torch.Generator().manual_seed(0),
+    )
+
+
+def test_the_depth_window_projects_points_onto_their_own_depth():
+    points, window, camera, _ = box_view(0)
+    pixels = project(points, camera).round().long()
+    inside = (pixels >= 0).all(-1) & (pixels < 64).all(-1)
+    assert bool(inside.all())  # the box lies well inside a window 2.5 times its size
+    measured = window[pixels[:, 1], pixels[:, 0]]
+    # Nearest-neighbour resampling: within the box's depth extent of the point's own depth.
+    assert float((measured - points[:, 2]).abs().median()) < 0.01
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_verification_ranks_the_true_plane_above_wrong_ones(seed):
+    config = inference_config("default").verification
+    points, window, camera, planes = box_view(seed)
+    true = planes[0]  # the plane across the longest side: its halves are 5 cm deep
+    wrong = torch.stack([tilted(true, 35.0, 0.0), tilted(true, 0.0, 0.025)])
+    candidates = torch.cat([true[None], wrong])
+    unrefined = VerificationConfig(**{**config.__dict__, "fit_radii": []})
+    _, features, _ = verify(points, window, camera, candidates, unrefined)
+    # The frame's evidence: the true plane mirrors more points onto the surface than either
+    # wrong one, and hardly any into space the camera saw as empty; the tilted plane does.
+    assert float(features.fit[0, 0]) > float(features.fit[0, 1:].max())
+    assert float(features.violation[0, 0]) < 0.05 < float(features.violation[0, 1])
+    for settings in (unrefined, config):
+        detected, _, _ = verify(points, window, camera, candidates, settings)
+        # The best detection is the true plane, more confident than any other kept one.
+        assert float(normal_angle_deg(detected.normals[0, 0], true[:3])) < 3.0
+        assert float(detected.confidence[0, 0]) > float(detected.confidence[0, 1:].max())
+
+
+def test_calibrated_confidence_is_higher_for_matching_candidates():
+    """A fixed set: the true planes and wrong ones of five box views, refined and scored
+    by the default config; matched by Table 1's rule (1 cm, 20 degrees)."""
+    config = inference_config("default").verification
+    confidences, labels = [], []
+    for seed in range(5):
+        points, window, camera, planes = box_view(seed)
+        candidates = [planes]
+        for plane in planes:
+            candidates.append(torch.stack([tilted(plane, 30.0, 0.0), tilted(plane, 0.0, 0.03)]))
+        candidates = torch.cat(candidates)
+        _, features, refined = verify(points, window, camera, candidates, config)
+        confidence = calibrated_confidence(features, config.calibration)[0]
+        _, matched = match_planes(
+            refined[..., :3],
+            -refined[..., 3:] * refined[..., :3],
+            torch.ones(1, len(candidates), dtype=torch.bool),
+            planes[None, :, :3],
+            (-planes[:, 3:] * planes[:, :3])[None],
+            torch.ones(1, 3, dtype=torch.bool),
+            20.0,
+            torch.tensor([0.01]),
+        )
+        confidences.append(confidence)
+        labels.append(matched[0, :, 0])
+    confidence, label = torch.cat(confidences), torch.cat(labels)
+    assert label.any() and (~label).any()
+    assert float(confidence[label].mean()) > float(confidence[~label].mean()) + 0.2
+
+
+def test_paper_preset_is_the_ransac_fusion_unchanged():
+    """inference=paper gives the RANSAC's planes and confidences as symlit gave them before
+    verification existed (values recorded from that code on this fixed input)."""
+    points, confidence, normals, _, _ = box_predictions(2, 600, 5.0, 3)
+    outputs = {"onplane_logits": torch.logit(confidence), "normals": normals}
+    planes = detect_network_planes(
+        points,
+        outputs,
+        torch.zeros(2, 8, 8),
+        torch.eye(3).expand(2, 3, 3),
+        inference_config("paper"),
+        torch.Generator().manual_seed(0),
+    )
+    expected_normals = torch.tensor(
+        [
+            [[0.91574, 0.27433, 0.29353], [-0.33820, 0.04234, 0.94012]],
+            [[0.78707, -0.59770, 0.15258], [-0.47625, -0.46491, 0.74636]],
+        ]
+    )
+    expected_points = torch.tensor(
+        [
+            [[0.04534, -0.01426, 0.80800], [0.04644, -0.01847, 0.79865]],
+            [[0.05444, -0.01395, 0.80168], [0.03759, -0.01651, 0.79451]],
+        ]
+    )
+    assert planes.mask.tolist() == [[True, True, False], [True, True, False]]
+    assert torch.allclose(planes.normals[:, :2], expected_normals, atol=2e-5)
+    assert torch.allclose(planes.points[:, :2], expected_points, atol=2e-5)
+    assert torch.allclose(
+        planes.confidence,
+        torch.tensor([[0.46483, 0.42211, 0.0], [0.60980, 0.57654, 0.0]]),
+        atol=2e-5,
+    )
+
+
+def test_default_inference_keeps_perpendicular_confident_planes():
+    """Network-style inputs on complete boxes: the default pipeline returns real planes,
+    mutually perpendicular, with confidences in (0, 1]."""
+    points, confidence, normals, gt_normals, _ = box_predictions(2, 800, 5.0, 4)
+    outputs = {"onplane_logits": torch.logit(confidence), "normals": normals}
+    planes = detect_network_planes(
+        points,
+        outputs,
+        torch.zeros(2, 8, 8),  # no depth readings: no free-space evidence
+        torch.eye(3).expand(2, 3, 3),
+        inference_config("default"),
+        torch.Generator().manual_seed(0),
+    )
+    assert bool(planes.mask[:, 0].all())
+    assert bool(((planes.confidence > 0) & (planes.confidence <= 1))[planes.mask].all())
+    for b in range(2):
+        kept = planes.normals[b, planes.mask[b]]
+        angles = normal_angle_deg(kept[:, None], kept[None])
+        off_diagonal = angles[~torch.eye(len(kept), dtype=torch.bool)]
+        assert bool((off_diagonal > 80).all())
+        best = normal_angle_deg(planes.normals[b, 0], gt_normals[b]).min()
+        assert float(best) < 5.0
+
+
+def test_a_calibration_without_every_feature_is_refused():
+    config = inference_config("default").verification
+    broken = {**config.__dict__, "calibration": {"bias": 0.0, "fit": 1.0}}
+    with pytest.raises(ValueError, match=r"verification\.calibration needs exactly the keys"):
+        VerificationConfig(**broken)
