@@ -64,7 +64,7 @@ def collect(cfg, ckpt: str, split: str, seed: int) -> tuple[torch.Tensor, torch.
                 outputs.get("proposal_points"),
                 inference.verification.principal_planes,
             )
-            _, candidate_features, refined = verify_planes(
+            _, candidates, candidate_features = verify_planes(
                 batch["points"],
                 onplane,
                 outputs["normals"],
@@ -77,19 +77,17 @@ def collect(cfg, ckpt: str, split: str, seed: int) -> tuple[torch.Tensor, torch.
                 inference.verification,
                 generator,
             )
-        normals = refined[..., :3]
-        points = -refined[..., 3:] * normals
         _, matched = match_planes(
-            normals,
-            points,
-            mask,
+            candidates.normals,
+            candidates.points,
+            candidates.mask,
             batch["plane_normals"],
             batch["plane_points"],
             batch["plane_mask"],
             float(cfg.metric.angle_threshold),
             torch.tensor([float(cfg.metric.distance_thresholds[0])]),
         )
-        usable = mask & batch["plane_mask"].any(dim=1, keepdim=True)
+        usable = candidates.mask & batch["plane_mask"].any(dim=1, keepdim=True)
         features.append(candidate_features.stack()[usable])
         labels.append(matched[..., 0][usable].float())
     return torch.cat(features), torch.cat(labels)
@@ -127,15 +125,24 @@ def main() -> None:
     parser.add_argument("--split", default="validate", choices=["validate", "test"])
     parser.add_argument("--l2", type=float, default=1e-3)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--exclude", nargs="*", default=[], help="features left out of the model (weight 0)"
+    )
     args, overrides = parser.parse_known_args()
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose("evaluate", overrides=["data.num_workers=0", *overrides])
-    features, labels = collect(cfg, args.ckpt, args.split, args.seed)
     names = CandidateFeatures.names()
+    features, labels = collect(cfg, args.ckpt, args.split, args.seed)
     current = OmegaConf.to_container(cfg.inference.verification.calibration)
     as_features = CandidateFeatures(*features.unbind(-1))
     before = calibrated_confidence(as_features, current)
-    weights = fit_logistic(features, labels, args.l2)
+    unknown = set(args.exclude) - set(names)
+    if unknown:
+        raise SystemExit(f"--exclude: no features {sorted(unknown)} (expected some of {names})")
+    kept = torch.tensor([name not in args.exclude for name in names])
+    weights = torch.zeros(len(names) + 1, dtype=torch.float64)
+    fitted = fit_logistic(features[:, kept], labels, args.l2)
+    weights[torch.cat([kept, torch.tensor([True])])] = fitted
     after = torch.sigmoid(
         torch.cat([features, torch.ones(len(features), 1)], 1).double() @ weights
     ).float()
@@ -148,6 +155,12 @@ def main() -> None:
     print(f"  bias: {float(weights[-1]):.3f}")
     for name, value in zip(names, weights[:-1].tolist(), strict=True):
         print(f"  {name}: {value:.3f}")
+    overrides = [f"inference.verification.calibration.bias={float(weights[-1]):.3f}"]
+    overrides += [
+        f"inference.verification.calibration.{name}={value:.3f}"
+        for name, value in zip(names, weights[:-1].tolist(), strict=True)
+    ]
+    print("as overrides:", " ".join(overrides))
 
 
 if __name__ == "__main__":

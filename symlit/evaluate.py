@@ -39,7 +39,7 @@ from symlit.inference import FusedPlanes
 from symlit.metrics import BIN_KEYS, SymmetryPR
 from symlit.model.module import SymmetryModule
 from symlit.paths import CONFIG_DIR
-from symlit.verification import InferenceConfig, detect_network_planes
+from symlit.verification import InferenceConfig, class_plane_limits, detect_network_planes
 from symlit.visualize import draw_instance_planes
 
 log = logging.getLogger(__name__)
@@ -64,6 +64,9 @@ def load_module(
     module: SymmetryModule = hydra.utils.instantiate(config)
     module.load_state_dict(checkpoint["state_dict"])
     module.stage = checkpoint.get("stage", 1)
+    module.planes_per_class = checkpoint.get("planes_per_class")
+    if module.planes_per_class is None:
+        log.info("%s holds no planes_per_class: the verification runs without a class prior", path)
     return module.to(device).eval(), checkpoint.get("input_config") or {}
 
 
@@ -249,6 +252,7 @@ def run_network(
                 tensors["window_intrinsics"],
                 inference,
                 generator,
+                plane_limits=class_plane_limits(module.planes_per_class, tensors["class_id"]),
             )
         metric.update(
             tensors["plane_normals"],

@@ -4,7 +4,8 @@ Batched over objects ``B`` and candidates ``H`` (CPU or GPU). Every candidate pl
 object (the RANSAC planes of the network's votes, the network's plane proposals, the three
 principal planes of the observed cloud) is
 
-1. refined on the observed points by symmetric fitting
+1. (with the modes of the planes proposed by point pairs whose normals mirror each other,
+   the geometric baseline's hypotheses) refined on the observed points by symmetric fitting
    (:func:`symlit.geometry.symmetric_fit`: the reflected cloud is pulled onto the observed
    one), with normals estimated from the points themselves;
 2. scored with evidence from the frame (:class:`CandidateFeatures`): the share of points
@@ -32,7 +33,9 @@ from torch import Tensor
 from symlit.geometry import (
     estimate_normals,
     mirror_evidence,
+    mirror_pair_planes,
     plane_from_normal_point,
+    plane_modes,
     plane_normal_point,
     principal_frame,
     symmetric_fit,
@@ -40,7 +43,7 @@ from symlit.geometry import (
 from symlit.inference import FusedPlanes, RansacConfig, fuse_planes
 
 #: Where a candidate comes from (the ``sources`` codes of :func:`verify_planes`).
-RANSAC, PROPOSAL, PRINCIPAL = 0, 1, 2
+RANSAC, PROPOSAL, PRINCIPAL, MIRROR_PAIRS = 0, 1, 2, 3
 
 
 @dataclass(frozen=True)
@@ -55,6 +58,7 @@ class VerificationConfig:
             no refinement).
         correspondence_angle: a correspondence's normals must agree this well, degrees.
         normal_weight: metres per unit of mirrored-normal residual in the fit.
+        keep_unrefined: score every candidate both as proposed and after fitting.
         match_spacing: a mirrored point lands on the surface within this many point
             spacings ...
         min_match_distance: ... and at least this distance, metres.
@@ -63,12 +67,22 @@ class VerificationConfig:
         vote_distance: points this close to a plane (metres) are its votes.
         vote_angle: a vote's predicted normal agrees within this many degrees.
         principal_planes: add the observed cloud's three principal planes as candidates.
+        pair_hypotheses: add this many modes of the planes proposed by point pairs whose
+            estimated normals mirror each other (the geometric baseline's hypotheses; 0:
+            none) ...
+        pair_samples: ... from this many random pairs ...
+        pair_normal_angle: ... whose normals mirror each other within this, degrees ...
+        min_pair_separation: ... at least this far apart, metres;
+        cluster_angle: planes closer than this (degrees) ...
+        cluster_distance: ... and this (metres) vote for one mode.
         calibration: the logistic model, ``bias`` and one weight per
             :class:`CandidateFeatures` field.
         merge_angle: kept planes closer than this (degrees) ...
         merge_distance: ... and this (metres, offsets at the centroid) are duplicates.
         orthogonal_tolerance: kept planes are perpendicular within this, degrees.
         min_confidence: candidates below this confidence are dropped.
+        class_prior: keep at most as many planes per object as its class has in the
+            training data's annotation (where the caller knows them).
         max_planes: planes returned per object.
     """
 
@@ -78,17 +92,25 @@ class VerificationConfig:
     fit_radii: Sequence[float]
     correspondence_angle: float
     normal_weight: float
+    keep_unrefined: bool
     match_spacing: float
     min_match_distance: float
     free_space_margin: float
     vote_distance: float
     vote_angle: float
     principal_planes: bool
+    pair_hypotheses: int
+    pair_samples: int
+    pair_normal_angle: float
+    min_pair_separation: float
+    cluster_angle: float
+    cluster_distance: float
     calibration: Mapping[str, float]
     merge_angle: float
     merge_distance: float
     orthogonal_tolerance: float
     min_confidence: float
+    class_prior: bool
     max_planes: int
 
     def __post_init__(self) -> None:
@@ -118,7 +140,8 @@ class CandidateFeatures:
         support: share of the object's on-plane probability mass near the plane with
             agreeing predicted normals.
         ransac_score: the RANSAC's own confidence (0 for other candidates).
-        is_ransac, is_proposal, is_principal: the candidate's origin, 0 or 1.
+        is_ransac, is_proposal, is_principal, is_pair: the candidate's origin, 0 or 1.
+        is_refined: 1 for a candidate after symmetric fitting, 0 as proposed.
     """
 
     fit: Tensor
@@ -130,6 +153,8 @@ class CandidateFeatures:
     is_ransac: Tensor
     is_proposal: Tensor
     is_principal: Tensor
+    is_pair: Tensor
+    is_refined: Tensor
 
     @classmethod
     def names(cls) -> list[str]:
@@ -198,9 +223,47 @@ def vote_features(
     return mean_onplane, support
 
 
+def pair_candidates(
+    points: Tensor,
+    normals: Tensor,
+    config: VerificationConfig,
+    generator: torch.Generator | None = None,
+) -> tuple[Tensor, Tensor]:
+    """The modes of the mirror-pair planes of each object (object-centred), padded.
+
+    Args:
+        points: (B, N, 3) object-centred, metres; normals: (B, N, 3) estimated unit normals.
+
+    Returns:
+        planes (B, K, 4) and mask (B, K), ``K = pair_hypotheses``.
+    """
+    batch = points.shape[0]
+    count = config.pair_hypotheses
+    planes = torch.zeros(batch, count, 4, dtype=points.dtype, device=points.device)
+    planes[..., 0] = 1.0  # padding: any valid plane
+    mask = torch.zeros(batch, count, dtype=torch.bool, device=points.device)
+    for b in range(batch):
+        proposals = mirror_pair_planes(
+            points[b],
+            normals[b],
+            config.pair_samples,
+            config.pair_normal_angle,
+            config.min_pair_separation,
+            generator,
+        )
+        modes = plane_modes(proposals, count, config.cluster_angle, config.cluster_distance)
+        planes[b, : len(modes)] = modes
+        mask[b, : len(modes)] = True
+    return planes, mask
+
+
 def suppress(
-    planes: Tensor, confidence: Tensor, candidate_mask: Tensor, config: VerificationConfig
-) -> Tensor:
+    planes: Tensor,
+    confidence: Tensor,
+    candidate_mask: Tensor,
+    config: VerificationConfig,
+    limits: Tensor | None = None,
+) -> tuple[Tensor, Tensor]:
     """Greedy selection per object: (B, K) indices into H of the kept planes (most
     confident first) and their validity, ``K = max_planes``.
 
@@ -210,6 +273,7 @@ def suppress(
 
     Args:
         planes: (B, H, 4) object-centred planes; confidence (B, H); candidate_mask (B, H).
+        limits: optional (B,) int64, at most this many planes per object.
 
     Returns:
         (B, K) int64 indices and (B, K) bool, True where a plane was kept.
@@ -225,10 +289,12 @@ def suppress(
     open_ = candidate_mask & (confidence >= config.min_confidence)
     rows = torch.arange(planes.shape[0], device=planes.device)
     picks, kept = [], []
-    for _ in range(config.max_planes):
+    for rank in range(config.max_planes):
         score = torch.where(open_, confidence, torch.full_like(confidence, -1.0))
         best = score.argmax(dim=1)
         found = open_[rows, best]
+        if limits is not None:
+            found = found & (rank < limits)
         picks.append(best)
         kept.append(found)
         open_ = open_ & ~(conflict[rows, best] & found[:, None])
@@ -247,7 +313,8 @@ def verify_planes(
     intrinsics: Tensor,
     config: VerificationConfig,
     generator: torch.Generator | None = None,
-) -> tuple[FusedPlanes, CandidateFeatures, Tensor]:
+    plane_limits: Tensor | None = None,
+) -> tuple[FusedPlanes, FusedPlanes, CandidateFeatures]:
     """Refine, score and select candidate planes (see the module docstring).
 
     Args:
@@ -260,10 +327,12 @@ def verify_planes(
             intrinsics (B, 3, 3) its camera matrix.
         config: settings.
         generator: draws the point subsets (on the points' device).
+        plane_limits: optional (B,) int64, the most planes kept per object (the class
+            prior; used when ``config.class_prior``).
 
     Returns:
-        the kept planes (``max_planes`` slots, best first), the features of every refined
-        candidate, and the refined candidates (B, H, 4), camera frame.
+        the kept planes (``max_planes`` slots, best first); every candidate refined, with
+        its confidence (H slots, in the input order); and their features.
     """
     batch, count, _ = points.shape
     device, dtype = points.device, points.dtype
@@ -285,8 +354,17 @@ def verify_planes(
     subset = order[:, :keep]
     evidence_points = centred.gather(1, subset[..., None].expand(-1, -1, 3))
     normals, spacing = estimate_normals(evidence_points, min(config.neighbours, keep - 1))
+    if config.pair_hypotheses > 0:
+        pairs = pair_candidates(evidence_points, normals, config, generator)
+        planes = torch.cat([planes, pairs[0]], dim=1)
+        candidate_mask = torch.cat([candidate_mask, pairs[1]], dim=1)
+        sources = torch.cat(
+            [sources, torch.full_like(pairs[1], MIRROR_PAIRS, dtype=torch.int64)], 1
+        )
+        ransac_score = torch.cat([ransac_score, torch.zeros_like(pairs[1], dtype=dtype)], 1)
+    refined = torch.zeros_like(candidate_mask, dtype=dtype)
     if config.fit_radii:
-        planes = symmetric_fit(
+        fitted = symmetric_fit(
             evidence_points,
             normals,
             planes,
@@ -295,6 +373,15 @@ def verify_planes(
             config.correspondence_angle,
             config.normal_weight,
         )
+        if config.keep_unrefined:  # the evidence decides between a candidate and its fit
+            planes = torch.cat([planes, fitted], dim=1)
+            candidate_mask = candidate_mask.repeat(1, 2)
+            sources = sources.repeat(1, 2)
+            ransac_score = ransac_score.repeat(1, 2)
+            refined = torch.cat([refined, torch.ones_like(refined)], dim=1)
+        else:
+            planes = fitted
+            refined = torch.ones_like(refined)
     match_distance = torch.clamp(config.match_spacing * spacing, min=config.min_match_distance)
     evidence = mirror_evidence(
         evidence_points,
@@ -315,28 +402,32 @@ def verify_planes(
         is_ransac=(sources == RANSAC).to(dtype),
         is_proposal=(sources == PROPOSAL).to(dtype),
         is_principal=(sources == PRINCIPAL).to(dtype),
+        is_pair=(sources == MIRROR_PAIRS).to(dtype),
+        is_refined=refined,
     )
     confidence = calibrated_confidence(features, config.calibration)
     confidence = torch.where(candidate_mask, confidence, torch.zeros_like(confidence))
-    picks, kept = suppress(planes, confidence, candidate_mask, config)
-    chosen = planes.gather(1, picks[..., None].expand(-1, -1, 4))
-    normals_out, closest = plane_normal_point(chosen)
-    detected = FusedPlanes(
+    normals_out, closest = plane_normal_point(planes)
+    # Every candidate, refined and scored, its point the plane's nearest to the centroid
+    # (Table 1 measures offsets at the predicted point).
+    scored = FusedPlanes(
         normals=normals_out,
         points=closest + centroid[:, None],
+        confidence=confidence,
+        mask=candidate_mask,
+    )
+    limits = plane_limits if config.class_prior else None
+    picks, kept = suppress(planes, confidence, candidate_mask, config, limits)
+    index = picks[..., None].expand(-1, -1, 3)
+    detected = FusedPlanes(
+        normals=scored.normals.gather(1, index),
+        points=scored.points.gather(1, index),
         confidence=torch.where(
-            kept, confidence.gather(1, picks), torch.zeros_like(kept, dtype=dtype)
+            kept, confidence.gather(1, picks), torch.zeros_like(picks, dtype=dtype)
         ),
         mask=kept,
     )
-    camera_planes = torch.cat(
-        [
-            planes[..., :3],
-            planes[..., 3:] - (planes[..., :3] * centroid[:, None]).sum(-1, keepdim=True),
-        ],
-        dim=-1,
-    )
-    return detected, features, camera_planes
+    return detected, scored, features
 
 
 @dataclass(frozen=True)
@@ -402,6 +493,7 @@ def detect_network_planes(
     intrinsics: Tensor,
     config: InferenceConfig,
     generator: torch.Generator | None = None,
+    plane_limits: Tensor | None = None,
 ) -> FusedPlanes:
     """The network's planes: RANSAC fusion of its votes, then (unless
     ``config.verification`` is None) verification of every candidate.
@@ -413,6 +505,7 @@ def detect_network_planes(
         depth: (B, S, S) depth windows, metres; intrinsics (B, 3, 3) their camera matrices.
         config: settings.
         generator: seeds the hypothesis draws and point subsets (on the points' device).
+        plane_limits: optional (B,) the most planes per object (:func:`class_plane_limits`).
     """
     onplane = torch.sigmoid(outputs["onplane_logits"].to(points.dtype))
     normals = outputs["normals"].to(points.dtype)
@@ -438,5 +531,15 @@ def detect_network_planes(
         intrinsics,
         config.verification,
         generator,
+        plane_limits,
     )
     return detected
+
+
+def class_plane_limits(planes_per_class: Sequence[int] | None, class_ids: Tensor) -> Tensor | None:
+    """(B,) the annotated plane count of each object's class (``planes_per_class[c - 1]``),
+    or None where no table is known (e.g. checkpoints written before it was stored)."""
+    if planes_per_class is None:
+        return None
+    table = torch.tensor([0, *planes_per_class], device=class_ids.device)
+    return table[class_ids.clamp(0, len(planes_per_class))]

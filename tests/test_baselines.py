@@ -14,16 +14,16 @@ from scipy.spatial.transform import Rotation
 from symlit.baselines.geometric import (
     GeometricConfig,
     detect_planes,
-    mirror_pair_planes,
-    plane_modes,
     score_planes,
     symmetric_fit,
 )
 from symlit.geometry import (
     estimate_normals,
     free_space_violations,
+    mirror_pair_planes,
     normal_angle_deg,
     plane_from_normal_point,
+    plane_modes,
     reflect_normals,
     reflect_points,
 )
@@ -116,7 +116,14 @@ def test_mirrored_pairs_vote_for_their_plane():
     points = torch.cat([half, reflect_points(half[None], plane[None])[0]])
     normals = torch.cat([normals, reflect_normals(normals[None], plane[None])[0]])
     config = replace(CONFIG, pair_samples=40000)
-    proposals = mirror_pair_planes(points, normals, config, generator)
+    proposals = mirror_pair_planes(
+        points,
+        normals,
+        config.pair_samples,
+        config.pair_normal_angle,
+        config.min_pair_separation,
+        generator,
+    )
     # 1 in 300 draws is a mirror pair; random normals rarely pass the 10 degree test.
     assert 0 < len(proposals) < 0.05 * config.pair_samples
     mode = plane_modes(proposals, 1, config.cluster_angle, config.cluster_distance)[0]

@@ -124,7 +124,7 @@ def test_verification_ranks_the_true_plane_above_wrong_ones(seed):
     wrong = torch.stack([tilted(true, 35.0, 0.0), tilted(true, 0.0, 0.025)])
     candidates = torch.cat([true[None], wrong])
     unrefined = VerificationConfig(**{**config.__dict__, "fit_radii": []})
-    _, features, _ = verify(points, window, camera, candidates, unrefined)
+    _, _, features = verify(points, window, camera, candidates, unrefined)
     # The frame's evidence: the true plane mirrors more points onto the surface than either
     # wrong one, and hardly any into space the camera saw as empty; the tilted plane does.
     assert float(features.fit[0, 0]) > float(features.fit[0, 1:].max())
@@ -147,12 +147,13 @@ def test_calibrated_confidence_is_higher_for_matching_candidates():
         for plane in planes:
             candidates.append(torch.stack([tilted(plane, 30.0, 0.0), tilted(plane, 0.0, 0.03)]))
         candidates = torch.cat(candidates)
-        _, features, refined = verify(points, window, camera, candidates, config)
+        _, scored, features = verify(points, window, camera, candidates, config)
         confidence = calibrated_confidence(features, config.calibration)[0]
+        assert torch.allclose(confidence, scored.confidence[0])
         _, matched = match_planes(
-            refined[..., :3],
-            -refined[..., 3:] * refined[..., :3],
-            torch.ones(1, len(candidates), dtype=torch.bool),
+            scored.normals,
+            scored.points,
+            scored.mask,
             planes[None, :, :3],
             (-planes[:, 3:] * planes[:, :3])[None],
             torch.ones(1, 3, dtype=torch.bool),

@@ -1,29 +1,42 @@
 # Verification of candidate planes (symlit.verification.VerificationConfig).
-evidence_points: 512         # points per object scored (a random subset of the sample's)
-fit_points: 128              # of those, points mirrored in each symmetric-fitting step
+evidence_points: 1000        # points per object scored (a random subset of the sample's)
+fit_points: 256              # of those, points mirrored in each symmetric-fitting step
 neighbours: 12               # k of the normal estimate
-fit_radii: [0.015, 0.01, 0.006]   # m: correspondence radius of each fitting step ([]: no refinement)
+fit_radii: [0.006, 0.004]    # m: correspondence radius of each fitting step ([]: no refinement)
 correspondence_angle: 30.0   # deg: a correspondence's normals must agree this well
 normal_weight: 0.01          # m per unit of mirrored-normal residual
+keep_unrefined: true         # score every candidate both as proposed and after fitting
 match_spacing: 2.0           # a mirrored point lands on the surface within 2 x point spacing ...
 min_match_distance: 0.004    # m: ... and at least this
 free_space_margin: 0.01      # m: a mirrored point this far in front of the measured depth contradicts
 vote_distance: 0.004         # m: points this close to a plane are its votes
 vote_angle: 20.0             # deg: a vote's predicted normal agrees this well
 principal_planes: true       # the cloud's principal planes are candidates too
-calibration:                 # confidence = sigmoid(bias + sum w_k feature_k): benchmarks/calibrate_verification.py
-  bias: -4.0
-  fit: 6.0
-  violation: -12.0
-  informative: 0.0
-  onplane: 2.0
-  support: 3.0
-  ransac_score: 0.0
-  is_ransac: 0.0
-  is_proposal: 0.0
-  is_principal: 0.0
+pair_hypotheses: 12          # and this many modes of the mirror-pair planes (0: none) ...
+pair_samples: 2000           # ... of this many random point pairs ...
+pair_normal_angle: 10.0      # deg: ... whose normals mirror each other this well ...
+min_pair_separation: 0.01    # m: ... at least this far apart
+cluster_angle: 6.0           # deg and m: the same plane when voting for modes
+cluster_distance: 0.006
+# confidence = sigmoid(bias + sum w_k feature_k), fitted on the YCB-render validation split:
+#   python benchmarks/calibrate_verification.py --ckpt <YCB-render run>/checkpoints/best.ckpt \
+#       data.models_root=../shared/ycb/models data.symmetries=../shared/ycb/symmetries.txt
+calibration:
+  bias: -3.79
+  fit: 1.447
+  violation: -1.845
+  informative: 0.79
+  onplane: 4.136
+  support: 3.544
+  ransac_score: 0.233
+  is_ransac: 0.246
+  is_proposal: 0.703
+  is_principal: -0.349
+  is_pair: -0.601
+  is_refined: -0.063
 merge_angle: 10.0            # deg and m: near-duplicates of a more confident plane are dropped
 merge_distance: 0.01
 orthogonal_tolerance: 10.0   # deg: kept planes are perpendicular within this
 min_confidence: 0.001        # the lowest confidence of Table 1's grid
+class_prior: true            # at most as many planes as the class has in the training annotation
 max_planes: 3

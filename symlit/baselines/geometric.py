@@ -27,7 +27,6 @@ works on tensors of one object, batched over plane hypotheses.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
 
 import torch
@@ -36,10 +35,12 @@ from torch import Tensor
 from symlit.geometry import (
     estimate_normals,
     mirror_evidence,
+    mirror_pair_planes,
     normal_angle_deg,
     plane_from_normal_point,
+    plane_modes,
     principal_frame,
-    reflect_normals,
+    same_plane,
 )
 from symlit.geometry import symmetric_fit as geometry_symmetric_fit
 from symlit.inference import FusedPlanes
@@ -135,84 +136,6 @@ def principal_planes(points: Tensor) -> Tensor:
     centroid = points.mean(dim=0)
     axes = principal_frame((points - centroid)[None])[0].T  # (3, 3), one axis per row
     return plane_from_normal_point(axes, centroid.expand(3, 3))
-
-
-def mirror_pair_planes(
-    points: Tensor, normals: Tensor, config: GeometricConfig, generator: torch.Generator | None
-) -> Tensor:
-    """Planes proposed by random point pairs whose normals mirror each other.
-
-    The pair ``(p_i, p_j)`` proposes the bisecting plane (normal ``p_i - p_j`` through the
-    midpoint); it is kept when reflecting ``n_i`` about that plane gives ``+-n_j`` within
-    ``pair_normal_angle`` and the points are at least ``min_pair_separation`` apart.
-
-    Args:
-        points: (N, 3); normals: (N, 3) unit.
-
-    Returns:
-        (P, 4) planes, P <= ``pair_samples``.
-    """
-    count = points.shape[0]
-    first = torch.randint(count, (config.pair_samples,), generator=generator)
-    second = torch.randint(count, (config.pair_samples,), generator=generator)
-    difference = points[first] - points[second]
-    planes = plane_from_normal_point(difference, 0.5 * (points[first] + points[second]))
-    mirrored = reflect_normals(normals[first][:, None], planes)[:, 0]
-    agreement = (mirrored * normals[second]).sum(-1).abs()
-    keep = (difference.norm(dim=-1) >= config.min_pair_separation) & (
-        agreement >= math.cos(math.radians(config.pair_normal_angle))
-    )
-    return planes[keep]
-
-
-def same_plane(first: Tensor, second: Tensor, angle: float, distance: float) -> Tensor:
-    """Whether planes coincide up to sign, offsets compared at the origin.
-
-    Use in a frame centred on the object, so that the offsets are distances from it.
-
-    Args:
-        first: (A, 4), second: (B, 4) planes with unit normals.
-        angle: degrees; distance: metres.
-
-    Returns:
-        (A, B) bool.
-    """
-    cosine = first[:, :3] @ second[:, :3].T  # (A, B)
-    sign = torch.where(cosine >= 0, 1.0, -1.0).to(first.dtype)
-    offsets = (first[:, None, 3] - sign * second[None, :, 3]).abs()
-    return (cosine.abs() >= math.cos(math.radians(angle))) & (offsets <= distance)
-
-
-def plane_modes(planes: Tensor, count: int, angle: float, distance: float) -> Tensor:
-    """The ``count`` most voted-for planes: greedy mode seeking with suppression.
-
-    Each plane votes for every plane it coincides with (:func:`same_plane`); the most voted
-    one is averaged with its voters (signs aligned) and they are removed, ``count`` times.
-
-    Args:
-        planes: (P, 4) unit-normal planes in an object-centred frame.
-
-    Returns:
-        (K, 4) with K <= ``count``, most votes first.
-    """
-    if planes.shape[0] == 0:
-        return planes
-    neighbours = same_plane(planes, planes, angle, distance)
-    remaining = torch.ones(planes.shape[0], dtype=torch.bool)
-    modes = []
-    for _ in range(count):
-        votes = (neighbours & remaining[None]).sum(1)
-        votes = torch.where(remaining, votes, torch.full_like(votes, -1))
-        best = int(votes.argmax())
-        if votes[best] <= 0:
-            break
-        members = neighbours[best] & remaining
-        sign = torch.where(planes[members, :3] @ planes[best, :3] >= 0, 1.0, -1.0)
-        mean = (planes[members] * sign[:, None].to(planes.dtype)).mean(0)
-        norm = mean[:3].norm().clamp_min(1e-12)
-        modes.append(mean / norm)
-        remaining &= ~members
-    return torch.stack(modes)
 
 
 def symmetric_fit(
@@ -356,7 +279,14 @@ def detect_planes(
     normals, spacing = estimate_normals(centred[None], config.normal_neighbours)
     normals, spacing = normals[0], spacing[0]
 
-    pair_planes = mirror_pair_planes(centred, normals, config, generator)
+    pair_planes = mirror_pair_planes(
+        centred,
+        normals,
+        config.pair_samples,
+        config.pair_normal_angle,
+        config.min_pair_separation,
+        generator,
+    )
     hypotheses = torch.cat(
         [
             principal_planes(centred),

@@ -115,6 +115,11 @@ class ObjectLibrary:
     def num_classes(self) -> int:
         return len(self.names)
 
+    def planes_per_class(self) -> list[int]:
+        """The number of annotated reflective planes of each class, in class-id order
+        (index 0 is class id 1)."""
+        return [int(annotation.normals.shape[0]) for annotation in self.symmetries]
+
     def check_class_id(self, class_id: int, source: str | Path) -> None:
         """Raise a :class:`DatasetError` naming ``source`` if ``class_id`` is unknown."""
         if not 1 <= class_id <= self.num_classes:

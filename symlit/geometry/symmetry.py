@@ -19,7 +19,12 @@ from torch import Tensor
 
 from symlit.geometry.camera import project
 from symlit.geometry.neighbours import knn_indices, nearest_neighbours
-from symlit.geometry.planes import reflect_normals, reflect_points, signed_distance
+from symlit.geometry.planes import (
+    plane_from_normal_point,
+    reflect_normals,
+    reflect_points,
+    signed_distance,
+)
 from symlit.geometry.visibility import plane_basis
 
 
@@ -73,6 +78,92 @@ def free_space_violations(
     measured = depth.reshape(batch, -1).to(points.dtype).gather(1, flat)
     violating = inside & (measured > 0) & (flat_points[..., 2] < measured - margin)
     return violating.reshape(points.shape[:-1])
+
+
+def mirror_pair_planes(
+    points: Tensor,
+    normals: Tensor,
+    samples: int,
+    normal_angle: float,
+    min_separation: float,
+    generator: torch.Generator | None = None,
+) -> Tensor:
+    """Planes proposed by random point pairs whose normals mirror each other.
+
+    The pair ``(p_i, p_j)`` proposes the bisecting plane (normal ``p_i - p_j`` through the
+    midpoint); it is kept when reflecting ``n_i`` about that plane gives ``+-n_j`` within
+    ``normal_angle`` degrees and the points are at least ``min_separation`` metres apart.
+
+    Args:
+        points: (N, 3) one object's points; normals: (N, 3) unit.
+        samples: random pairs drawn.
+
+    Returns:
+        (P, 4) planes, P <= ``samples``.
+    """
+    count = points.shape[0]
+    first = torch.randint(count, (samples,), generator=generator, device=points.device)
+    second = torch.randint(count, (samples,), generator=generator, device=points.device)
+    difference = points[first] - points[second]
+    planes = plane_from_normal_point(difference, 0.5 * (points[first] + points[second]))
+    mirrored = reflect_normals(normals[first][:, None], planes)[:, 0]
+    agreement = (mirrored * normals[second]).sum(-1).abs()
+    keep = (difference.norm(dim=-1) >= min_separation) & (
+        agreement >= math.cos(math.radians(normal_angle))
+    )
+    return planes[keep]
+
+
+def same_plane(first: Tensor, second: Tensor, angle: float, distance: float) -> Tensor:
+    """Whether planes coincide up to sign, offsets compared at the origin.
+
+    Use in a frame centred on the object, so that the offsets are distances from it.
+
+    Args:
+        first: (A, 4), second: (B, 4) planes with unit normals.
+        angle: degrees; distance: metres.
+
+    Returns:
+        (A, B) bool.
+    """
+    cosine = first[:, :3] @ second[:, :3].T  # (A, B)
+    sign = torch.where(cosine >= 0, 1.0, -1.0).to(first.dtype)
+    offsets = (first[:, None, 3] - sign * second[None, :, 3]).abs()
+    return (cosine.abs() >= math.cos(math.radians(angle))) & (offsets <= distance)
+
+
+def plane_modes(planes: Tensor, count: int, angle: float, distance: float) -> Tensor:
+    """The ``count`` most voted-for planes: greedy mode seeking with suppression.
+
+    Each plane votes for every plane it coincides with (:func:`same_plane`); the most voted
+    one is averaged with its voters (signs aligned) and they are removed, ``count`` times.
+
+    Args:
+        planes: (P, 4) unit-normal planes in an object-centred frame.
+
+    Returns:
+        (K, 4) with K <= ``count``, most votes first.
+    """
+    if planes.shape[0] == 0:
+        return planes
+    neighbours = same_plane(planes, planes, angle, distance)
+    remaining = torch.ones(planes.shape[0], dtype=torch.bool, device=planes.device)
+    # Votes among the remaining planes, updated as voters are removed (O(P^2) in all).
+    votes = neighbours.sum(1)
+    modes = []
+    for _ in range(count):
+        masked = torch.where(remaining, votes, torch.full_like(votes, -1))
+        best = int(masked.argmax())
+        if masked[best] <= 0:
+            break
+        members = neighbours[best] & remaining
+        sign = torch.where(planes[members, :3] @ planes[best, :3] >= 0, 1.0, -1.0)
+        mean = (planes[members] * sign[:, None].to(planes.dtype)).mean(0)
+        norm = mean[:3].norm().clamp_min(1e-12)
+        modes.append(mean / norm)
+        remaining &= ~members
+        votes = votes - neighbours[members].sum(0)  # same_plane is symmetric
+    return torch.stack(modes)
 
 
 def mirror_correspondences(

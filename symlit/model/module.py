@@ -22,7 +22,7 @@ from symlit.losses import (
 )
 from symlit.metrics import BinnedAUROC, SymmetryPR
 from symlit.model.network import SymmetryNet
-from symlit.verification import InferenceConfig, detect_network_planes
+from symlit.verification import InferenceConfig, class_plane_limits, detect_network_planes
 
 _IMAGENET_MEAN = torch.tensor([0.485, 0.456, 0.406])[:, None, None]
 _IMAGENET_STD = torch.tensor([0.229, 0.224, 0.225])[:, None, None]
@@ -98,6 +98,9 @@ class SymmetryModule(L.LightningModule):
         self.model_config: dict[str, Any] | None = None
         #: The sample settings the network was trained on (num_points, crop_size).
         self.input_config: dict[str, Any] | None = None
+        #: Annotated reflective planes per class of the training data (index 0: class 1),
+        #: the verification's class prior; set by train, stored in checkpoints.
+        self.planes_per_class: list[int] | None = None
         metrics = MetricCollection(
             {
                 "onplane_auroc": BinnedAUROC(thresholds=200),
@@ -212,6 +215,7 @@ class SymmetryModule(L.LightningModule):
                     batch["window_intrinsics"],
                     self.inference,
                     generator,
+                    plane_limits=class_plane_limits(self.planes_per_class, batch["class_id"]),
                 )
                 self.pr_metric.update(
                     batch["plane_normals"],
@@ -272,9 +276,11 @@ class SymmetryModule(L.LightningModule):
         checkpoint["stage"] = self.stage
         checkpoint["model_config"] = self.model_config
         checkpoint["input_config"] = self.input_config
+        checkpoint["planes_per_class"] = self.planes_per_class
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         self.stage = checkpoint.get("stage", 1)
+        self.planes_per_class = checkpoint.get("planes_per_class")
 
     def configure_optimizers(self):
         optimizer = self.optimizer_factory(params=self.parameters())
