@@ -1,7 +1,8 @@
 """Time plane detection from network outputs: the paper's fusion and the verified default.
 
     python benchmarks/bench_verification.py --ckpt RUN/checkpoints/best.ckpt \
-        [--threads 2] [--repeats 3] [hydra overrides of conf/evaluate.yaml]
+        [--threads 2] [--repeats 3] [hydra overrides of conf/evaluate.yaml, after the
+        real validation frames' data settings]
 
 Runs the network once on every instance of the evaluation split (by default the shared
 real validation frames), then times :func:`symlit.verification.detect_network_planes` on
@@ -43,7 +44,13 @@ def main() -> None:
         with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
             cfg = compose(
                 "evaluate",
-                overrides=[*(overrides or REAL_VAL), "data.num_workers=0", f"inference={name}"],
+                overrides=[
+                    f"inference={name}",
+                    *REAL_VAL,
+                    "data.num_workers=0",
+                    # inference=paper has no verification to override.
+                    *[o for o in overrides if name == "default" or "verification" not in o],
+                ],
             )
         configs[name] = InferenceConfig.from_mapping(
             OmegaConf.to_container(cfg.inference, resolve=True)

@@ -42,12 +42,7 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
         inference=OmegaConf.to_container(cfg.inference, resolve=True),
     )
     model.model_config = OmegaConf.to_container(cfg.model, resolve=True)
-    # The class prior of the verification: as many planes per class as the training data's
-    # annotation has (stored with the checkpoint for evaluation and prediction).
-    datamodule.prepare_data()
-    datamodule.setup("fit")
     model.input_config = {"num_points": cfg.data.num_points, "crop_size": cfg.data.crop_size}
-    model.planes_per_class = datamodule.objects.planes_per_class()
     if cfg.init_from:
         state = torch.load(cfg.init_from, map_location="cpu", weights_only=True)
         model.load_state_dict(state["state_dict"])

@@ -1,23 +1,26 @@
 """Verification of candidate planes against the frame, and their calibrated confidence.
 
-Batched over objects ``B`` and candidates ``H`` (CPU or GPU). Every candidate plane of an
-object (the RANSAC planes of the network's votes, the network's plane proposals, the three
-principal planes of the observed cloud) is
+Batched over objects ``B`` and candidates ``H`` (CPU or GPU). Per object:
 
-1. (with the modes of the planes proposed by point pairs whose normals mirror each other,
-   the geometric baseline's hypotheses) refined on the observed points by symmetric fitting
-   (:func:`symlit.geometry.symmetric_fit`: the reflected cloud is pulled onto the observed
-   one), with normals estimated from the points themselves;
-2. scored with evidence from the frame (:class:`CandidateFeatures`): the share of points
-   whose mirror image lands on the observed surface with a compatible normal, the share
-   whose mirror image lands in space the depth image saw as empty, the share of points far
-   enough from the plane to tell, and the agreement of the network's point-wise votes;
-3. given a calibrated confidence, ``sigmoid(bias + sum_k w_k feature_k)``: a logistic model
-   fitted on candidates of the synthetic validation split labelled by Table 1's matching
+1. candidates: the RANSAC planes of the network's votes, the network's plane proposals,
+   the three principal planes of the observed cloud, and the modes of the planes proposed
+   by point pairs whose normals mirror each other (the geometric baseline's hypotheses;
+   normals estimated from the points themselves);
+2. each is refined on the observed points by a light symmetric fit
+   (:func:`symlit.geometry.symmetric_fit`: the mirrored cloud is pulled onto the observed
+   one) and, with ``keep_unrefined``, scored both as proposed and as fitted;
+3. evidence from the frame (:class:`CandidateFeatures`): the share of points whose mirror
+   image lands on the observed surface with a compatible normal, the share whose mirror
+   image lands in space the depth image saw as empty, the share of points far enough from
+   the plane to tell, and the agreement of the network's point-wise votes;
+4. a calibrated confidence, ``sigmoid(bias + sum_k w_k feature_k)``: a logistic model
+   fitted on candidates of a synthetic validation split labelled by Table 1's matching
    rule (``benchmarks/calibrate_verification.py``; the weights live in
    ``conf/verification/default.yaml``);
-4. kept unless a more confident kept plane is a near-duplicate of it or oblique to it
-   (a bounded object's reflective planes are mutually perpendicular).
+5. greedy selection: a candidate is dropped when a more confident kept plane is a
+   near-duplicate of it or oblique to it (a bounded object's reflective planes are
+   mutually perpendicular), and, with the class prior, once the object has as many planes
+   as its class has in the training annotation.
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ from symlit.geometry import (
     plane_from_normal_point,
     plane_modes,
     plane_normal_point,
-    principal_frame,
+    principal_planes,
     symmetric_fit,
 )
 from symlit.inference import FusedPlanes, RansacConfig, fuse_planes
@@ -173,36 +176,18 @@ def calibrated_confidence(features: CandidateFeatures, calibration: Mapping[str,
     return torch.sigmoid(logit)
 
 
-def principal_candidates(points: Tensor, valid: Tensor | None = None) -> Tensor:
-    """The three planes through each cloud's centroid normal to its principal axes.
-
-    Args:
-        points: (B, N, 3) camera frame, metres; valid: optional (B, N) bool.
-
-    Returns:
-        (B, 3, 4) planes, largest-variance axis first.
-    """
-    weight = torch.ones_like(points[..., 0]) if valid is None else valid.to(points.dtype)
-    centroid = (points * weight[..., None]).sum(1) / weight.sum(1, keepdim=True).clamp_min(1)
-    centred = (points - centroid[:, None]) * weight[..., None]
-    axes = principal_frame(centred).transpose(1, 2)  # (B, 3, 3), one axis per row
-    return plane_from_normal_point(axes, centroid[:, None].expand(-1, 3, -1))
-
-
 def vote_features(
     points: Tensor,
     onplane: Tensor,
     predicted_normals: Tensor,
     planes: Tensor,
     config: VerificationConfig,
-    valid: Tensor | None = None,
 ) -> tuple[Tensor, Tensor]:
     """How the network's point-wise votes agree with each plane.
 
     Args:
         points: (B, N, 3), onplane: (B, N) probabilities, predicted_normals: (B, N, 3).
         planes: (B, H, 4) in the points' frame.
-        valid: optional (B, N) bool.
 
     Returns:
         onplane (B, H): mean probability of the points within ``vote_distance``; support
@@ -211,9 +196,6 @@ def vote_features(
     """
     distance = (planes[..., None, :3] * points[:, None]).sum(-1) + planes[..., 3:]  # (B, H, N)
     near = distance.abs() < config.vote_distance
-    if valid is not None:
-        near &= valid[:, None]
-        onplane = onplane * valid
     agreement = (predicted_normals[:, None] * planes[..., None, :3]).sum(-1).abs()
     agrees = near & (agreement >= math.cos(math.radians(config.vote_angle)))
     mass = onplane[:, None]
@@ -322,7 +304,8 @@ def verify_planes(
         onplane: (B, N) the network's on-plane probabilities; predicted_normals (B, N, 3).
         candidates: (B, H, 4) camera-frame planes; candidate_mask (B, H) real ones.
         sources: (B, H) int64 origin codes (:data:`RANSAC`, :data:`PROPOSAL`,
-            :data:`PRINCIPAL`); ransac_score (B, H) the RANSAC's confidence (0 elsewhere).
+            :data:`PRINCIPAL`; the :data:`MIRROR_PAIRS` candidates are added here);
+            ransac_score (B, H) the RANSAC's confidence (0 elsewhere).
         depth: (B, S, S) each object's depth window, metres (0: no reading);
             intrinsics (B, 3, 3) its camera matrix.
         config: settings.
@@ -331,8 +314,9 @@ def verify_planes(
             prior; used when ``config.class_prior``).
 
     Returns:
-        the kept planes (``max_planes`` slots, best first); every candidate refined, with
-        its confidence (H slots, in the input order); and their features.
+        the kept planes (``max_planes`` slots, best first); every scored candidate with
+        its confidence (the H given, then the mirror-pair modes; with ``keep_unrefined``
+        all of these as proposed, then as fitted); and their features.
     """
     batch, count, _ = points.shape
     device, dtype = points.device, points.dtype
@@ -368,6 +352,7 @@ def verify_planes(
             evidence_points,
             normals,
             planes,
+            # The subset is in random order: its first points are a random sample too.
             subset.new_tensor(range(min(config.fit_points, keep))).expand(batch, -1),
             [float(r) for r in config.fit_radii],
             config.correspondence_angle,
@@ -477,7 +462,7 @@ def candidate_planes(
     if proposal_normals is not None and proposal_points is not None:
         extra.append((plane_from_normal_point(proposal_normals, proposal_points), PROPOSAL))
     if principal:
-        extra.append((principal_candidates(points), PRINCIPAL))
+        extra.append((principal_planes(points), PRINCIPAL))
     for planes, code in extra:
         parts.append(planes.to(points.dtype))
         masks.append(torch.ones_like(planes[..., 0], dtype=torch.bool))

@@ -17,6 +17,7 @@ from hydra import compose, initialize_config_dir
 from lightning.pytorch.callbacks import ModelCheckpoint
 
 from symlit.callbacks import StageSwitch
+from symlit.data.objects import ObjectLibrary
 from symlit.model.schedule import warmup_cosine
 from symlit.paths import CONFIG_DIR
 
@@ -279,7 +280,18 @@ def test_train_command_writes_checkpoints_logs_and_metrics(cache_dir, tmp_path):
     checkpoint = torch.load(runs[0] / "checkpoints" / "last.ckpt", weights_only=True)
     assert checkpoint["stage"] == 2
     assert checkpoint["model_config"]["_target_"] == "symlit.model.SymmetryModule"
+    # The class prior of the verification: the plane counts of the training annotation.
+    (root,) = [path for path in (cache_dir / "synth").iterdir() if (path / ".complete").is_file()]
+    objects = ObjectLibrary(root / "classes.txt", root / "symmetries.txt", root / "models", 0.004)
+    assert checkpoint["planes_per_class"] == objects.planes_per_class()
     assert "epoch 1" in result.stdout  # one progress line per epoch without a terminal
+
+
+def test_ycb_experiment_renders_the_shared_models_and_keeps_the_best_planes(cache_dir):
+    cfg = compose_train(cache_dir, "experiment=ycb")
+    assert (Path(cfg.data.models_root) / "002_master_chef_can" / "points.xyz").is_file()
+    assert Path(cfg.data.symmetries).is_file()
+    assert cfg.callbacks.model_checkpoint.monitor == "val_planes/all/ap@0.01"
 
 
 def test_stage_one_experiment_never_switches(cache_dir, tmp_path):

@@ -21,6 +21,7 @@ from symlit.verification import (
     InferenceConfig,
     VerificationConfig,
     calibrated_confidence,
+    class_plane_limits,
     detect_network_planes,
     verify_planes,
 )
@@ -167,19 +168,27 @@ def test_calibrated_confidence_is_higher_for_matching_candidates():
     assert float(confidence[label].mean()) > float(confidence[~label].mean()) + 0.2
 
 
+def detect_on_boxes(batch: int, num_points: int, seed: int, inference: str, limits=None):
+    """detect_network_planes on network-style predictions for complete boxes
+    (:func:`symlit.testing.box_predictions`), without depth readings (no free-space
+    evidence). Returns the planes and the boxes' GT normals (B, 3, 3)."""
+    points, confidence, normals, gt_normals, _ = box_predictions(batch, num_points, 5.0, seed)
+    planes = detect_network_planes(
+        points,
+        {"onplane_logits": torch.logit(confidence), "normals": normals},
+        torch.zeros(batch, 8, 8),
+        torch.eye(3).expand(batch, 3, 3),
+        inference_config(inference),
+        torch.Generator().manual_seed(0),
+        plane_limits=limits,
+    )
+    return planes, gt_normals
+
+
 def test_paper_preset_is_the_ransac_fusion_unchanged():
     """inference=paper gives the RANSAC's planes and confidences as symlit gave them before
     verification existed (values recorded from that code on this fixed input)."""
-    points, confidence, normals, _, _ = box_predictions(2, 600, 5.0, 3)
-    outputs = {"onplane_logits": torch.logit(confidence), "normals": normals}
-    planes = detect_network_planes(
-        points,
-        outputs,
-        torch.zeros(2, 8, 8),
-        torch.eye(3).expand(2, 3, 3),
-        inference_config("paper"),
-        torch.Generator().manual_seed(0),
-    )
+    planes, _ = detect_on_boxes(2, 600, 3, "paper")
     expected_normals = torch.tensor(
         [
             [[0.91574, 0.27433, 0.29353], [-0.33820, 0.04234, 0.94012]],
@@ -205,16 +214,7 @@ def test_paper_preset_is_the_ransac_fusion_unchanged():
 def test_default_inference_keeps_perpendicular_confident_planes():
     """Network-style inputs on complete boxes: the default pipeline returns real planes,
     mutually perpendicular, with confidences in (0, 1]."""
-    points, confidence, normals, gt_normals, _ = box_predictions(2, 800, 5.0, 4)
-    outputs = {"onplane_logits": torch.logit(confidence), "normals": normals}
-    planes = detect_network_planes(
-        points,
-        outputs,
-        torch.zeros(2, 8, 8),  # no depth readings: no free-space evidence
-        torch.eye(3).expand(2, 3, 3),
-        inference_config("default"),
-        torch.Generator().manual_seed(0),
-    )
+    planes, gt_normals = detect_on_boxes(2, 800, 4, "default")
     assert bool(planes.mask[:, 0].all())
     assert bool(((planes.confidence > 0) & (planes.confidence <= 1))[planes.mask].all())
     for b in range(2):
@@ -231,3 +231,17 @@ def test_a_calibration_without_every_feature_is_refused():
     broken = {**config.__dict__, "calibration": {"bias": 0.0, "fit": 1.0}}
     with pytest.raises(ValueError, match=r"verification\.calibration needs exactly the keys"):
         VerificationConfig(**broken)
+
+
+def test_the_class_prior_keeps_at_most_the_annotated_planes():
+    limits = class_plane_limits([1, 3, 0], torch.tensor([1, 2, 3]))
+    assert limits.tolist() == [1, 3, 0]
+    planes, _ = detect_on_boxes(3, 800, 4, "default", limits)
+    assert planes.mask.sum(1).tolist()[0] == 1 and planes.mask.sum(1).tolist()[2] == 0
+    assert int(planes.mask[1].sum()) >= 2
+    assert class_plane_limits(None, torch.tensor([1])) is None
+
+
+def test_an_inference_config_without_its_keys_is_refused():
+    with pytest.raises(ValueError, match="needs the keys"):
+        InferenceConfig.from_mapping({"ransac": {}})

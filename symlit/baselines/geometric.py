@@ -37,9 +37,8 @@ from symlit.geometry import (
     mirror_evidence,
     mirror_pair_planes,
     normal_angle_deg,
-    plane_from_normal_point,
     plane_modes,
-    principal_frame,
+    principal_planes,
     same_plane,
 )
 from symlit.geometry import symmetric_fit as geometry_symmetric_fit
@@ -122,20 +121,6 @@ class PlaneScores:
     violation: Tensor
     informative: Tensor
     confidence: Tensor
-
-
-def principal_planes(points: Tensor) -> Tensor:
-    """The three planes through the centroid normal to the principal axes.
-
-    Args:
-        points: (N, 3).
-
-    Returns:
-        (3, 4) planes ``(n, d)``, largest-variance axis first.
-    """
-    centroid = points.mean(dim=0)
-    axes = principal_frame((points - centroid)[None])[0].T  # (3, 3), one axis per row
-    return plane_from_normal_point(axes, centroid.expand(3, 3))
 
 
 def symmetric_fit(
@@ -289,7 +274,7 @@ def detect_planes(
     )
     hypotheses = torch.cat(
         [
-            principal_planes(centred),
+            principal_planes(centred[None])[0],
             plane_modes(
                 pair_planes, config.pair_hypotheses, config.cluster_angle, config.cluster_distance
             ),

@@ -21,6 +21,7 @@ from symlit.geometry.symmetry import (
     mirror_evidence,
     mirror_pair_planes,
     plane_modes,
+    principal_planes,
     same_plane,
     symmetric_fit,
 )
@@ -55,6 +56,7 @@ __all__ = [
     "plane_normal_point",
     "pose_planes",
     "principal_frame",
+    "principal_planes",
     "project",
     "reflect_normals",
     "reflect_points",

@@ -62,6 +62,8 @@ def nearest_neighbours(queries: Tensor, points: Tensor, radius: float) -> tuple[
         index = np.empty((batch, count), dtype=np.int64)
         for b in range(batch):
             tree = cKDTree(clouds[b])
-            distance[b], index[b] = tree.query(query[b], k=1, distance_upper_bound=radius)
+            distance[b], index[b] = tree.query(
+                query[b], k=1, distance_upper_bound=radius, workers=-1
+            )
         index = np.minimum(index, points.shape[1] - 1)
         return torch.from_numpy(distance).to(queries.dtype), torch.from_numpy(index)

@@ -21,6 +21,7 @@ from symlit.geometry.camera import project
 from symlit.geometry.neighbours import knn_indices, nearest_neighbours
 from symlit.geometry.planes import (
     plane_from_normal_point,
+    principal_frame,
     reflect_normals,
     reflect_points,
     signed_distance,
@@ -78,6 +79,20 @@ def free_space_violations(
     measured = depth.reshape(batch, -1).to(points.dtype).gather(1, flat)
     violating = inside & (measured > 0) & (flat_points[..., 2] < measured - margin)
     return violating.reshape(points.shape[:-1])
+
+
+def principal_planes(points: Tensor) -> Tensor:
+    """The three planes through each cloud's centroid normal to its principal axes.
+
+    Args:
+        points: (B, N, 3), metres.
+
+    Returns:
+        (B, 3, 4) planes, largest-variance axis first.
+    """
+    centroid = points.mean(dim=1)
+    axes = principal_frame(points - centroid[:, None]).transpose(1, 2)  # one axis per row
+    return plane_from_normal_point(axes, centroid[:, None].expand(-1, 3, -1))
 
 
 def mirror_pair_planes(

@@ -54,6 +54,8 @@ class SymmetryModule(L.LightningModule):
             the planes detected with ``inference``), or None.
         inference: how planes are detected from the outputs (``conf/inference/``; a
             mapping or :class:`InferenceConfig`), needed with ``pr_metric``.
+        pr_batches: the plane-level evaluation covers the first this many validation
+            batches of each validation (None: all of them).
     """
 
     def __init__(
@@ -71,6 +73,7 @@ class SymmetryModule(L.LightningModule):
         image_log_points: int = 1000,
         pr_metric: SymmetryPR | None = None,
         inference: InferenceConfig | dict[str, Any] | None = None,
+        pr_batches: int | None = None,
     ) -> None:
         super().__init__()
         # Plain values only: checkpoints stay loadable with torch.load(weights_only=True).
@@ -82,6 +85,7 @@ class SymmetryModule(L.LightningModule):
         if pr_metric is not None and inference is None:
             raise ValueError("SymmetryModule: a pr_metric needs an inference config")
         self.inference = inference
+        self.pr_batches = pr_batches
         self.net = net
         self.optimizer_factory = optimizer
         self.scheduler_factory = scheduler
@@ -99,7 +103,8 @@ class SymmetryModule(L.LightningModule):
         #: The sample settings the network was trained on (num_points, crop_size).
         self.input_config: dict[str, Any] | None = None
         #: Annotated reflective planes per class of the training data (index 0: class 1),
-        #: the verification's class prior; set by train, stored in checkpoints.
+        #: the verification's class prior; taken from the datamodule's class models when
+        #: fitting starts, stored in checkpoints.
         self.planes_per_class: list[int] | None = None
         metrics = MetricCollection(
             {
@@ -204,7 +209,7 @@ class SymmetryModule(L.LightningModule):
                 batch["plane_normals"], 1, result["nearest"][..., None].expand(-1, -1, 3)
             )
             self.val_angles.update(normal_angle_deg(result["normals"][labels], target[labels]))
-        if self.pr_metric is not None:
+        if self.pr_metric is not None and (self.pr_batches is None or batch_idx < self.pr_batches):
             generator = torch.Generator(device=self.device).manual_seed(batch_idx)
             # The fusion measures millimetres: float32 even under mixed precision.
             with torch.autocast(self.device.type, enabled=False):
@@ -271,6 +276,11 @@ class SymmetryModule(L.LightningModule):
         writer.add_mesh(
             "val/onplane_confidence", vertices=points, colors=colours, global_step=self.global_step
         )
+
+    def on_fit_start(self) -> None:
+        objects = getattr(self.trainer.datamodule, "objects", None)
+        if objects is not None:
+            self.planes_per_class = objects.planes_per_class()
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         checkpoint["stage"] = self.stage
