@@ -23,15 +23,13 @@ from omegaconf import OmegaConf
 from rich.progress import track
 
 from symlit.evaluate import load_module
-from symlit.inference import fuse_planes
 from symlit.metrics import match_planes
 from symlit.paths import CONFIG_DIR
 from symlit.verification import (
     CandidateFeatures,
     InferenceConfig,
     calibrated_confidence,
-    candidate_planes,
-    verify_planes,
+    verify_network_planes,
 )
 
 
@@ -52,29 +50,12 @@ def collect(cfg, ckpt: str, split: str, seed: int) -> tuple[torch.Tensor, torch.
         if batch is None:
             continue
         with torch.no_grad():
-            outputs = {k: v.float() for k, v in module(batch).items()}
-            onplane = torch.sigmoid(outputs["onplane_logits"])
-            fused = fuse_planes(
-                batch["points"], onplane, outputs["normals"], inference.ransac, generator=generator
-            )
-            planes, mask, sources, scores = candidate_planes(
+            _, candidates, candidate_features = verify_network_planes(
                 batch["points"],
-                fused,
-                outputs.get("proposal_normals"),
-                outputs.get("proposal_points"),
-                inference.verification.principal_planes,
-            )
-            _, candidates, candidate_features = verify_planes(
-                batch["points"],
-                onplane,
-                outputs["normals"],
-                planes,
-                mask,
-                sources,
-                scores,
+                module(batch),
                 batch["depth_window"],
                 batch["window_intrinsics"],
-                inference.verification,
+                inference,
                 generator,
             )
         _, matched = match_planes(

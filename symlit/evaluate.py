@@ -247,7 +247,7 @@ def run_network(
             outputs = module(tensors)
             planes = detect_network_planes(
                 tensors["points"],
-                {key: value.float() for key, value in outputs.items()},
+                outputs,
                 tensors["depth_window"],
                 tensors["window_intrinsics"],
                 inference,

@@ -41,6 +41,7 @@ from symlit.geometry import (
     plane_modes,
     plane_normal_point,
     principal_planes,
+    same_plane,
     symmetric_fit,
 )
 from symlit.inference import FusedPlanes, RansacConfig, fuse_planes
@@ -260,12 +261,8 @@ def suppress(
     Returns:
         (B, K) int64 indices and (B, K) bool, True where a plane was kept.
     """
-    cosine = (planes[:, :, None, :3] * planes[:, None, :, :3]).sum(-1)  # (B, H, H)
-    sign = torch.where(cosine >= 0, 1.0, -1.0).to(planes.dtype)
-    offsets = (planes[:, :, None, 3] - sign * planes[:, None, :, 3]).abs()
-    duplicate = (cosine.abs() >= math.cos(math.radians(config.merge_angle))) & (
-        offsets <= config.merge_distance
-    )
+    duplicate = same_plane(planes, planes, config.merge_angle, config.merge_distance)
+    cosine = planes[..., :3] @ planes[..., :3].transpose(-1, -2)  # (B, H, H)
     oblique = cosine.abs() > math.sin(math.radians(config.orthogonal_tolerance))
     conflict = duplicate | oblique  # a plane conflicts with itself: removed once kept
     open_ = candidate_mask & (confidence >= config.min_confidence)
@@ -471,7 +468,7 @@ def candidate_planes(
     return torch.cat(parts, 1), torch.cat(masks, 1), torch.cat(codes, 1), torch.cat(scores, 1)
 
 
-def detect_network_planes(
+def verify_network_planes(
     points: Tensor,
     outputs: Mapping[str, Tensor],
     depth: Tensor,
@@ -479,32 +476,33 @@ def detect_network_planes(
     config: InferenceConfig,
     generator: torch.Generator | None = None,
     plane_limits: Tensor | None = None,
-) -> FusedPlanes:
-    """The network's planes: RANSAC fusion of its votes, then (unless
-    ``config.verification`` is None) verification of every candidate.
+) -> tuple[FusedPlanes, FusedPlanes, CandidateFeatures]:
+    """RANSAC fusion of the network's votes, then verification of every candidate
+    (:func:`verify_planes`; ``config.verification`` must be set).
 
     Args:
         points: (B, N, 3) camera frame, metres.
         outputs: the network's outputs (``onplane_logits``, ``normals``, optionally
-            ``proposal_normals`` and ``proposal_points``), float32.
+            ``proposal_normals`` and ``proposal_points``), any float dtype.
         depth: (B, S, S) depth windows, metres; intrinsics (B, 3, 3) their camera matrices.
         config: settings.
         generator: seeds the hypothesis draws and point subsets (on the points' device).
         plane_limits: optional (B,) the most planes per object (:func:`class_plane_limits`).
+
+    Returns:
+        what :func:`verify_planes` returns: the kept planes, every scored candidate and the
+        candidates' features.
     """
-    onplane = torch.sigmoid(outputs["onplane_logits"].to(points.dtype))
-    normals = outputs["normals"].to(points.dtype)
-    fused = fuse_planes(points, onplane, normals, config.ransac, generator=generator)
     if config.verification is None:
-        return fused
+        raise ValueError("verify_network_planes needs an inference config with verification")
+    fused, onplane, normals = _fuse_outputs(points, outputs, config, generator)
+    proposals = [outputs.get(key) for key in ("proposal_normals", "proposal_points")]
+    if proposals[0] is not None and proposals[1] is not None:
+        proposals = [tensor.to(points.dtype) for tensor in proposals]
     planes, mask, sources, scores = candidate_planes(
-        points,
-        fused,
-        outputs.get("proposal_normals"),
-        outputs.get("proposal_points"),
-        config.verification.principal_planes,
+        points, fused, *proposals, config.verification.principal_planes
     )
-    detected, _, _ = verify_planes(
+    return verify_planes(
         points,
         onplane,
         normals,
@@ -517,6 +515,42 @@ def detect_network_planes(
         config.verification,
         generator,
         plane_limits,
+    )
+
+
+def _fuse_outputs(
+    points: Tensor,
+    outputs: Mapping[str, Tensor],
+    config: InferenceConfig,
+    generator: torch.Generator | None,
+) -> tuple[FusedPlanes, Tensor, Tensor]:
+    """The RANSAC planes of the outputs, and the on-plane probabilities and normals in the
+    points' dtype (the fusion measures millimetres: float32 under mixed precision too)."""
+    onplane = torch.sigmoid(outputs["onplane_logits"].to(points.dtype))
+    normals = outputs["normals"].to(points.dtype)
+    return (
+        fuse_planes(points, onplane, normals, config.ransac, generator=generator),
+        onplane,
+        normals,
+    )
+
+
+def detect_network_planes(
+    points: Tensor,
+    outputs: Mapping[str, Tensor],
+    depth: Tensor,
+    intrinsics: Tensor,
+    config: InferenceConfig,
+    generator: torch.Generator | None = None,
+    plane_limits: Tensor | None = None,
+) -> FusedPlanes:
+    """The network's planes: RANSAC fusion of its votes, then (unless
+    ``config.verification`` is None) verification of every candidate
+    (:func:`verify_network_planes`; the arguments are its own)."""
+    if config.verification is None:
+        return _fuse_outputs(points, outputs, config, generator)[0]
+    detected, _, _ = verify_network_planes(
+        points, outputs, depth, intrinsics, config, generator, plane_limits
     )
     return detected
 

@@ -135,15 +135,15 @@ def same_plane(first: Tensor, second: Tensor, angle: float, distance: float) -> 
     Use in a frame centred on the object, so that the offsets are distances from it.
 
     Args:
-        first: (A, 4), second: (B, 4) planes with unit normals.
+        first: (*, A, 4), second: (*, B, 4) planes with unit normals.
         angle: degrees; distance: metres.
 
     Returns:
-        (A, B) bool.
+        (*, A, B) bool.
     """
-    cosine = first[:, :3] @ second[:, :3].T  # (A, B)
+    cosine = first[..., :3] @ second[..., :3].transpose(-1, -2)  # (*, A, B)
     sign = torch.where(cosine >= 0, 1.0, -1.0).to(first.dtype)
-    offsets = (first[:, None, 3] - sign * second[None, :, 3]).abs()
+    offsets = (first[..., :, None, 3] - sign * second[..., None, :, 3]).abs()
     return (cosine.abs() >= math.cos(math.radians(angle))) & (offsets <= distance)
 
 

@@ -215,7 +215,7 @@ class SymmetryModule(L.LightningModule):
             with torch.autocast(self.device.type, enabled=False):
                 planes = detect_network_planes(
                     batch["points"],
-                    {key: value.float() for key, value in result["outputs"].items()},
+                    result["outputs"],
                     batch["depth_window"],
                     batch["window_intrinsics"],
                     self.inference,
