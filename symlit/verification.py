@@ -41,7 +41,7 @@ from symlit.geometry import (
     plane_modes,
     plane_normal_point,
     principal_planes,
-    same_plane,
+    select_planes,
     symmetric_fit,
 )
 from symlit.inference import FusedPlanes, RansacConfig, fuse_planes
@@ -55,7 +55,9 @@ class VerificationConfig:
     """Settings of the verification (the values live in ``conf/verification/default.yaml``).
 
     Attributes:
-        evidence_points: points per object scored (a random subset of the sample's).
+        evidence_points: points per object the candidates are tested against (a random
+            subset of the sample's).
+        scored_points: of those, points reflected to score each candidate.
         fit_points: of those, points reflected in each fitting step.
         neighbours: k of the normal estimate.
         fit_radii: correspondence radius of each symmetric-fitting step, metres (empty:
@@ -91,6 +93,7 @@ class VerificationConfig:
     """
 
     evidence_points: int
+    scored_points: int
     fit_points: int
     neighbours: int
     fit_radii: Sequence[float]
@@ -125,11 +128,12 @@ class VerificationConfig:
                 f"verification.calibration needs exactly the keys {sorted(expected)}, got "
                 f"{sorted(given)}"
             )
-        if not 0 < self.fit_points <= self.evidence_points:
-            raise ValueError(
-                f"verification.fit_points must lie in 1..evidence_points "
-                f"({self.evidence_points}), got {self.fit_points}"
-            )
+        for name in ("scored_points", "fit_points"):
+            if not 0 < getattr(self, name) <= self.evidence_points:
+                raise ValueError(
+                    f"verification.{name} must lie in 1..evidence_points "
+                    f"({self.evidence_points}), got {getattr(self, name)}"
+                )
 
 
 @dataclass
@@ -220,64 +224,17 @@ def pair_candidates(
     Returns:
         planes (B, K, 4) and mask (B, K), ``K = pair_hypotheses``.
     """
-    batch = points.shape[0]
-    count = config.pair_hypotheses
-    planes = torch.zeros(batch, count, 4, dtype=points.dtype, device=points.device)
-    planes[..., 0] = 1.0  # padding: any valid plane
-    mask = torch.zeros(batch, count, dtype=torch.bool, device=points.device)
-    for b in range(batch):
-        proposals = mirror_pair_planes(
-            points[b],
-            normals[b],
-            config.pair_samples,
-            config.pair_normal_angle,
-            config.min_pair_separation,
-            generator,
-        )
-        modes = plane_modes(proposals, count, config.cluster_angle, config.cluster_distance)
-        planes[b, : len(modes)] = modes
-        mask[b, : len(modes)] = True
-    return planes, mask
-
-
-def suppress(
-    planes: Tensor,
-    confidence: Tensor,
-    candidate_mask: Tensor,
-    config: VerificationConfig,
-    limits: Tensor | None = None,
-) -> tuple[Tensor, Tensor]:
-    """Greedy selection per object: (B, K) indices into H of the kept planes (most
-    confident first) and their validity, ``K = max_planes``.
-
-    A candidate is kept when it is real, its confidence is at least ``min_confidence``, and
-    no more confident kept plane is a near-duplicate (``merge_angle`` and ``merge_distance``)
-    of it or more than ``orthogonal_tolerance`` from perpendicular to it.
-
-    Args:
-        planes: (B, H, 4) object-centred planes; confidence (B, H); candidate_mask (B, H).
-        limits: optional (B,) int64, at most this many planes per object.
-
-    Returns:
-        (B, K) int64 indices and (B, K) bool, True where a plane was kept.
-    """
-    duplicate = same_plane(planes, planes, config.merge_angle, config.merge_distance)
-    cosine = planes[..., :3] @ planes[..., :3].transpose(-1, -2)  # (B, H, H)
-    oblique = cosine.abs() > math.sin(math.radians(config.orthogonal_tolerance))
-    conflict = duplicate | oblique  # a plane conflicts with itself: removed once kept
-    open_ = candidate_mask & (confidence >= config.min_confidence)
-    rows = torch.arange(planes.shape[0], device=planes.device)
-    picks, kept = [], []
-    for rank in range(config.max_planes):
-        score = torch.where(open_, confidence, torch.full_like(confidence, -1.0))
-        best = score.argmax(dim=1)
-        found = open_[rows, best]
-        if limits is not None:
-            found = found & (rank < limits)
-        picks.append(best)
-        kept.append(found)
-        open_ = open_ & ~(conflict[rows, best] & found[:, None])
-    return torch.stack(picks, dim=1), torch.stack(kept, dim=1)
+    planes, keep = mirror_pair_planes(
+        points,
+        normals,
+        config.pair_samples,
+        config.pair_normal_angle,
+        config.min_pair_separation,
+        generator,
+    )
+    return plane_modes(
+        planes, keep, config.pair_hypotheses, config.cluster_angle, config.cluster_distance
+    )
 
 
 def verify_planes(
@@ -354,6 +311,7 @@ def verify_planes(
             [float(r) for r in config.fit_radii],
             config.correspondence_angle,
             config.normal_weight,
+            candidate_mask,
         )
         if config.keep_unrefined:  # the evidence decides between a candidate and its fit
             planes = torch.cat([planes, fitted], dim=1)
@@ -372,6 +330,8 @@ def verify_planes(
         match_distance.to(dtype),
         config.correspondence_angle,
         free_space=(centroid, depth, intrinsics, config.free_space_margin),
+        sources=subset.new_tensor(range(min(config.scored_points, keep))).expand(batch, -1),
+        hypothesis_mask=candidate_mask,
     )
     mean_onplane, support = vote_features(centred, onplane, predicted_normals, planes, config)
     features = CandidateFeatures(
@@ -399,7 +359,16 @@ def verify_planes(
         mask=candidate_mask,
     )
     limits = plane_limits if config.class_prior else None
-    picks, kept = suppress(planes, confidence, candidate_mask, config, limits)
+    picks, kept = select_planes(
+        planes,
+        confidence,
+        candidate_mask & (confidence >= config.min_confidence),
+        config.max_planes,
+        config.merge_angle,
+        config.merge_distance,
+        config.orthogonal_tolerance,
+        limits,
+    )
     index = picks[..., None].expand(-1, -1, 3)
     detected = FusedPlanes(
         normals=scored.normals.gather(1, index),

@@ -116,17 +116,19 @@ def test_mirrored_pairs_vote_for_their_plane():
     points = torch.cat([half, reflect_points(half[None], plane[None])[0]])
     normals = torch.cat([normals, reflect_normals(normals[None], plane[None])[0]])
     config = replace(CONFIG, pair_samples=40000)
-    proposals = mirror_pair_planes(
-        points,
-        normals,
+    proposals, kept = mirror_pair_planes(
+        points[None],
+        normals[None],
         config.pair_samples,
         config.pair_normal_angle,
         config.min_pair_separation,
         generator,
     )
     # 1 in 300 draws is a mirror pair; random normals rarely pass the 10 degree test.
-    assert 0 < len(proposals) < 0.05 * config.pair_samples
-    mode = plane_modes(proposals, 1, config.cluster_angle, config.cluster_distance)[0]
+    assert 0 < int(kept.sum()) < 0.05 * config.pair_samples
+    modes, found = plane_modes(proposals, kept, 1, config.cluster_angle, config.cluster_distance)
+    assert bool(found[0, 0])
+    mode = modes[0, 0]
     assert float(normal_angle_deg(mode[:3], plane[:3])) < 0.5
     assert abs(float(mode[3]) - float(plane[3]) * float(torch.sign(mode[:3] @ plane[:3]))) < 1e-3
 

@@ -11,6 +11,7 @@ from symlit.geometry import (
     backproject,
     convex_hull_perimeter,
     knn_indices,
+    nearest_neighbours,
     normal_angle_deg,
     occlusion_degree,
     plane_circumference,
@@ -19,6 +20,7 @@ from symlit.geometry import (
     pose_planes,
     project,
     reflect_points,
+    select_planes,
     signed_distance,
     transform_points,
     visible_circumference,
@@ -221,3 +223,43 @@ def test_knn_indices_match_the_dense_distances():
     assert not (index == torch.arange(300)[None, :, None]).any()
     with pytest.raises(ValueError, match="k must lie"):
         knn_indices(points[:, :8], 8)
+
+
+def test_select_planes_keeps_perpendicular_distinct_planes_best_first():
+    angle = math.radians(2.0)
+    planes = torch.tensor(
+        [
+            [1.0, 0.0, 0.0, 0.0],  # x, the most confident
+            [math.cos(angle), math.sin(angle), 0.0, 0.001],  # a near-duplicate of x
+            [math.sqrt(0.5), math.sqrt(0.5), 0.0, 0.0],  # oblique to x
+            [0.0, 1.0, 0.0, 0.0],  # y
+            [0.0, 0.0, 1.0, 0.0],  # z, not a candidate in the second object
+        ],
+        dtype=torch.float64,
+    )[None].repeat(2, 1, 1)
+    confidence = torch.tensor([0.9, 0.8, 0.7, 0.6, 0.5], dtype=torch.float64).repeat(2, 1)
+    candidates = torch.ones(2, 5, dtype=torch.bool)
+    candidates[1, 4] = False
+    picks, kept = select_planes(planes, confidence, candidates, 4, 10.0, 0.01, 10.0)
+    assert picks[0, :3].tolist() == [0, 3, 4] and kept[0].tolist() == [True, True, True, False]
+    assert picks[1, :2].tolist() == [0, 3] and kept[1].tolist() == [True, True, False, False]
+    limits = torch.tensor([1, 3])
+    limited = select_planes(planes, confidence, candidates, 4, 10.0, 0.01, 10.0, limits)
+    assert limited[1].tolist() == [[True, False, False, False], [True, True, False, False]]
+    # 90 degrees of tolerance keeps the oblique plane; the near-duplicate stays out.
+    picks, kept = select_planes(planes, confidence, candidates, 4, 10.0, 0.01, 90.0)
+    assert picks[0].tolist() == [0, 2, 3, 4] and bool(kept[0].all())
+
+
+def test_nearest_neighbours_match_the_dense_distances_batched():
+    generator = torch.Generator().manual_seed(3)
+    points = torch.rand(3, 200, 3, generator=generator, dtype=torch.float64) * 0.1
+    queries = torch.rand(3, 500, 3, generator=generator, dtype=torch.float64) * 0.12 - 0.01
+    valid = torch.rand(3, 500, generator=generator) < 0.7
+    distance, index = nearest_neighbours(queries, points, 0.01, valid)
+    dense, dense_index = torch.cdist(queries, points).min(dim=-1)
+    expected = valid & (dense <= 0.01)
+    assert torch.equal(torch.isfinite(distance), expected)
+    assert torch.allclose(distance[expected], dense[expected])
+    assert torch.equal(index[expected], dense_index[expected])
+    assert int(expected.sum()) > 100

@@ -175,6 +175,44 @@ def test_noise_degrades_depth_like_a_sensor(tmp_path, synth_cfg):
     assert np.array_equal(a.label, b.label)
 
 
+def test_the_ycb_video_sensor_preset(tmp_path, synth_cfg):
+    """`scene=ycb_video`: whole-millimetre depth, smoother than the default sensor's, and
+    object colours that vary within an object and say nothing about its class."""
+    preset = composed("synth", "out=unused", "scene=ycb_video").scene
+    assert preset.depth_quantum == 0.001 and preset.random_colors
+    default, real = tmp_path / "default", tmp_path / "real"
+    # Seed 6: class 7 is in view in all three scenes.
+    generate_dataset(default, 3, 1, 6, scene_config(synth_cfg.scene), progress=False)
+    generate_dataset(real, 3, 1, 6, scene_config(preset), progress=False)
+    roughness, spread, means = {}, {}, {}
+    for name, root in (("default", default), ("real", real)):
+        for scene in range(3):
+            frame = read_frame(root, f"data/{scene:04d}/000001")
+            if name == "real":
+                millimetres = frame.depth[frame.depth > 0] * 1000
+                assert np.allclose(millimetres, np.rint(millimetres), atol=1e-6)
+            rows = np.where(frame.depth > 0, frame.depth, np.nan)
+            second = np.abs(rows[:, 2:] - 2 * rows[:, 1:-1] + rows[:, :-2])
+            roughness.setdefault(name, []).append(np.nanmean(second[second < 0.01]))
+            for class_id in frame.meta.class_ids.tolist():
+                pixels = frame.color[frame.label == class_id].astype(float)
+                if len(pixels) >= 200:
+                    spread.setdefault(name, []).append(pixels.std(axis=0).mean())
+                if class_id == 7:
+                    means.setdefault(name, []).append(pixels.mean(axis=0))
+    # The same layouts and cameras (same seed): only the appearance and the sensor differ.
+    assert np.mean(roughness["real"]) < 0.7 * np.mean(roughness["default"])
+    assert np.median(spread["real"]) > 1.5 * np.median(spread["default"])
+    # Class 7's mean chromaticity (shading divided out) moves between scenes with random
+    # colours; without them it is the class colour's.
+    moved = {
+        name: np.ptp(np.stack([v / v.sum() for v in values]), axis=0).max()
+        for name, values in means.items()
+    }
+    assert len(means["real"]) == 3 and moved["real"] > 0.04
+    assert moved["default"] < 0.01
+
+
 def test_real_models_render_through_the_same_reader(tmp_path, ycb_root, synth_cfg):
     """YCB-Video's sparse model points (1 to 9 mm apart) rendered as surfels: read-back points
     lie on the surface (distance to the nearest model point's tangent plane) and near the

@@ -127,8 +127,9 @@ def test_verification_ranks_the_true_plane_above_wrong_ones(seed):
     unrefined = VerificationConfig(**{**config.__dict__, "fit_radii": []})
     _, _, features = verify(points, window, camera, candidates, unrefined)
     # The frame's evidence: the true plane mirrors more points onto the surface than either
-    # wrong one, and hardly any into space the camera saw as empty; the tilted plane does.
-    assert float(features.fit[0, 0]) > float(features.fit[0, 1:].max())
+    # wrong one (scored first, before the mirror-pair modes, which may be the box's other
+    # planes), and hardly any into space the camera saw as empty; the tilted plane does.
+    assert float(features.fit[0, 0]) > float(features.fit[0, 1:3].max())
     assert float(features.violation[0, 0]) < 0.05 < float(features.violation[0, 1])
     for settings in (unrefined, config):
         detected, _, _ = verify(points, window, camera, candidates, settings)
@@ -165,7 +166,10 @@ def test_calibrated_confidence_is_higher_for_matching_candidates():
         labels.append(matched[0, :, 0])
     confidence, label = torch.cat(confidences), torch.cat(labels)
     assert label.any() and (~label).any()
-    assert float(confidence[label].mean()) > float(confidence[~label].mean()) + 0.2
+    # Ranking: the share of (matched, unmatched) pairs ordered right (the AUROC).
+    ordered = (confidence[label][:, None] > confidence[~label][None]).double().mean()
+    assert float(ordered) > 0.75
+    assert float(confidence[label].mean()) > float(confidence[~label].mean()) + 0.1
 
 
 def detect_on_boxes(batch: int, num_points: int, seed: int, inference: str, limits=None):

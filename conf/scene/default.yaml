@@ -13,4 +13,9 @@ depth_noise: 0.0015          # m at 1 m depth, grows with depth squared
 edge_threshold: 0.02         # m: depth jump that marks an edge
 edge_dropout: 0.7            # probability an edge pixel loses its depth
 color_noise: 3.0             # 8-bit levels
+depth_smoothing: 0.0         # px: bilateral smoothing of the depth, edges kept (0: none)
+depth_quantum: 0.0           # m: readings rounded to this (0: only the PNG's unit)
+random_colors: false         # true: each object's base colour drawn per scene, not its class's
+texture_amplitude: 0.0       # 8-bit levels: smooth random surface texture (0: flat colours)
+texture_wavelength: [0.01, 0.1]  # m: the texture's wavelengths
 depth_factor: 10000          # depth PNG units per metre (YCB-Video's)

@@ -1,5 +1,6 @@
 # Verification of candidate planes (symlit.verification.VerificationConfig).
-evidence_points: 1000        # points per object scored (a random subset of the sample's)
+evidence_points: 1000        # points per object the candidates are tested against (a random subset)
+scored_points: 400           # of those, points mirrored to score each candidate
 fit_points: 256              # of those, points mirrored in each symmetric-fitting step
 neighbours: 12               # k of the normal estimate
 fit_radii: [0.006, 0.004]    # m: correspondence radius of each fitting step ([]: no refinement)
@@ -18,22 +19,23 @@ pair_normal_angle: 10.0      # deg: ... whose normals mirror each other this wel
 min_pair_separation: 0.01    # m: ... at least this far apart
 cluster_angle: 6.0           # deg and m: the same plane when voting for modes
 cluster_distance: 0.006
-# confidence = sigmoid(bias + sum w_k feature_k), fitted on the YCB-render validation split:
-#   python benchmarks/calibrate_verification.py --ckpt <YCB-render run>/checkpoints/best.ckpt \
+# confidence = sigmoid(bias + sum w_k feature_k), fitted on the validation split of
+# experiment=ycb's renders for its checkpoint:
+#   python benchmarks/calibrate_verification.py --ckpt <experiment=ycb run>/checkpoints/best.ckpt \
 #       data.models_root=../shared/ycb/models data.symmetries=../shared/ycb/symmetries.txt
 calibration:
-  bias: -3.79
-  fit: 1.447
-  violation: -1.845
-  informative: 0.79
-  onplane: 4.136
-  support: 3.544
-  ransac_score: 0.233
-  is_ransac: 0.246
-  is_proposal: 0.703
-  is_principal: -0.349
-  is_pair: -0.601
-  is_refined: -0.063
+  bias: -3.691
+  fit: 1.458
+  violation: -1.86
+  informative: 0.694
+  onplane: 4.284
+  support: 3.614
+  ransac_score: 0.211
+  is_ransac: 0.327
+  is_proposal: 0.661
+  is_principal: -0.372
+  is_pair: -0.617
+  is_refined: -0.08
 merge_angle: 10.0            # deg and m: near-duplicates of a more confident plane are dropped
 merge_distance: 0.01
 orthogonal_tolerance: 10.0   # deg: kept planes are perpendicular within this

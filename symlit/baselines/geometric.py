@@ -36,10 +36,9 @@ from symlit.geometry import (
     estimate_normals,
     mirror_evidence,
     mirror_pair_planes,
-    normal_angle_deg,
     plane_modes,
     principal_planes,
-    same_plane,
+    select_planes,
 )
 from symlit.geometry import symmetric_fit as geometry_symmetric_fit
 from symlit.inference import FusedPlanes
@@ -200,29 +199,22 @@ def score_planes(
 
 
 def suppress_duplicates(planes: Tensor, confidence: Tensor, config: GeometricConfig) -> list[int]:
-    """Indices of the planes to keep, most confident first, at most ``max_planes``.
-
-    A plane is kept when its confidence is > 0, it is no near-duplicate (``merge_angle``,
-    ``merge_distance``) of a more confident kept plane, and it is within
-    ``orthogonal_tolerance`` of perpendicular to every one of them. The last rule is what a
-    bounded object allows: two mirror planes at an oblique angle compose to a rotation of
-    another order than 2, so they belong to a continuum of planes around an axis (a surface
-    of revolution), which is reported by its most confident plane; 90 degrees disables it.
+    """Indices of the planes to keep, most confident first, at most ``max_planes``: those
+    with confidence > 0 that :func:`symlit.geometry.select_planes` keeps.
 
     Args:
         planes: (H, 4) object-centred planes; confidence: (H,).
     """
-    duplicates = same_plane(planes, planes, config.merge_angle, config.merge_distance)
-    angles = normal_angle_deg(planes[:, None, :3], planes[None, :, :3])
-    duplicates |= angles < 90.0 - config.orthogonal_tolerance
-    duplicates.fill_diagonal_(False)
-    kept: list[int] = []
-    for index in confidence.argsort(descending=True).tolist():
-        if len(kept) == config.max_planes or confidence[index] <= 0:
-            break
-        if not duplicates[index, kept].any():
-            kept.append(index)
-    return kept
+    picks, kept = select_planes(
+        planes[None],
+        confidence[None],
+        confidence[None] > 0,
+        config.max_planes,
+        config.merge_angle,
+        config.merge_distance,
+        config.orthogonal_tolerance,
+    )
+    return picks[0][kept[0]].tolist()
 
 
 def detect_planes(
@@ -264,22 +256,18 @@ def detect_planes(
     normals, spacing = estimate_normals(centred[None], config.normal_neighbours)
     normals, spacing = normals[0], spacing[0]
 
-    pair_planes = mirror_pair_planes(
-        centred,
-        normals,
+    pair_planes, paired = mirror_pair_planes(
+        centred[None],
+        normals[None],
         config.pair_samples,
         config.pair_normal_angle,
         config.min_pair_separation,
         generator,
     )
-    hypotheses = torch.cat(
-        [
-            principal_planes(centred[None])[0],
-            plane_modes(
-                pair_planes, config.pair_hypotheses, config.cluster_angle, config.cluster_distance
-            ),
-        ]
+    modes, found = plane_modes(
+        pair_planes, paired, config.pair_hypotheses, config.cluster_angle, config.cluster_distance
     )
+    hypotheses = torch.cat([principal_planes(centred[None])[0], modes[0][found[0]]])
     planes = symmetric_fit(centred, normals, hypotheses, config, generator)
     scores = score_planes(centred, normals, spacing, planes, config, centroid, depth, intrinsics)
 

@@ -23,6 +23,7 @@ from symlit.geometry.symmetry import (
     plane_modes,
     principal_planes,
     same_plane,
+    select_planes,
     symmetric_fit,
 )
 from symlit.geometry.visibility import (
@@ -61,6 +62,7 @@ __all__ = [
     "reflect_normals",
     "reflect_points",
     "same_plane",
+    "select_planes",
     "signed_distance",
     "symmetric_fit",
     "transform_points",

@@ -102,7 +102,7 @@ def mirror_pair_planes(
     normal_angle: float,
     min_separation: float,
     generator: torch.Generator | None = None,
-) -> Tensor:
+) -> tuple[Tensor, Tensor]:
     """Planes proposed by random point pairs whose normals mirror each other.
 
     The pair ``(p_i, p_j)`` proposes the bisecting plane (normal ``p_i - p_j`` through the
@@ -110,23 +110,25 @@ def mirror_pair_planes(
     ``normal_angle`` degrees and the points are at least ``min_separation`` metres apart.
 
     Args:
-        points: (N, 3) one object's points; normals: (N, 3) unit.
-        samples: random pairs drawn.
+        points: (B, N, 3) the objects' points; normals: (B, N, 3) unit.
+        samples: random pairs drawn per object.
 
     Returns:
-        (P, 4) planes, P <= ``samples``.
+        planes (B, S, 4), ``S = samples``, and (B, S) bool, the pairs kept.
     """
-    count = points.shape[0]
-    first = torch.randint(count, (samples,), generator=generator, device=points.device)
-    second = torch.randint(count, (samples,), generator=generator, device=points.device)
-    difference = points[first] - points[second]
-    planes = plane_from_normal_point(difference, 0.5 * (points[first] + points[second]))
-    mirrored = reflect_normals(normals[first][:, None], planes)[:, 0]
-    agreement = (mirrored * normals[second]).sum(-1).abs()
+    batch, count, _ = points.shape
+    shape = (batch, samples)
+    first = torch.randint(count, shape, generator=generator, device=points.device)
+    second = torch.randint(count, shape, generator=generator, device=points.device)
+    rows = torch.arange(batch, device=points.device)[:, None]
+    difference = points[rows, first] - points[rows, second]
+    planes = plane_from_normal_point(difference, 0.5 * (points[rows, first] + points[rows, second]))
+    mirrored = reflect_normals(normals[rows, first][..., None, :], planes)[..., 0, :]
+    agreement = (mirrored * normals[rows, second]).sum(-1).abs()
     keep = (difference.norm(dim=-1) >= min_separation) & (
         agreement >= math.cos(math.radians(normal_angle))
     )
-    return planes[keep]
+    return planes, keep
 
 
 def same_plane(first: Tensor, second: Tensor, angle: float, distance: float) -> Tensor:
@@ -147,42 +149,113 @@ def same_plane(first: Tensor, second: Tensor, angle: float, distance: float) -> 
     return (cosine.abs() >= math.cos(math.radians(angle))) & (offsets <= distance)
 
 
-def plane_modes(planes: Tensor, count: int, angle: float, distance: float) -> Tensor:
-    """The ``count`` most voted-for planes: greedy mode seeking with suppression.
+def select_planes(
+    planes: Tensor,
+    confidence: Tensor,
+    candidates: Tensor,
+    max_planes: int,
+    merge_angle: float,
+    merge_distance: float,
+    orthogonal_tolerance: float,
+    limits: Tensor | None = None,
+) -> tuple[Tensor, Tensor]:
+    """Greedy selection per object, most confident first.
 
-    Each plane votes for every plane it coincides with (:func:`same_plane`); the most voted
-    one is averaged with its voters (signs aligned) and they are removed, ``count`` times.
+    A candidate is kept when no more confident kept plane is a near-duplicate of it
+    (:func:`same_plane` within ``merge_angle`` and ``merge_distance``) or more than
+    ``orthogonal_tolerance`` degrees from perpendicular to it. The last rule is what a
+    bounded object allows: two mirror planes at an oblique angle compose to a rotation of
+    another order than 2, so they belong to a continuum of planes around an axis (a surface
+    of revolution), reported by its most confident plane; 90 degrees disables it.
 
     Args:
-        planes: (P, 4) unit-normal planes in an object-centred frame.
+        planes: (B, H, 4) object-centred planes; confidence: (B, H).
+        candidates: (B, H) bool, the planes that may be kept.
+        max_planes: K, slots per object.
+        limits: optional (B,) int64, at most this many planes per object.
 
     Returns:
-        (K, 4) with K <= ``count``, most votes first.
+        (B, K) int64 indices into H of the kept planes and (B, K) bool, True where a plane
+        was kept.
     """
-    if planes.shape[0] == 0:
-        return planes
-    neighbours = same_plane(planes, planes, angle, distance)
-    remaining = torch.ones(planes.shape[0], dtype=torch.bool, device=planes.device)
-    # Votes among the remaining planes, updated as voters are removed (O(P^2) in all).
-    votes = neighbours.sum(1)
-    modes = []
-    for _ in range(count):
+    duplicate = same_plane(planes, planes, merge_angle, merge_distance)
+    cosine = planes[..., :3] @ planes[..., :3].transpose(-1, -2)  # (B, H, H)
+    oblique = cosine.abs() > math.sin(math.radians(orthogonal_tolerance))
+    conflict = duplicate | oblique  # a plane conflicts with itself: removed once kept
+    open_ = candidates.clone()
+    rows = torch.arange(planes.shape[0], device=planes.device)
+    picks, kept = [], []
+    for rank in range(max_planes):
+        score = torch.where(open_, confidence, torch.full_like(confidence, -torch.inf))
+        best = score.argmax(dim=1)
+        found = open_[rows, best]
+        if limits is not None:
+            found = found & (rank < limits)
+        picks.append(best)
+        kept.append(found)
+        open_ = open_ & ~(conflict[rows, best] & found[:, None])
+    return torch.stack(picks, dim=1), torch.stack(kept, dim=1)
+
+
+def plane_modes(
+    planes: Tensor, valid: Tensor, count: int, angle: float, distance: float
+) -> tuple[Tensor, Tensor]:
+    """The ``count`` most voted-for planes: greedy mode seeking with suppression.
+
+    Each valid plane votes for every valid plane it coincides with (:func:`same_plane`);
+    the most voted one is averaged with its voters (signs aligned) and they are removed,
+    ``count`` times.
+
+    Args:
+        planes: (B, P, 4) unit-normal planes in object-centred frames; valid: (B, P) bool.
+
+    Returns:
+        modes (B, count, 4), most votes first, and (B, count) bool, the modes found (the
+        rest hold any unit-normal plane).
+    """
+    batch = planes.shape[0]
+    modes = torch.zeros(batch, count, 4, dtype=planes.dtype, device=planes.device)
+    modes[..., 0] = 1.0
+    found = torch.zeros(batch, count, dtype=torch.bool, device=planes.device)
+    # The valid planes first, in order; O(P^2) memory for the largest valid count only.
+    order = torch.sort(valid.to(torch.uint8), dim=1, descending=True, stable=True).indices
+    size = int(valid.sum(1).max()) if valid.numel() else 0
+    if size == 0:
+        return modes, found
+    order = order[:, :size]
+    planes = planes.gather(1, order[..., None].expand(-1, -1, 4))
+    valid = valid.gather(1, order)
+    pair = valid[:, :, None] & valid[:, None, :]
+    neighbours = same_plane(planes, planes, angle, distance) & pair  # (B, P, P), symmetric
+    remaining = valid.clone()
+    # Votes among the remaining planes, updated as voters are removed (O(P^2) in all; the
+    # counts are small integers, exact in float32).
+    votes = neighbours.sum(-1)
+    neighbour_counts = neighbours.float()
+    rows = torch.arange(batch, device=planes.device)
+    for slot in range(count):
         masked = torch.where(remaining, votes, torch.full_like(votes, -1))
-        best = int(masked.argmax())
-        if masked[best] <= 0:
-            break
-        members = neighbours[best] & remaining
-        sign = torch.where(planes[members, :3] @ planes[best, :3] >= 0, 1.0, -1.0)
-        mean = (planes[members] * sign[:, None].to(planes.dtype)).mean(0)
-        norm = mean[:3].norm().clamp_min(1e-12)
-        modes.append(mean / norm)
+        best = masked.argmax(dim=1)  # (B,)
+        hit = masked[rows, best] > 0
+        members = neighbours[rows, best] & remaining & hit[:, None]  # (B, P)
+        sign = torch.where((planes[..., :3] * planes[rows, best, None, :3]).sum(-1) >= 0, 1.0, -1.0)
+        weights = (sign * members).to(planes.dtype)
+        mean = (planes * weights[..., None]).sum(1) / members.sum(1, keepdim=True).clamp_min(1)
+        mean = mean / mean[:, :3].norm(dim=-1, keepdim=True).clamp_min(1e-12)
+        modes[:, slot] = torch.where(hit[:, None], mean, modes[:, slot])
+        found[:, slot] = hit
         remaining &= ~members
-        votes = votes - neighbours[members].sum(0)  # same_plane is symmetric
-    return torch.stack(modes)
+        votes = votes - (members[:, None].float() @ neighbour_counts)[:, 0].long()
+    return modes, found
 
 
 def mirror_correspondences(
-    reflected: Tensor, reflected_normals: Tensor, points: Tensor, normals: Tensor, radius: float
+    reflected: Tensor,
+    reflected_normals: Tensor,
+    points: Tensor,
+    normals: Tensor,
+    radius: float,
+    searched: Tensor | None = None,
 ) -> tuple[Tensor, Tensor, Tensor]:
     """Nearest observed point of each reflected point, and how well the normals agree.
 
@@ -190,6 +263,8 @@ def mirror_correspondences(
         reflected, reflected_normals: (B, H, M, 3) reflected points and normals.
         points: (B, N, 3) the observed points; normals: (B, N, 3) their unit normals.
         radius: search radius, metres (points beyond it have no match).
+        searched: optional bool, (B, H) the hypotheses searched or (B, H, M) the reflected
+            points searched (the others have no match).
 
     Returns:
         distance (B, H, M), inf beyond ``radius``; index (B, H, M) into N (any valid index
@@ -197,7 +272,12 @@ def mirror_correspondences(
         match's (B, H, M).
     """
     batch, hypotheses, count, _ = reflected.shape
-    distance, index = nearest_neighbours(reflected.reshape(batch, -1, 3), points, radius)
+    valid = None
+    if searched is not None:
+        if searched.dim() == 2:
+            searched = searched[..., None]
+        valid = searched.expand(-1, -1, count).reshape(batch, -1)
+    distance, index = nearest_neighbours(reflected.reshape(batch, -1, 3), points, radius, valid)
     matched_normals = normals.gather(1, index[..., None].expand(-1, -1, 3))
     agreement = (reflected_normals.reshape(batch, -1, 3) * matched_normals).sum(-1).abs()
     shape = (batch, hypotheses, count)
@@ -212,6 +292,7 @@ def symmetric_fit(
     radii: Sequence[float],
     correspondence_angle: float,
     normal_weight: float,
+    mask: Tensor | None = None,
 ) -> Tensor:
     """Refine planes so that the reflected cloud lands on the observed one.
 
@@ -228,6 +309,7 @@ def symmetric_fit(
         radii: correspondence radius of each step, metres.
         correspondence_angle: degrees.
         normal_weight: metres per unit of mirrored-normal residual.
+        mask: optional (B, H) bool, the planes to refine (the others are returned as given).
 
     Returns:
         (B, H, 4) refined planes, unit normals.
@@ -246,7 +328,7 @@ def symmetric_fit(
         reflected = reflect_points(source_points, planes)  # (B, H, M, 3)
         mirrored = reflect_normals(source_normals, planes)
         distance, index, agreement = mirror_correspondences(
-            reflected, mirrored, points, normals, radius
+            reflected, mirrored, points, normals, radius, mask
         )
         weight = ((distance <= radius) & (agreement >= min_agreement)).to(points.dtype)
         targets, target_normals = points[rows, index], normals[rows, index]  # (B, H, M, 3)
@@ -327,6 +409,8 @@ def mirror_evidence(
     correspondence_angle: float,
     valid: Tensor | None = None,
     free_space: tuple[Tensor, Tensor, Tensor, float] | None = None,
+    sources: Tensor | None = None,
+    hypothesis_mask: Tensor | None = None,
 ) -> MirrorEvidence:
     """Correspondence quality and occlusion consistency of planes.
 
@@ -343,15 +427,30 @@ def mirror_evidence(
         valid: optional (B, N) bool, the points that count (all by default).
         free_space: ``(centroids (B, 3), depth (B, H_img, W_img), intrinsics (B, 3, 3),
             margin)`` for the free-space test in the camera frame, or None to skip it.
+        sources: optional (B, M) indices of the points reflected (a sample of them: the
+            shares are estimated on it; all points are matched against), all by default.
+        hypothesis_mask: optional (B, H) bool, the planes tested (the others' shares are
+            meaningless).
     """
-    reflected = reflect_points(points[:, None], planes)  # (B, H, N, 3)
-    mirrored = reflect_normals(normals[:, None], planes)
-    radius = float(match_distance.max())
-    distance, _, agreement = mirror_correspondences(reflected, mirrored, points, normals, radius)
+    if sources is not None:
+        gather = sources[..., None].expand(-1, -1, 3)
+        reflected_points, reflected_normals = points.gather(1, gather), normals.gather(1, gather)
+        if valid is not None:
+            valid = valid.gather(1, sources)
+    else:
+        reflected_points, reflected_normals = points, normals
+    reflected = reflect_points(reflected_points[:, None], planes)  # (B, H, M, 3)
+    mirrored = reflect_normals(reflected_normals[:, None], planes)
     limit = match_distance[:, None, None]
-    informative = signed_distance(points[:, None], planes).abs() > limit
+    informative = signed_distance(reflected_points[:, None], planes).abs() > limit
     if valid is not None:
         informative &= valid[:, None]
+    if hypothesis_mask is not None:
+        informative &= hypothesis_mask[..., None]
+    # Only informative points count: the others are not searched.
+    distance, _, agreement = mirror_correspondences(
+        reflected, mirrored, points, normals, float(match_distance.max()), informative
+    )
     matched = (
         informative
         & (distance <= limit)
@@ -365,7 +464,7 @@ def mirror_evidence(
         violating &= informative & ~matched
     else:
         violating = torch.zeros_like(matched)
-    counted = points.shape[1] if valid is None else valid.sum(1, keepdim=True).clamp_min(1)
+    counted = reflected.shape[2] if valid is None else valid.sum(1, keepdim=True).clamp_min(1)
     informative_count = informative.sum(-1).clamp_min(1).to(points.dtype)
     return MirrorEvidence(
         fit=matched.sum(-1) / informative_count,

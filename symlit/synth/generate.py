@@ -38,6 +38,7 @@ from symlit.synth.scene import (
     ObjectClass,
     SceneConfig,
     render_frame,
+    sample_appearance,
     sample_camera,
     sample_layout,
 )
@@ -168,12 +169,18 @@ def render_scene(job: SceneJob, classes: list[ObjectClass], config: SceneConfig)
     rng = np.random.default_rng([job.seed, job.scene])
     layout = sample_layout(classes, config, rng)
     intrinsics = np.array(config.cameras[int(rng.integers(len(config.cameras)))], dtype=float)
+    # Its own stream: the appearance settings leave the layouts and cameras as they are.
+    appearance = sample_appearance(
+        classes, layout, config, np.random.default_rng([job.seed, job.scene, 1])
+    )
     folder = job.out / "data" / f"{job.scene:04d}"
     folder.mkdir(parents=True, exist_ok=True)
     stats = []
     for frame_number in range(1, job.frames + 1):
         world_to_camera, translation = sample_camera(layout, config, rng)
-        frame = render_frame(classes, layout, world_to_camera, translation, intrinsics, config, rng)
+        frame = render_frame(
+            classes, layout, world_to_camera, translation, intrinsics, config, rng, appearance
+        )
         stem = folder / f"{frame_number:06d}"
         _write_png(Path(f"{stem}-color.png"), frame.color, job.png_compression)
         _write_png(Path(f"{stem}-depth.png"), frame.depth, job.png_compression)

@@ -7,6 +7,7 @@ objects in resting poses; each of its frames is a camera pose looking down at it
 
 from __future__ import annotations
 
+import colorsys
 import math
 from dataclasses import dataclass, field
 
@@ -46,6 +47,16 @@ class SceneConfig:
         edge_threshold: a depth jump to a neighbour larger than this marks an edge, metres.
         edge_dropout: probability that an edge pixel loses its depth.
         color_noise: standard deviation of colour noise, 8-bit levels.
+        depth_smoothing: spatial standard deviation of a bilateral filter of the depth
+            before the noise, pixels (0: none); depth differences over a quarter of
+            ``edge_threshold`` are kept. Real sensors smooth a surface's fine relief.
+        depth_quantum: depth readings are rounded to multiples of this, metres (0: only
+            the PNG's own unit; YCB-Video's sensor reports whole millimetres).
+        random_colors: draw each object's base colour at random per scene instead of its
+            class colour (the colour then says nothing about the class).
+        texture_amplitude: standard deviation of a smooth random texture on each object's
+            surface (fixed in the object frame, drawn per scene), 8-bit levels (0: flat).
+        texture_wavelength: range of the texture's wavelengths, metres.
         visibility_tolerance: depth tolerance of the renderer's own visibility, metres.
         depth_factor: depth PNG units per metre.
         cameras: camera matrices to draw from, one per scene (both of YCB-Video's).
@@ -65,6 +76,11 @@ class SceneConfig:
     edge_threshold: float
     edge_dropout: float
     color_noise: float
+    depth_smoothing: float
+    depth_quantum: float
+    random_colors: bool
+    texture_amplitude: float
+    texture_wavelength: tuple[float, float]
     visibility_tolerance: float
     depth_factor: int
     cameras: tuple = YCB_INTRINSICS
@@ -91,6 +107,62 @@ class SceneLayout:
     classes: list[int]
     rotations: np.ndarray  # (N, 3, 3)
     translations: np.ndarray  # (N, 3)
+
+
+@dataclass
+class Appearance:
+    """How the objects of a layout look: base RGB in [0, 1] and a surface texture each.
+
+    The texture of object ``i`` at model-frame point ``x`` (metres) adds
+    ``sum_k weights[i, k] * sin(2 pi waves[i, k] . x + phases[i, k])`` (RGB, [0, 1] units).
+    """
+
+    colors: np.ndarray  # (N, 3)
+    waves: np.ndarray  # (N, K, 3) cycles per metre
+    phases: np.ndarray  # (N, K)
+    weights: np.ndarray  # (N, K, 3)
+
+    def texture(self, number: int, points: np.ndarray) -> np.ndarray:
+        """(M, 3) RGB offsets of object ``number`` at (M, 3) model-frame points."""
+        angle = 2 * math.pi * points @ self.waves[number].T + self.phases[number]  # (M, K)
+        return np.sin(angle) @ self.weights[number]
+
+
+#: Sinusoids summed into each object's texture.
+TEXTURE_WAVES = 6
+
+
+def sample_appearance(
+    classes: list[ObjectClass], layout: SceneLayout, config: SceneConfig, rng: np.random.Generator
+) -> Appearance | None:
+    """Per-scene colours and textures of the layout's objects, or None for flat class
+    colours (``random_colors`` off and no texture)."""
+    count = len(layout.classes)
+    if not config.random_colors and config.texture_amplitude <= 0:
+        return None
+    if config.random_colors:
+        hsv = np.stack(
+            [rng.uniform(0, 1, count), rng.uniform(0.05, 0.6, count), rng.uniform(0.35, 1, count)],
+            1,
+        )
+        colors = np.array([colorsys.hsv_to_rgb(*row) for row in hsv])
+    else:
+        colors = np.stack([classes[c].color for c in layout.classes])
+    directions = rng.normal(size=(count, TEXTURE_WAVES, 3))
+    directions /= np.linalg.norm(directions, axis=-1, keepdims=True)
+    low, high = config.texture_wavelength
+    wavelengths = np.exp(rng.uniform(math.log(low), math.log(high), (count, TEXTURE_WAVES)))
+    # sin has variance 1/2 and 0.8^2 + 0.6^2 = 1: the texture's std per channel is
+    # texture_amplitude.
+    scale = config.texture_amplitude / 255 * math.sqrt(2 / TEXTURE_WAVES)
+    return Appearance(
+        colors=colors,
+        waves=directions / wavelengths[..., None],
+        phases=rng.uniform(0, 2 * math.pi, (count, TEXTURE_WAVES)),
+        # Mostly brightness, some hue: printed labels rather than noise in every channel.
+        weights=rng.normal(0, scale * 0.8, (count, TEXTURE_WAVES, 1))
+        + rng.normal(0, scale * 0.6, (count, TEXTURE_WAVES, 3)),
+    )
 
 
 @dataclass
@@ -245,8 +317,10 @@ def render_frame(
     intrinsics: np.ndarray,
     config: SceneConfig,
     rng: np.random.Generator,
+    appearance: Appearance | None = None,
 ) -> RenderedFrame:
-    """Render the layout from one camera pose, with sensor noise when ``config.noise``."""
+    """Render the layout from one camera pose, with sensor noise when ``config.noise``;
+    objects in their class colours, or as ``appearance`` says."""
     height, width = config.height, config.width
     poses, surfel_parts, normal_parts, radius_parts, owners, oriented = [], [], [], [], [], []
     for number, (class_index, rotation, translation) in enumerate(
@@ -283,7 +357,15 @@ def render_frame(
     surfel_normals = normals[np.maximum(layer.surfel, 0)]
     light = np.array([-0.3, -0.5, -1.0]) / np.linalg.norm([-0.3, -0.5, -1.0])
     lambert = np.abs(surfel_normals @ light)
-    base = np.stack([classes[c].color for c in layout.classes])[np.maximum(winner, 0)]
+    if appearance is None:
+        base = np.stack([classes[c].color for c in layout.classes])[np.maximum(winner, 0)]
+    else:
+        base = appearance.colors[np.maximum(winner, 0)]
+        model_points = np.concatenate([classes[c].surfels.points for c in layout.classes])
+        for number in range(len(layout.classes)):
+            pixels = object_wins & (winner == number)
+            base[pixels] += appearance.texture(number, model_points[layer.surfel[pixels]])
+        base = np.clip(base, 0.0, 1.0)
     color = np.where(object_wins[..., None], base * (0.35 + 0.65 * lambert[..., None]), table_color)
     occlusion = _own_occlusion(classes, layout, poses, label, depth, intrinsics, config)
 
@@ -328,9 +410,19 @@ def _own_occlusion(classes, layout, poses, label, depth, intrinsics, config) -> 
 
 
 def _sensor_depth(depth: np.ndarray, config: SceneConfig, rng: np.random.Generator):
-    """Structured-light-like depth: noise growing with depth squared, holes at edges."""
+    """Structured-light-like depth: surfaces smoothed, noise growing with depth squared,
+    holes at edges, readings rounded to ``depth_quantum``."""
     finite = np.isfinite(depth)
     clean = np.where(finite, depth, 0.0)
+    if config.depth_smoothing > 0:
+        # Bilateral: depth differences well under an edge jump are averaged, edges kept.
+        smoothed = cv2.bilateralFilter(
+            clean.astype(np.float32),
+            d=-1,
+            sigmaColor=config.edge_threshold / 4,
+            sigmaSpace=config.depth_smoothing,
+        ).astype(np.float64)
+        clean = np.where(finite, smoothed, 0.0)
     noisy = clean + rng.normal(0.0, 1.0, depth.shape) * config.depth_noise * clean**2
     padded = np.pad(np.where(finite, depth, 1e3), 1, mode="edge")
     centre = padded[1:-1, 1:-1]
@@ -338,4 +430,6 @@ def _sensor_depth(depth: np.ndarray, config: SceneConfig, rng: np.random.Generat
     for shifted in (padded[:-2, 1:-1], padded[2:, 1:-1], padded[1:-1, :-2], padded[1:-1, 2:]):
         jump |= np.abs(shifted - centre) > config.edge_threshold
     dropped = jump & (rng.uniform(size=depth.shape) < config.edge_dropout)
+    if config.depth_quantum > 0:
+        noisy = np.rint(noisy / config.depth_quantum) * config.depth_quantum
     return np.where(finite & ~dropped, noisy, 0.0)
