@@ -27,10 +27,11 @@ def _batch_tree(
         and the (B, 3) shifts.
     """
     batch = clouds.shape[0]
-    finite = [np.abs(a[np.isfinite(a)]) for a in (clouds, queries)]
-    extent = max(float(a.max()) if a.size else 0.0 for a in finite)
     shifts = np.zeros((batch, 3))
-    shifts[:, 0] = np.arange(batch) * (4.0 * extent + 2.0 * reach + 1.0)
+    if batch > 1:
+        finite = [np.abs(a[np.isfinite(a)]) for a in (clouds, queries)]
+        extent = max(float(a.max()) if a.size else 0.0 for a in finite)
+        shifts[:, 0] = np.arange(batch) * (4.0 * extent + 2.0 * reach + 1.0)
     moved = (clouds + shifts[:, None]).reshape(-1, 3)
     return cKDTree(moved, balanced_tree=False, compact_nodes=False), shifts
 
@@ -98,7 +99,7 @@ def nearest_neighbours(
         index = np.zeros((batch, count), dtype=np.int64)
         searched = np.ones((batch, count), bool) if valid is None else valid.numpy()
         found_distance, found_index = tree.query(
-            moved[searched],
+            moved.reshape(-1, 3) if valid is None else moved[searched],
             k=1,
             distance_upper_bound=radius,
             workers=-1 if int(searched.sum()) >= THREADED_QUERIES else 1,
