@@ -218,3 +218,66 @@ def test_frame_grouped_sampler_is_a_seeded_permutation_keeping_frames_together()
     frames = [refs[i].frame for i in orders[0]]
     runs = [frames[k] for k in range(len(frames)) if k == 0 or frames[k] != frames[k - 1]]
     assert len(runs) == 6  # each frame's instances come in one run
+
+
+def test_prepared_instances_give_the_samples_cut_from_the_frames(ycb_root, tmp_path):
+    overrides = ("data.num_workers=0", f"data.cache_dir={tmp_path}")
+    prepared = make_datamodule(ycb_root, *overrides, "data.prepare_instances=true")
+    direct = make_datamodule(ycb_root, *overrides, "data.prepare_instances=false")
+    prepared.setup("fit")
+    direct.setup("fit")
+    # One store: both splits list the same frames here.
+    assert len(list((tmp_path / "instances").iterdir())) == 1
+    for split in ("fit", "validate"):
+        a, b = prepared.datasets[split], direct.datasets[split]
+        assert a.prepared is not None and b.prepared is None
+        for index in range(len(a)):
+            torch.manual_seed(index)  # the training augmentation's draw
+            first = a[index]
+            torch.manual_seed(index)
+            second = b[index]
+            for key, value in first.items():
+                if isinstance(value, torch.Tensor):
+                    assert torch.equal(value, second[key]), (split, index, key)
+                else:
+                    assert value == second[key]
+
+
+def test_prepared_instances_are_reused_and_rebuilt_when_a_frame_changes(
+    ycb_copy, tmp_path, monkeypatch
+):
+    import os
+
+    cache = tmp_path / "cache"
+    overrides = ("data.num_workers=0", f"data.cache_dir={cache}", "data.val_list=null")
+    make_datamodule(ycb_copy, *overrides).setup("fit")
+    assert len(list((cache / "instances").iterdir())) == 1
+
+    def fail(*args, **kwargs):
+        raise AssertionError("instances were prepared again despite the cache")
+
+    with monkeypatch.context() as patch:
+        patch.setattr("symlit.data.prepared.prepare_instance", fail)
+        again = make_datamodule(ycb_copy, *overrides)
+        again.setup("fit")
+        assert again.datasets["fit"][0]["points"].shape == (1000, 3)
+    color = ycb_copy / "data/sample/000002-color.png"
+    os.utime(color, ns=(color.stat().st_atime_ns, color.stat().st_mtime_ns + 10**9))
+    make_datamodule(ycb_copy, *overrides).setup("fit")
+    assert len(list((cache / "instances").iterdir())) == 2
+
+
+def test_a_frame_unreadable_when_preparing_is_reported_and_its_instances_skipped(
+    ycb_copy, tmp_path, caplog
+):
+    overrides = ("data.num_workers=0", f"data.cache_dir={tmp_path}", "data.val_list=null")
+    (ycb_copy / "data/sample/000002-color.png").write_bytes(b"broken before preparing")
+    with caplog.at_level(logging.WARNING):
+        datamodule = make_datamodule(ycb_copy, *overrides)
+        datamodule.setup("fit")
+        assert "000002-color.png" in caplog.text
+        assert [batch for batch in datamodule.train_dataloader()] == [None]
+    assert not (tmp_path / "instances").exists()  # retried by the next run
+    strict = make_datamodule(ycb_copy, *overrides, "data.skip_bad_frames=false")
+    with pytest.raises(DatasetError, match=r"000002-color\.png"):
+        strict.setup("fit")

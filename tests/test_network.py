@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation
 
 from symlit.geometry import normal_angle_deg, principal_frame
 from symlit.model.cnn import PSPEmbedding
-from symlit.model.network import PointBatchNorm, PointHead, SymmetryNet
+from symlit.model.network import PointBatchNorm, PointHead, SymmetryNet, joint_point_heads
 
 
 def small_net(
@@ -101,6 +101,58 @@ def test_point_head_equals_an_mlp_on_the_broadcast_concatenation():
     assert torch.allclose(head(point_features, sample_features), expected, atol=1e-6)
     # Initialised like one layer of fan-in 12.
     assert float(first.abs().max()) <= 1 / 12**0.5
+
+
+def test_joint_heads_equal_the_heads_one_by_one_with_their_gradients():
+    import copy
+
+    torch.manual_seed(0)
+    heads = [PointHead(9, 7, [6, 4], 2, batch_norm=True), PointHead(9, 7, [5, 3], 6, True)]
+    apart = copy.deepcopy(heads)
+    point_features = torch.randn(3, 40, 9, requires_grad=True)
+    sample_features = torch.randn(3, 7, requires_grad=True)
+    joint = joint_point_heads(heads, point_features, sample_features)
+    weights = torch.randn(3, 40, 2), torch.randn(3, 40, 6)
+    sum((out * w).sum() for out, w in zip(joint, weights, strict=True)).backward()
+    joint_grads = [point_features.grad.clone(), sample_features.grad.clone()]
+    point_features.grad = sample_features.grad = None
+    one_by_one = [head(point_features, sample_features) for head in apart]
+    sum((out * w).sum() for out, w in zip(one_by_one, weights, strict=True)).backward()
+    for a, b in zip(joint, one_by_one, strict=True):
+        torch.testing.assert_close(a, b)
+    torch.testing.assert_close(joint_grads, [point_features.grad, sample_features.grad])
+    for fused, single in zip(heads, apart, strict=True):
+        for (name, a), b in zip(fused.named_parameters(), single.parameters(), strict=True):
+            torch.testing.assert_close(a.grad, b.grad, msg=name)
+        torch.testing.assert_close(fused.input_norm.running_var, single.input_norm.running_var)
+
+
+def test_the_network_on_a_fixed_batch_equals_its_heads_run_one_by_one(monkeypatch):
+    import copy
+
+    import symlit.model.network as network
+
+    net = small_net(True, plane_proposals=2, class_embedding=4, batch_norm=True).train()
+    reference = copy.deepcopy(net)
+    points, rgb, choose, class_id = inputs()
+
+    def loss(outputs):
+        return outputs["onplane_logits"].sum() + (outputs["normals"] * 0.3).sum()
+
+    out = net(points, rgb, choose, class_id)
+    loss(out).backward()
+    monkeypatch.setattr(
+        network, "joint_point_heads", lambda heads, p, s: [head(p, s) for head in heads]
+    )
+    expected = reference(points, rgb, choose, class_id)
+    loss(expected).backward()
+    for key in out:
+        torch.testing.assert_close(out[key], expected[key], msg=key)
+    # Gradients equal up to float32 summation order: relative to the largest one.
+    scale = max(float(p.grad.abs().max()) for p in reference.parameters())
+    for (name, a), b in zip(net.named_parameters(), reference.parameters(), strict=True):
+        error = float((a.grad - b.grad).abs().max())
+        assert error <= 2e-6 * scale, (name, error, scale)
 
 
 def test_point_batch_norm_normalises_over_all_points_of_the_batch():

@@ -12,6 +12,7 @@ batch_size: 16
 num_workers: 2
 seed: ${oc.select:seed,0}    # the run's seed when there is one
 skip_bad_frames: true        # log and skip unreadable frames instead of stopping the run
+prepare_instances: true      # cut the fixed part of each training and validation instance once (into cache_dir)
 cache_dir: ${oc.env:SYMLIT_CACHE_DIR,'~/.cache/symlit'}   # index (and rendered data) cache
 augmentation:                # training split only
   brightness: 0.2

@@ -56,6 +56,10 @@ class SymmetryDataModule(L.LightningDataModule):
         seed: seeds point choice, augmentation and shuffling.
         skip_bad_frames: log and skip unreadable frames instead of raising.
         cache_dir: where the instance index is cached (``index/`` inside), or None.
+        prepare_instances: cut the fixed part of every training and validation instance
+            once and keep it in ``cache_dir`` (``instances/`` inside; in memory without a
+            cache; see :class:`symlit.data.prepared.PreparedInstances`), so that an epoch
+            only draws the random part; False reads the frames for every sample.
     """
 
     def __init__(
@@ -80,6 +84,8 @@ class SymmetryDataModule(L.LightningDataModule):
         seed: int = 0,
         skip_bad_frames: bool = True,
         cache_dir: str | Path | None = None,
+        *,
+        prepare_instances: bool,
     ) -> None:
         super().__init__()
         self.root = Path(root).expanduser()
@@ -103,7 +109,10 @@ class SymmetryDataModule(L.LightningDataModule):
         self.num_workers = num_workers
         self.seed = seed
         self.skip_bad_frames = skip_bad_frames
-        self.cache_dir = None if cache_dir is None else Path(cache_dir).expanduser() / "index"
+        cache_root = None if cache_dir is None else Path(cache_dir).expanduser()
+        self.cache_dir = None if cache_root is None else cache_root / "index"
+        self.prepare_instances = prepare_instances
+        self.prepared_dir = None if cache_root is None else cache_root / "instances"
         self.objects: ObjectLibrary | None = None
         self.datasets: dict[str, SymmetryDataset] = {}
         self._shuffle_generator = torch.Generator().manual_seed(seed)
@@ -127,6 +136,9 @@ class SymmetryDataModule(L.LightningDataModule):
                 seed=self.seed,
                 skip_bad_frames=self.skip_bad_frames,
                 cache_dir=self.cache_dir,
+                prepare=self.prepare_instances and split in ("fit", "validate"),
+                prepared_dir=self.prepared_dir,
+                prepare_workers=self.num_workers,
             )
         return self.datasets[split]
 

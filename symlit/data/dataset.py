@@ -16,12 +16,14 @@ from torch.utils.data import Dataset, Sampler
 
 from symlit.data.augment import Augmentation
 from symlit.data.objects import ObjectLibrary
+from symlit.data.prepared import PreparedInstances
 from symlit.data.samples import (
     InstanceAnnotation,
     Sample,
     SampleConfig,
     annotate_instance,
     build_sample,
+    draw_sample,
     valid_pixel_mask,
 )
 from symlit.data.ycb import DatasetError, Frame, frame_path, read_frame
@@ -152,6 +154,12 @@ class SymmetryDataset(Dataset):
         skip_bad_frames: log and skip unreadable frames (``__getitem__`` then returns
             None, which :func:`symlit.data.collate.collate_samples` drops) instead of raising.
         cache_dir: where to cache the instance index, or None.
+        prepare: work out the fixed part of every instance's samples once
+            (:class:`PreparedInstances`), so that an item only draws the random part;
+            False reads the item's frame for every item.
+        prepared_dir: where the prepared instances are cached (built when missing), or
+            None to keep them in memory only.
+        prepare_workers: processes that build the prepared instances.
     """
 
     def __init__(
@@ -164,6 +172,9 @@ class SymmetryDataset(Dataset):
         seed: int = 0,
         skip_bad_frames: bool = False,
         cache_dir: str | Path | None = None,
+        prepare: bool = False,
+        prepared_dir: str | Path | None = None,
+        prepare_workers: int = 0,
     ) -> None:
         self.root = Path(root)
         self.objects = objects
@@ -179,6 +190,17 @@ class SymmetryDataset(Dataset):
             skip_bad_frames,
             None if cache_dir is None else Path(cache_dir),
         )
+        self.prepared: PreparedInstances | None = None
+        if prepare:
+            self.prepared = PreparedInstances.cached(
+                None if prepared_dir is None else Path(prepared_dir),
+                self.root,
+                [(ref.frame, ref.instance) for ref in self.instances],
+                objects,
+                config,
+                skip_bad_frames,
+                prepare_workers,
+            )
         self._frame_cache: tuple[str, Frame] | None = None
         # Ground truth and visibility do not change between epochs: worked out once per
         # item (in each worker process).
@@ -233,6 +255,14 @@ class SymmetryDataset(Dataset):
 
     def __getitem__(self, index: int) -> Sample | None:
         ref = self.instances[index]
+        if self.prepared is not None:
+            prepared = self.prepared[index]
+            if prepared is None:  # its frame was reported unreadable when prepared
+                log.warning("skipping instance %d of frame %s", ref.instance, ref.frame)
+                return None
+            return draw_sample(
+                prepared, self.config.num_points, self._rng(index), self.augmentation
+            )
         try:
             frame = self._frame(ref.frame)
             model = self.objects[ref.class_id]

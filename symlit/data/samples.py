@@ -270,6 +270,145 @@ def plane_mask(count: int) -> Tensor:
     return torch.arange(MAX_PLANES) < count
 
 
+@dataclass(frozen=True)
+class PreparedInstance:
+    """The part of an instance's samples that is the same in every epoch.
+
+    Everything a sample takes from its frame: the instance's valid pixels inside its crop,
+    the crop (resized when ``crop_size`` is set), the depth window and the ground truth.
+    :func:`draw_sample` adds the random part (point choice, noise, shift, colour jitter).
+
+    Attributes:
+        frame: root-relative frame id.
+        instance: index of the instance in the frame's meta file.
+        rows, cols: (V,) int32 image pixel of each valid pixel of the crop, in the crop's
+            row-major order.
+        depth: (V,) float32 depth of those pixels, metres.
+        box: ``(row_min, col_min, height, width)`` of the crop in the image, pixels.
+        crop: (h, w, 3) uint8 RGB (the box resized to ``crop_size`` when that is set).
+        intrinsics: (3, 3) float32 camera matrix of the frame.
+        depth_window: (S, S) float32 metres; window_intrinsics: its (3, 3) camera matrix.
+        annotation: the instance's ground truth.
+    """
+
+    frame: str
+    instance: int
+    rows: np.ndarray
+    cols: np.ndarray
+    depth: np.ndarray
+    box: tuple[int, int, int, int]
+    crop: np.ndarray
+    intrinsics: np.ndarray
+    depth_window: np.ndarray
+    window_intrinsics: np.ndarray
+    annotation: InstanceAnnotation
+
+
+def prepare_instance(
+    frame: Frame,
+    instance: int,
+    model: ObjectModel,
+    config: SampleConfig,
+    annotation: InstanceAnnotation | None = None,
+) -> PreparedInstance:
+    """Cut the fixed part of one instance's samples from a frame (colour must be loaded).
+
+    Args:
+        frame: the frame.
+        instance: index of the instance in ``frame.meta``.
+        model: the instance's class model.
+        config: sampling options.
+        annotation: the instance's :func:`annotate_instance`, if already worked out.
+    """
+    if frame.color is None:
+        raise ValueError(f"{frame.frame_id}: preparing a sample needs the colour image")
+    if annotation is None:
+        annotation = annotate_instance(frame, instance, model, config.visibility_tolerance)
+    class_id = annotation.class_id
+    if annotation.valid_pixels == 0:
+        raise ValueError(f"{frame.frame_id}: instance {instance} (class {class_id}) has no pixels")
+    valid = valid_pixel_mask(frame, class_id)
+    row_min, row_max, col_min, col_max = densefusion_bbox(frame.label == class_id)
+    crop_rows, crop_cols = np.nonzero(valid[row_min:row_max, col_min:col_max])
+    crop = np.ascontiguousarray(frame.color[row_min:row_max, col_min:col_max])
+    if config.crop_size is not None:
+        size = config.crop_size
+        crop = cv2.resize(crop, (size, size), interpolation=cv2.INTER_LINEAR)
+    window, window_camera = depth_window(
+        frame.depth,
+        frame.label == class_id,
+        frame.meta.intrinsics,
+        config.depth_window,
+        config.depth_window_scale,
+    )
+    return PreparedInstance(
+        frame=frame.frame_id,
+        instance=instance,
+        rows=(crop_rows + row_min).astype(np.int32),
+        cols=(crop_cols + col_min).astype(np.int32),
+        depth=frame.depth[crop_rows + row_min, crop_cols + col_min].astype(np.float32),
+        box=(row_min, col_min, row_max - row_min, col_max - col_min),
+        crop=crop,
+        intrinsics=np.asarray(frame.meta.intrinsics, dtype=np.float32),
+        depth_window=window,
+        window_intrinsics=window_camera,
+        annotation=annotation,
+    )
+
+
+def draw_sample(
+    prepared: PreparedInstance,
+    num_points: int,
+    rng: np.random.Generator,
+    augmentation: Augmentation | None = None,
+) -> Sample:
+    """One sample of a prepared instance: ``num_points`` of its pixels, back-projected,
+    with the augmentation's noise, shift and colour jitter drawn from ``rng``."""
+    picked = choose_indices(prepared.depth.size, num_points, rng)
+    rows, cols, depth = prepared.rows[picked], prepared.cols[picked], prepared.depth[picked]
+    translation = np.zeros(3, dtype=np.float32)
+    if augmentation is not None:
+        depth = augmentation.perturb_depth(depth, rng)
+        translation = augmentation.draw_translation(rng)
+    points = backproject(
+        torch.from_numpy(cols.astype(np.float32)),
+        torch.from_numpy(rows.astype(np.float32)),
+        torch.from_numpy(depth.astype(np.float32)),
+        torch.from_numpy(prepared.intrinsics),
+    ) + torch.from_numpy(translation)
+    # Each point's pixel in the crop, scaled like the crop when it was resized.
+    row_min, col_min, box_height, box_width = prepared.box
+    height, width = prepared.crop.shape[:2]
+    choose = ((rows - row_min) * height // box_height) * width + (
+        cols - col_min
+    ) * width // box_width
+    crop = prepared.crop
+    if augmentation is not None:
+        crop = augmentation.jitter_color(crop, rng)
+    rgb = (crop.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
+    annotation = prepared.annotation
+    has_axis = annotation.axis is not None
+    return Sample(
+        points=points.to(torch.float32),
+        rgb=torch.from_numpy(np.ascontiguousarray(rgb.transpose(2, 0, 1))),
+        choose=torch.from_numpy(choose.astype(np.int64)),
+        class_id=torch.tensor(annotation.class_id, dtype=torch.int64),
+        plane_normals=pad_planes(annotation.plane_normals),
+        plane_points=pad_planes(annotation.plane_points + torch.from_numpy(translation)),
+        plane_mask=plane_mask(annotation.plane_normals.shape[0]),
+        circumference=pad_planes(annotation.circumference),
+        visible_circumference=pad_planes(annotation.visible_circumference),
+        depth_window=torch.from_numpy(np.array(prepared.depth_window, dtype=np.float32)),
+        window_intrinsics=torch.from_numpy(np.array(prepared.window_intrinsics, np.float32)),
+        axis=annotation.axis.to(torch.float32) if has_axis else torch.zeros(3),
+        has_axis=torch.tensor(has_axis),
+        occlusion=torch.tensor(annotation.occlusion, dtype=torch.float32),
+        valid_points=torch.tensor(annotation.valid_pixels, dtype=torch.int64),
+        frame=prepared.frame,
+        instance=prepared.instance,
+    )
+
+
 def build_sample(
     frame: Frame,
     instance: int,
@@ -279,7 +418,8 @@ def build_sample(
     augmentation: Augmentation | None = None,
     annotation: InstanceAnnotation | None = None,
 ) -> Sample:
-    """Cut one instance's training sample from a frame (colour must be loaded).
+    """Cut one instance's training sample from a frame (colour must be loaded):
+    :func:`prepare_instance` then :func:`draw_sample`.
 
     Args:
         frame: the frame.
@@ -290,68 +430,5 @@ def build_sample(
         augmentation: training-time perturbations, or None.
         annotation: the instance's :func:`annotate_instance`, if already worked out.
     """
-    if frame.color is None:
-        raise ValueError(f"{frame.frame_id}: build_sample needs the colour image")
-    if annotation is None:
-        annotation = annotate_instance(frame, instance, model, config.visibility_tolerance)
-    class_id = annotation.class_id
-    valid = valid_pixel_mask(frame, class_id)
-    if annotation.valid_pixels == 0:
-        raise ValueError(f"{frame.frame_id}: instance {instance} (class {class_id}) has no pixels")
-    row_min, row_max, col_min, col_max = densefusion_bbox(frame.label == class_id)
-    crop_height, crop_width = row_max - row_min, col_max - col_min
-    crop_choose = np.flatnonzero(valid[row_min:row_max, col_min:col_max])
-    crop_choose = crop_choose[choose_indices(crop_choose.size, config.num_points, rng)]
-    crop_rows, crop_cols = np.divmod(crop_choose, crop_width)
-    rows, cols = crop_rows + row_min, crop_cols + col_min
-
-    depth = frame.depth[rows, cols]
-    crop = np.ascontiguousarray(frame.color[row_min:row_max, col_min:col_max])
-    translation = np.zeros(3, dtype=np.float32)
-    if augmentation is not None:
-        depth = augmentation.perturb_depth(depth, rng)
-        translation = augmentation.draw_translation(rng)
-    points = backproject(
-        torch.from_numpy(cols.astype(np.float32)),
-        torch.from_numpy(rows.astype(np.float32)),
-        torch.from_numpy(depth.astype(np.float32)),
-        torch.as_tensor(frame.meta.intrinsics, dtype=torch.float32),
-    ) + torch.from_numpy(translation)
-
-    if config.crop_size is not None:
-        size = config.crop_size
-        crop = cv2.resize(crop, (size, size), interpolation=cv2.INTER_LINEAR)
-        crop_rows = crop_rows * size // crop_height
-        crop_cols = crop_cols * size // crop_width
-        crop_choose = crop_rows * size + crop_cols
-    if augmentation is not None:  # after resizing: the same jitter on fewer pixels
-        crop = augmentation.jitter_color(crop, rng)
-    rgb = (crop.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
-
-    window, window_camera = depth_window(
-        frame.depth,
-        frame.label == class_id,
-        frame.meta.intrinsics,
-        config.depth_window,
-        config.depth_window_scale,
-    )
-    has_axis = annotation.axis is not None
-    return Sample(
-        points=points.to(torch.float32),
-        rgb=torch.from_numpy(np.ascontiguousarray(rgb.transpose(2, 0, 1))),
-        choose=torch.from_numpy(crop_choose.astype(np.int64)),
-        class_id=torch.tensor(class_id, dtype=torch.int64),
-        plane_normals=pad_planes(annotation.plane_normals),
-        plane_points=pad_planes(annotation.plane_points + torch.from_numpy(translation)),
-        plane_mask=plane_mask(annotation.plane_normals.shape[0]),
-        circumference=pad_planes(annotation.circumference),
-        visible_circumference=pad_planes(annotation.visible_circumference),
-        depth_window=torch.from_numpy(window),
-        window_intrinsics=torch.from_numpy(window_camera),
-        axis=annotation.axis.to(torch.float32) if has_axis else torch.zeros(3),
-        has_axis=torch.tensor(has_axis),
-        occlusion=torch.tensor(annotation.occlusion, dtype=torch.float32),
-        valid_points=torch.tensor(annotation.valid_pixels, dtype=torch.int64),
-        frame=frame.frame_id,
-        instance=instance,
-    )
+    prepared = prepare_instance(frame, instance, model, config, annotation)
+    return draw_sample(prepared, config.num_points, rng, augmentation)

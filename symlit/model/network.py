@@ -48,7 +48,10 @@ def _mlp(
 ) -> nn.Sequential:
     """Shared per-point layers on (..., C) features (Linear layers, the same as 1x1
     convolutions and faster on a CPU) with ReLU between them, and batch normalisation
-    before each ReLU when ``batch_norm``."""
+    before each ReLU when ``batch_norm``.
+
+    The ReLUs are not in place: on the views :class:`PointBatchNorm` returns, an in-place
+    ReLU makes autograd copy the whole feature map twice in the backward pass."""
     layers: list[nn.Module] = []
     for index, (a, b) in enumerate(pairwise(widths)):
         activated = last_activation or index < len(widths) - 2
@@ -56,7 +59,7 @@ def _mlp(
         if activated:
             if batch_norm:
                 layers.append(PointBatchNorm(b))
-            layers.append(nn.ReLU(inplace=True))
+            layers.append(nn.ReLU())
     return nn.Sequential(*layers)
 
 
@@ -98,9 +101,45 @@ class PointHead(nn.Module):
     def forward(self, point_features: Tensor, sample_features: Tensor) -> Tensor:
         """(B, N, point_dim) and (B, sample_dim) -> (B, N, out_dim)."""
         hidden = self.point_input(point_features) + self.sample_input(sample_features)[:, None]
+        return self.finish(hidden)
+
+    def finish(self, hidden: Tensor) -> Tensor:
+        """The layers after the input layer: (B, N, widths[0]) -> (B, N, out_dim)."""
         if self.input_norm is not None:
             hidden = self.input_norm(hidden)
         return self.layers(F.relu(hidden))
+
+
+def joint_point_heads(
+    heads: Sequence[PointHead], point_features: Tensor, sample_features: Tensor
+) -> list[Tensor]:
+    """Several :class:`PointHead` s on the same inputs, their input layers as one.
+
+    The same function as calling each head, but the widest matrix products (every point's
+    features times each head's input weights, and the backward ones) run once on the
+    stacked weights instead of once per head, and the input gradient is not summed over
+    heads afterwards.
+
+    Args:
+        heads: heads of the same ``point_dim`` and ``sample_dim``.
+        point_features: (B, N, point_dim).
+        sample_features: (B, sample_dim).
+
+    Returns:
+        each head's (B, N, out_dim).
+    """
+    point_weight = torch.cat([head.point_input.weight for head in heads])
+    biases = [head.point_input.bias for head in heads]
+    point_bias = None if any(b is None for b in biases) else torch.cat(biases)
+    sample_weight = torch.cat([head.sample_input.weight for head in heads])
+    hidden = (
+        F.linear(point_features, point_weight, point_bias)
+        + F.linear(sample_features, sample_weight)[:, None]
+    )
+    widths = [head.point_input.out_features for head in heads]
+    # Contiguous parts: batch norm is several times slower on strided features.
+    parts = hidden.split(widths, dim=-1)
+    return [head.finish(part.contiguous()) for head, part in zip(heads, parts, strict=True)]
 
 
 def local_shape_features(points: Tensor, neighbours: int) -> Tensor:
@@ -254,7 +293,9 @@ class SymmetryNet(nn.Module):
         level2 = torch.cat([g2, c2], dim=-1)
         global_feature = self.global_mlp(level2)
         if self.global_pool == "max":
-            global_feature = global_feature.amax(dim=1)
+            # max, not amax: its backward routes each gradient to the arg-max point
+            # instead of building a mask of ties over all points.
+            global_feature = global_feature.max(dim=1).values
         else:
             global_feature = global_feature.mean(dim=1)
         if self.class_embedding is not None:
@@ -280,10 +321,10 @@ class SymmetryNet(nn.Module):
                 )
         point_features = torch.cat(point_parts, dim=-1)
         sample_features = torch.cat(sample_parts, dim=-1)
-        logits = self.onplane_head(point_features, sample_features)  # (B, N, C)
-        normals = self.normal_head(point_features, sample_features).view(
-            batch, num_points, -1, 3
-        )  # (B, N, C, 3)
+        logits, normals = joint_point_heads(
+            [self.onplane_head, self.normal_head], point_features, sample_features
+        )  # (B, N, C) and (B, N, 3 C)
+        normals = normals.view(batch, num_points, -1, 3)  # (B, N, C, 3)
         if self.per_class_heads:
             select = (class_id - 1).view(batch, 1, 1)
             logits = logits.gather(2, select.expand(-1, num_points, 1))
