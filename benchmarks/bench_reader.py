@@ -1,10 +1,13 @@
-"""Time reading and sampling one instance (issue: at most 20 ms on a 2-core CPU).
+"""Time reading and sampling one instance, and drawing one from a prepared instance.
 
     python benchmarks/bench_reader.py [--root ../shared/ycb] [--repeats 50]
 
-Each measurement reads a frame from disk (colour, depth, label, meta; no cache) and builds
-one instance's sample: DenseFusion crop, 1000 points, posed planes, occlusion degree and
-visible circumferences. Training-time augmentation is on, as in a training epoch.
+Each measurement of the first kind reads a frame from disk (colour, depth, label, meta; no
+cache) and builds one instance's sample: DenseFusion crop resized to ``data.crop_size``,
+1000 points, posed planes, occlusion degree and visible circumferences (what an epoch costs with
+``data.prepare_instances=false``). The second kind draws a sample from the instance's
+prepared fixed part (``symlit.data.samples.draw_sample``: what an epoch costs by default).
+Training-time augmentation is on in both, as in a training epoch.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import torch
 from omegaconf import OmegaConf
 
 from symlit.data import Augmentation, ObjectLibrary, SampleConfig, build_sample, read_frame
+from symlit.data.samples import draw_sample, prepare_instance
 from symlit.data.ycb import read_frame_list
 from symlit.paths import CONFIG_DIR
 
@@ -40,6 +44,7 @@ def main() -> None:
         visibility_tolerance=0.01,
         depth_window=data.depth_window,
         depth_window_scale=data.depth_window_scale,
+        crop_size=data.crop_size,
     )
     augmentation = Augmentation(0.2, 0.2, 0.2, 0.05, 0.001, 0.03)
     rng = np.random.default_rng(0)
@@ -48,7 +53,7 @@ def main() -> None:
     first = read_frame(root, frame_ids[0], objects.num_classes)
     for class_id in first.meta.class_ids:
         objects[int(class_id)]
-    timings = []
+    timings, drawn = [], []
     for _ in range(args.repeats):
         for frame_id in frame_ids:
             for instance in range(len(first.meta.class_ids)):
@@ -57,12 +62,17 @@ def main() -> None:
                 model = objects[int(frame.meta.class_ids[instance])]
                 build_sample(frame, instance, model, config, rng, augmentation)
                 timings.append(time.perf_counter() - start)
-    ms = np.array(timings) * 1e3
-    print(f"read + sample one instance, {len(ms)} runs, {args.threads} torch thread(s):")
-    print(
-        f"  median {statistics.median(ms):.2f} ms, mean {ms.mean():.2f} ms, "
-        f"p90 {np.percentile(ms, 90):.2f} ms, max {ms.max():.2f} ms"
-    )
+                prepared = prepare_instance(frame, instance, model, config)
+                start = time.perf_counter()
+                draw_sample(prepared, config.num_points, rng, augmentation)
+                drawn.append(time.perf_counter() - start)
+    for what, values in (("read + sample", timings), ("draw from the prepared", drawn)):
+        ms = np.array(values) * 1e3
+        print(f"{what} one instance, {len(ms)} runs, {args.threads} torch thread(s):")
+        print(
+            f"  median {statistics.median(ms):.2f} ms, mean {ms.mean():.2f} ms, "
+            f"p90 {np.percentile(ms, 90):.2f} ms, max {ms.max():.2f} ms"
+        )
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import shutil
 from pathlib import Path
 
 import hydra
@@ -251,7 +252,13 @@ def test_prepared_instances_are_reused_and_rebuilt_when_a_frame_changes(
     cache = tmp_path / "cache"
     overrides = ("data.num_workers=0", f"data.cache_dir={cache}", "data.val_list=null")
     make_datamodule(ycb_copy, *overrides).setup("fit")
-    assert len(list((cache / "instances").iterdir())) == 1
+    (store,) = (cache / "instances").iterdir()
+    # A killed run's partial store is removed when the store is next written.
+    stale = store.with_name(f"{store.name}.partial-999999999")
+    stale.mkdir()
+    shutil.rmtree(store)
+    make_datamodule(ycb_copy, *overrides).setup("fit")
+    assert list((cache / "instances").iterdir()) == [store]
 
     def fail(*args, **kwargs):
         raise AssertionError("instances were prepared again despite the cache")

@@ -100,6 +100,17 @@ def _unbatched(item):
     return item
 
 
+def _running(pid: str) -> bool:
+    """Whether the process ``pid`` (a decimal string) exists."""
+    try:
+        os.kill(int(pid), 0)
+    except (ValueError, ProcessLookupError):
+        return False
+    except PermissionError:  # someone else's process
+        return True
+    return True
+
+
 class PreparedInstances:
     """The prepared instances of one split, in flat (memory-mapped) arrays.
 
@@ -223,6 +234,9 @@ class PreparedInstances:
 
     def save(self, folder: Path) -> None:
         """Write the arrays as ``.npy`` files; the folder appears complete or not at all."""
+        for stale in folder.parent.glob(f"{folder.name}.partial-*"):
+            if not _running(stale.name.rpartition("-")[2]):  # left by a killed run
+                shutil.rmtree(stale, ignore_errors=True)
         partial = folder.with_name(f"{folder.name}.partial-{os.getpid()}")
         shutil.rmtree(partial, ignore_errors=True)
         partial.mkdir(parents=True)

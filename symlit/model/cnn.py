@@ -117,7 +117,10 @@ class PSPEmbedding(nn.Module):
         Returns:
             (B, embedding_dim, N) per-point colour features.
         """
-        features = self.head(self.psp(self.stages(self.stem(rgb))))
+        # Channels-last images: oneDNN's convolutions (forward and backward) are faster on
+        # them; the result is the same up to float rounding.
+        image = rgb.contiguous(memory_format=torch.channels_last)
+        features = self.head(self.psp(self.stages(self.stem(image))))
         return sample_pixels(features, choose, rgb.shape[-2:])
 
 
