@@ -202,3 +202,21 @@ def test_default_precision_is_what_the_trainer_config_resolves_to():
         cfg = compose("config")
     assert cfg.trainer.precision == default_precision()
     assert default_precision() in ("bf16-mixed", "32-true")
+
+
+def test_compiling_keeps_the_parameter_names_or_warns_without_a_compiler(monkeypatch, caplog):
+    import logging
+
+    from symlit.model import module
+
+    net = small_net(True)
+    names = list(net.state_dict())
+    monkeypatch.setattr(module.shutil, "which", lambda name: None)
+    with caplog.at_level(logging.WARNING):
+        assert not module.compile_in_place(net)
+    assert "no C++ compiler" in caplog.text and net._compiled_call_impl is None
+    monkeypatch.undo()
+    if module.shutil.which("c++") or module.shutil.which("g++"):
+        assert module.compile_in_place(net)
+        assert net._compiled_call_impl is not None  # compiled lazily, at the first call
+        assert list(net.state_dict()) == names  # checkpoints load either way

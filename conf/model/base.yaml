@@ -8,6 +8,7 @@ normal_weight: 10.0          # lambda
 pos_weight: null             # BCE weight of on-plane points; null balances each batch
 proposal_weight: 0.2         # weight of the plane proposals' set loss L_pl (symlit's; needs net.plane_proposals)
 proposal_offset_scale: 0.01  # m: plane offset error that costs as much as an L1 normal error of 1
+compile_network: false       # torch.compile the network (inductor) when fitting starts: 0.9x eager on the 2-core AVX2 CPU after 111 s of compiling
 pr_batches: 8                # validation batches whose planes are detected and scored each validation (null: all)
 optimizer:
   _target_: torch.optim.Adam

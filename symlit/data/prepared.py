@@ -170,7 +170,6 @@ class PreparedInstances:
         config: SampleConfig,
         skip_bad_frames: bool,
         num_workers: int = 0,
-        description: str = "Preparing instances",
     ) -> PreparedInstances:
         """Read every frame of ``instances`` once (in ``num_workers`` processes) and keep
         the fixed part of each instance. A frame that cannot be read raises, or is logged
@@ -188,7 +187,7 @@ class PreparedInstances:
         prepared: list[PreparedInstance | None] = [None] * len(instances)
         bad = 0
         for frame_id, members, error in track(
-            loader, description=description, total=len(groups), transient=True
+            loader, description="Preparing instances", total=len(groups), transient=True
         ):
             if error:
                 if not skip_bad_frames:

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import logging
 import math
+import shutil
 from collections.abc import Callable
 from typing import Any
 
@@ -24,8 +26,21 @@ from symlit.metrics import BinnedAUROC, SymmetryPR
 from symlit.model.network import SymmetryNet
 from symlit.verification import InferenceConfig, class_plane_limits, detect_network_planes
 
+log = logging.getLogger(__name__)
+
 _IMAGENET_MEAN = torch.tensor([0.485, 0.456, 0.406])[:, None, None]
 _IMAGENET_STD = torch.tensor([0.229, 0.224, 0.225])[:, None, None]
+
+
+def compile_in_place(net: torch.nn.Module) -> bool:
+    """``net.compile()`` (inductor; the parameters' names stay those of the plain module,
+    so checkpoints load either way) where a C++ compiler is present for its CPU kernels;
+    else a warning, and ``net`` stays eager. Returns whether it was compiled."""
+    if not any(shutil.which(name) for name in ("c++", "g++", "clang++")):
+        log.warning("model.compile_network: no C++ compiler on PATH; training stays eager")
+        return False
+    net.compile()
+    return True
 
 
 class SymmetryModule(L.LightningModule):
@@ -56,6 +71,9 @@ class SymmetryModule(L.LightningModule):
             mapping or :class:`InferenceConfig`), needed with ``pr_metric``.
         pr_batches: the plane-level evaluation covers the first this many validation
             batches of each validation (None: all of them).
+        compile_network: compile the network with ``torch.compile`` (inductor) when
+            fitting starts; without a C++ compiler it warns and stays eager. False in
+            checkpoints written before the option existed.
     """
 
     def __init__(
@@ -74,6 +92,7 @@ class SymmetryModule(L.LightningModule):
         pr_metric: SymmetryPR | None = None,
         inference: InferenceConfig | dict[str, Any] | None = None,
         pr_batches: int | None = None,
+        compile_network: bool = False,
     ) -> None:
         super().__init__()
         # Plain values only: checkpoints stay loadable with torch.load(weights_only=True).
@@ -86,6 +105,7 @@ class SymmetryModule(L.LightningModule):
             raise ValueError("SymmetryModule: a pr_metric needs an inference config")
         self.inference = inference
         self.pr_batches = pr_batches
+        self.compile_network = compile_network
         self.net = net
         self.optimizer_factory = optimizer
         self.scheduler_factory = scheduler
@@ -281,6 +301,8 @@ class SymmetryModule(L.LightningModule):
         objects = getattr(self.trainer.datamodule, "objects", None)
         if objects is not None:
             self.planes_per_class = objects.planes_per_class()
+        if self.compile_network:
+            compile_in_place(self.net)
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         checkpoint["stage"] = self.stage
