@@ -5,7 +5,16 @@ from symlit.data.collate import collate_samples
 from symlit.data.datamodule import SymmetryDataModule
 from symlit.data.dataset import InstanceRef, SymmetryDataset
 from symlit.data.objects import ObjectLibrary, ObjectModel
-from symlit.data.samples import Sample, SampleConfig, annotate_instance, build_sample
+from symlit.data.prepared import PreparedInstances
+from symlit.data.samples import (
+    PreparedInstance,
+    Sample,
+    SampleConfig,
+    annotate_instance,
+    build_sample,
+    draw_sample,
+    prepare_instance,
+)
 from symlit.data.ycb import DatasetError, MissingFileError, read_frame, read_frame_list
 
 __all__ = [
@@ -15,6 +24,8 @@ __all__ = [
     "MissingFileError",
     "ObjectLibrary",
     "ObjectModel",
+    "PreparedInstance",
+    "PreparedInstances",
     "Sample",
     "SampleConfig",
     "SymmetryDataModule",
@@ -22,6 +33,8 @@ __all__ = [
     "annotate_instance",
     "build_sample",
     "collate_samples",
+    "draw_sample",
+    "prepare_instance",
     "read_frame",
     "read_frame_list",
 ]

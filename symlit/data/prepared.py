@@ -1,7 +1,7 @@
 """Prepared instances: the fixed part of every sample of a split, worked out once.
 
 Cutting a sample from its frame (decoding three PNGs and a MATLAB file, posing the model,
-the crop, the depth window) costs about 17 ms; drawing a sample from what that leaves
+the crop, the depth window) costs about 18 ms; drawing a sample from what that leaves
 (:func:`symlit.data.samples.draw_sample`: point choice, noise, shift, colour jitter) well
 under one. :class:`PreparedInstances` holds the fixed part of every instance of a split
 (:class:`symlit.data.samples.PreparedInstance`) in a few flat arrays, built once with the
@@ -84,19 +84,19 @@ class _FramePreparer(Dataset):
 
     def __getitem__(self, item: int) -> tuple[str, list[tuple[int, PreparedInstance]], str]:
         frame_id, members = self.groups[item]
+        prepared = []
         try:
             frame = read_frame(self.root, frame_id, self.objects.num_classes)
-            prepared = [
-                (index, prepare_instance(frame, instance, self.objects[int(class_id)], self.config))
-                for index, instance in members
-                for class_id in [frame.meta.class_ids[instance]]
-            ]
+            for index, instance in members:
+                model = self.objects[int(frame.meta.class_ids[instance])]
+                prepared.append((index, prepare_instance(frame, instance, model, self.config)))
         except DatasetError as error:
             return frame_id, [], str(error)
         return frame_id, prepared, ""
 
 
-def _unbatched(item):
+def _unbatched(item: tuple) -> tuple:
+    """The loader's collate function: one frame's result, as it is."""
     return item
 
 
