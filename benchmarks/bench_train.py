@@ -115,7 +115,8 @@ class _StepClock(L.Callback):
     """Wall time and samples of every training step after ``skip`` warm-up steps."""
 
     def __init__(self, skip: int) -> None:
-        self.skip, self.start, self.samples = skip, None, 0
+        self.skip, self.samples = skip, 0
+        self.start = self.end = 0.0
 
     def on_train_batch_start(self, trainer, module, batch, batch_idx) -> None:
         if batch_idx == self.skip:

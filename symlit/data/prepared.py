@@ -116,6 +116,8 @@ class PreparedInstances:
 
     Item ``i`` is the :class:`PreparedInstance` of the ``i``-th (frame, instance) the
     store was built from, or None when its frame could not be read (reported when built).
+    Its depths, crop and depth window are read-only views into the arrays:
+    :func:`symlit.data.samples.draw_sample` copies what it takes of them.
     """
 
     def __init__(self, arrays: dict[str, np.ndarray]) -> None:
@@ -150,13 +152,11 @@ class PreparedInstances:
             instance=int(a["instances"][index]),
             rows=a["rows"][start:stop].astype(np.int32),
             cols=a["cols"][start:stop].astype(np.int32),
-            depth=np.array(a["depth"][start:stop]),
+            depth=a["depth"][start:stop],
             box=(row_min, col_min, box_height, box_width),
-            crop=np.array(a["crops"][crop_start : crop_start + height * width * 3]).reshape(
-                height, width, 3
-            ),
+            crop=a["crops"][crop_start : crop_start + height * width * 3].reshape(height, width, 3),
             intrinsics=np.array(a["intrinsics"][index]),
-            depth_window=np.array(a["depth_windows"][index]),
+            depth_window=a["depth_windows"][index],
             window_intrinsics=np.array(a["window_intrinsics"][index]),
             annotation=annotation,
         )
