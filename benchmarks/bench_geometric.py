@@ -22,8 +22,8 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from symlit.baselines.geometric import GeometricConfig
-from symlit.evaluate import geometric_predictor
 from symlit.paths import CONFIG_DIR
+from symlit.predictors import GeometricPredictor
 
 
 def main() -> None:
@@ -39,11 +39,12 @@ def main() -> None:
     datamodule.prepare_data()
     datamodule.setup("test")
     config = GeometricConfig(**cfg.baseline)
-    predict = geometric_predictor(config, cfg.seed)
+    dataset = datamodule.datasets["test"]
+    predictor = GeometricPredictor(config, cfg.seed, dataset.frame)
     timings, sizes = [], []
-    for ref, frame, _ in datamodule.datasets["test"].observations():
+    for ref, frame, _ in dataset.observations():
         start = time.perf_counter()
-        predict(ref, frame)
+        predictor.detect_instance(frame, ref.instance)
         timings.append(time.perf_counter() - start)
         sizes.append(int(ref.valid_pixels))
         if len(timings) == args.instances + 1:

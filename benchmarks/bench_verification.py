@@ -21,7 +21,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from symlit.evaluate import load_module
+from symlit.checkpoints import load_module
 from symlit.paths import CONFIG_DIR
 from symlit.verification import InferenceConfig, detect_network_planes
 

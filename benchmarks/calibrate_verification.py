@@ -22,7 +22,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 from rich.progress import track
 
-from symlit.evaluate import load_module
+from symlit.checkpoints import load_module
 from symlit.metrics import match_planes
 from symlit.paths import CONFIG_DIR
 from symlit.verification import (

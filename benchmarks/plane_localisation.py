@@ -87,7 +87,7 @@ def main() -> None:
 
     if args.ckpt is None:
         return
-    from symlit.evaluate import load_module
+    from symlit.checkpoints import load_module
 
     module, _ = load_module(args.ckpt, torch.device("cpu"))
     angles, offset_errors = [], []

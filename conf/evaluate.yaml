@@ -17,6 +17,7 @@ out: null              # default: the run folder outputs/evaluate/runs/<time>
 seed: 0
 figures: 6             # planes_<k>.png: points with predicted and GT planes of this many instances
 device: auto           # auto | cpu | cuda
+precision: 32-true     # of the network's forward pass (Lightning's: 32-true, bf16-mixed, ...)
 data:
   num_workers: 2
   augmentation: null

@@ -1,14 +1,127 @@
-"""Drawings of detected planes: an object's points with its predicted and GT planes."""
+"""Drawings of detected planes: over the colour image, and an object's points in 3-D."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import torch
 from torch import Tensor
 
-from symlit.geometry import plane_basis
+from symlit.geometry import plane_basis, plane_from_normal_point, signed_distance
+
+
+@dataclass(frozen=True)
+class InstanceDrawing:
+    """What the overlay draws of one instance.
+
+    Attributes:
+        label: its legend entry.
+        rows, cols: (V,) image pixel of each of its valid pixels.
+        points: (V, 3) those pixels back-projected, camera frame, metres.
+        planes: its predictions-file plane entries (``normal``, ``point``, ``confidence``).
+    """
+
+    label: str
+    rows: np.ndarray
+    cols: np.ndarray
+    points: Tensor
+    planes: list[dict[str, Any]]
+
+
+def draw_frame_planes(
+    color: np.ndarray,
+    instances: Sequence[InstanceDrawing],
+    min_confidence: float,
+    faint: bool,
+    band: float,
+):
+    """The colour image with each detected plane drawn where it cuts its object.
+
+    A plane is drawn as the instance's visible pixels within ``band`` of it (a line
+    across the object), in the instance's colour, labelled with its confidence. Planes
+    below ``min_confidence`` are drawn faint, or left out when ``faint`` is False. The
+    figure has the image's size in pixels (at its dpi).
+
+    Args:
+        color: (H, W, 3) uint8 RGB.
+        instances: what to draw per instance.
+        min_confidence: planes below are faint or left out.
+        faint: draw the planes below ``min_confidence`` faint instead of leaving them out.
+        band: metres from the plane.
+
+    Returns:
+        the matplotlib figure.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
+
+    height, width = color.shape[:2]
+    dpi = 100
+    figure = plt.figure(figsize=(width / dpi, height / dpi), dpi=dpi)
+    axis = figure.add_axes((0.0, 0.0, 1.0, 1.0))
+    axis.imshow(color, interpolation="nearest")
+    axis.set_xlim(-0.5, width - 0.5)
+    axis.set_ylim(height - 0.5, -0.5)
+    axis.axis("off")
+    palette = plt.get_cmap("tab10")
+    handles = []
+    size = max(0.6, 1.2 * width / 640)
+    for number, drawing in enumerate(instances):
+        colour = palette(number % 10)
+        strong_count = sum(p["confidence"] >= min_confidence for p in drawing.planes)
+        handles.append(
+            Line2D(
+                [],
+                [],
+                color=colour,
+                lw=3,
+                label=f"{drawing.label}: {strong_count} of {len(drawing.planes)} plane(s)",
+            )
+        )
+        shown = [p for p in drawing.planes if faint or p["confidence"] >= min_confidence]
+        if not shown:
+            continue
+        normals = torch.tensor([p["normal"] for p in shown], dtype=torch.float64)
+        origins = torch.tensor([p["point"] for p in shown], dtype=torch.float64)
+        distance = signed_distance(
+            drawing.points.to(torch.float64)[None], plane_from_normal_point(normals, origins)
+        ).abs()  # (K, V)
+        for k, (plane, near) in enumerate(zip(shown, (distance <= band).numpy(), strict=True)):
+            if not near.any():
+                continue
+            strong = plane["confidence"] >= min_confidence
+            alpha = 0.9 if strong else 0.3
+            rows, cols = drawing.rows[near], drawing.cols[near]
+            axis.scatter(cols, rows, s=size, color=colour, alpha=alpha, lw=0)
+            # Labels of one instance's planes sit at different points along their lines.
+            along = np.argsort(rows + cols)[(k + 1) * len(rows) // (len(shown) + 1)]
+            axis.annotate(
+                f"{plane['confidence']:.2f}",
+                (float(cols[along]), float(rows[along])),
+                fontsize=max(6.0, 8.0 * width / 640),
+                color="black",
+                alpha=1.0 if strong else 0.5,
+                ha="center",
+                va="center",
+                bbox={"boxstyle": "round,pad=0.15", "fc": colour, "ec": "none", "alpha": alpha},
+            )
+    if handles:
+        axis.legend(
+            handles=handles,
+            loc="upper left",
+            fontsize=max(6.0, 7.0 * width / 640),
+            framealpha=0.8,
+            title=f"planes of confidence >= {min_confidence:.2f}"
+            + (" (fainter: below)" if faint else ""),
+            title_fontsize=max(6.0, 7.0 * width / 640),
+        )
+    return figure
 
 
 def _plane_patch(normal: Tensor, point: Tensor, cloud: Tensor) -> np.ndarray:
@@ -25,8 +138,8 @@ def _plane_patch(normal: Tensor, point: Tensor, cloud: Tensor) -> np.ndarray:
 def draw_instance_planes(
     points: Tensor,
     predicted: list[dict[str, Any]],
-    gt_normals: Tensor,
-    gt_points: Tensor,
+    gt_normals: Tensor | None,
+    gt_points: Tensor | None,
     title: str,
     max_points: int = 3000,
 ):
@@ -36,7 +149,7 @@ def draw_instance_planes(
     Args:
         points: (N, 3) the object's points, metres.
         predicted: predictions-file plane entries (``normal``, ``point``, ``confidence``).
-        gt_normals, gt_points: (K, 3) the GT planes.
+        gt_normals, gt_points: (K, 3) the GT planes, or None (no ground truth).
         title: figure title.
         max_points: points drawn at most (an even subset).
 
@@ -63,6 +176,8 @@ def draw_instance_planes(
         colour = colours(1.0 - float(plane["confidence"]))
         axis.add_collection3d(Poly3DCollection([patch[:4]], alpha=0.35, facecolor=colour))
         axis.plot(*patch.T, color=colour, label=f"predicted, conf {plane['confidence']:.2f}")
+    if gt_normals is None or gt_points is None:
+        gt_normals = gt_points = torch.zeros(0, 3)
     for normal, point in zip(gt_normals.double(), gt_points.double(), strict=True):
         patch = _plane_patch(normal, point, cloud)
         axis.plot(*patch.T, color="tab:green", linestyle="--", label="GT")
@@ -80,6 +195,7 @@ def draw_instance_planes(
     handles, labels = axis.get_legend_handles_labels()
     unique = dict(zip(labels, handles, strict=True))
     axis.legend(unique.values(), unique.keys(), loc="upper left", fontsize=7)
-    axis.set_title(title, fontsize=9)
-    figure.tight_layout()
+    # A figure title above the axes box: an axes title of a 3-D plot runs into its labels.
+    figure.suptitle(title, fontsize=9, y=0.985)
+    figure.subplots_adjust(left=0.0, right=0.95, bottom=0.03, top=0.93)
     return figure

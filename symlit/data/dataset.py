@@ -5,7 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,6 +24,8 @@ from symlit.data.samples import (
     annotate_instance,
     build_sample,
     draw_sample,
+    prepare_instance,
+    unannotated_instance,
     valid_pixel_mask,
 )
 from symlit.data.ycb import DatasetError, Frame, frame_path, read_frame
@@ -51,7 +53,7 @@ def index_frame(
     frame = read_frame(root, frame_id, objects.num_classes, load_color=False)
     refs = []
     for instance, class_id in enumerate(frame.meta.class_ids.tolist()):
-        count = int(valid_pixel_mask(frame, class_id).sum())
+        count = int(valid_pixel_mask(frame, instance).sum())
         if count >= min_valid_pixels:
             refs.append(InstanceRef(frame_id, instance, class_id, count))
     return refs
@@ -209,8 +211,9 @@ class SymmetryDataset(Dataset):
     def __len__(self) -> int:
         return len(self.instances)
 
-    def _frame(self, frame_id: str) -> Frame:
-        # Consecutive items of one frame (evaluation order) decode its images once.
+    def frame(self, frame_id: str) -> Frame:
+        """A frame of the dataset, colour loaded; consecutive calls for one frame
+        (evaluation order) decode its images once."""
         if self._frame_cache is None or self._frame_cache[0] != frame_id:
             frame = read_frame(self.root, frame_id, self.objects.num_classes)
             self._frame_cache = (frame_id, frame)
@@ -264,7 +267,7 @@ class SymmetryDataset(Dataset):
                 prepared, self.config.num_points, self._rng(index), self.augmentation
             )
         try:
-            frame = self._frame(ref.frame)
+            frame = self.frame(ref.frame)
             model = self.objects[ref.class_id]
             annotation = self._annotations.get(index)
             if annotation is None:
@@ -286,3 +289,87 @@ class SymmetryDataset(Dataset):
                 raise
             log.warning("skipping instance %d of frame %s: %s", ref.instance, ref.frame, error)
             return None
+
+
+#: Reads a frame by id, with its colour image when the flag is True.
+FrameReader = Callable[[str, bool], Frame]
+
+
+class FrameInstanceDataset(Dataset):
+    """One item per instance of frames without ground truth: the frames to predict on.
+
+    Items are the samples :class:`SymmetryDataset` would cut (same keys, no augmentation),
+    with no planes and an unknown (NaN) occlusion. Instances with fewer than
+    ``config.min_valid_pixels`` valid pixels are logged and listed in :attr:`skipped`; so
+    are frames that cannot be read, when ``skip_bad_frames``.
+
+    Args:
+        frame_ids: the frames, in order.
+        read: reads one frame (e.g. :func:`symlit.data.ycb.read_frame` with
+            ``annotated=False``, or a frame already in memory).
+        config: sampling options.
+        seed: item ``i``'s points are chosen with the seed ``(seed, i)``.
+        skip_bad_frames: log and skip unreadable frames instead of raising.
+    """
+
+    def __init__(
+        self,
+        frame_ids: Sequence[str],
+        read: FrameReader,
+        config: SampleConfig,
+        seed: int,
+        skip_bad_frames: bool,
+    ) -> None:
+        self.read = read
+        self.config = config
+        self.seed = seed
+        self.instances: list[InstanceRef] = []
+        #: ``(frame id, instance or None for the whole frame, why)`` of what was left out.
+        self.skipped: list[tuple[str, int | None, str]] = []
+        iterator: Iterable[str] = frame_ids
+        if len(frame_ids) > 200:
+            iterator = track(frame_ids, description="Indexing frames", transient=True)
+        for frame_id in iterator:
+            try:
+                frame = read(frame_id, False)
+            except DatasetError as error:
+                if not skip_bad_frames:
+                    raise
+                log.warning("skipping frame %s: %s", frame_id, error)
+                self.skipped.append((frame_id, None, str(error)))
+                continue
+            for instance, class_id in enumerate(frame.meta.class_ids.tolist()):
+                count = int(valid_pixel_mask(frame, instance).sum())
+                if count >= config.min_valid_pixels:
+                    self.instances.append(InstanceRef(frame_id, instance, class_id, count))
+                    continue
+                why = (
+                    f"{count} pixels with depth, fewer than data.min_valid_pixels = "
+                    f"{config.min_valid_pixels}"
+                )
+                log.warning(
+                    "skipping instance %d (label %d) of frame %s: %s",
+                    instance,
+                    frame.meta.label_value(instance),
+                    frame_id,
+                    why,
+                )
+                self.skipped.append((frame_id, instance, why))
+        self._frame_cache: tuple[str, Frame] | None = None
+
+    def __len__(self) -> int:
+        return len(self.instances)
+
+    def frame(self, frame_id: str) -> Frame:
+        """A frame, colour loaded (the last one read is kept)."""
+        if self._frame_cache is None or self._frame_cache[0] != frame_id:
+            self._frame_cache = (frame_id, self.read(frame_id, True))
+        return self._frame_cache[1]
+
+    def __getitem__(self, index: int) -> Sample:
+        ref = self.instances[index]
+        frame = self.frame(ref.frame)
+        annotation = unannotated_instance(frame, ref.instance)
+        prepared = prepare_instance(frame, ref.instance, None, self.config, annotation)
+        rng = np.random.default_rng([self.seed, index])
+        return draw_sample(prepared, self.config.num_points, rng)

@@ -1,10 +1,11 @@
 """From a frame to per-instance ground truth and network samples (DESIGN.md section 1).
 
-One sample is one object instance in one frame: N pixels of the object (label == class
+One sample is one object instance in one frame: N pixels of the object (its label value
 and depth > 0) back-projected with the frame's own intrinsics, a DenseFusion-style colour
 crop with the indices (``choose``) of those pixels inside it, and the instance's
 ground-truth planes, occlusion degree and plane circumferences in the camera frame.
-YCB-Video labels hold class ids, so a frame has at most one instance per class.
+YCB-Video labels hold class ids, so a frame has at most one instance per class; the
+instance mask of a plain RGB-D frame (:mod:`symlit.data.rgbd`) numbers its instances instead.
 """
 
 from __future__ import annotations
@@ -77,7 +78,7 @@ class Sample(TypedDict):
     points: Tensor  # (N, 3) float32
     rgb: Tensor  # (3, h, w) float32, ImageNet-normalised crop
     choose: Tensor  # (N,) int64 index of each point's pixel in the flattened crop
-    class_id: Tensor  # () int64, 1-based
+    class_id: Tensor  # () int64, 1-based (0: unknown, frames without annotation)
     plane_normals: Tensor  # (K_max, 3) float32 unit, zeros where padded
     plane_points: Tensor  # (K_max, 3) float32
     plane_mask: Tensor  # (K_max,) bool, True for real planes
@@ -118,9 +119,14 @@ class InstanceAnnotation:
     axis: Tensor | None
 
 
-def valid_pixel_mask(frame: Frame, class_id: int) -> np.ndarray:
-    """(H, W) bool: pixels labelled ``class_id`` with a depth reading."""
-    return (frame.label == class_id) & (frame.depth > 0)
+def instance_mask(frame: Frame, instance: int) -> np.ndarray:
+    """(H, W) bool: the pixels labelled as ``instance`` (an index into ``frame.meta``)."""
+    return frame.label == frame.meta.label_value(instance)
+
+
+def valid_pixel_mask(frame: Frame, instance: int) -> np.ndarray:
+    """(H, W) bool: the pixels of ``instance`` with a depth reading."""
+    return instance_mask(frame, instance) & (frame.depth > 0)
 
 
 def annotate_instance(
@@ -135,6 +141,8 @@ def annotate_instance(
         visibility_tolerance: depth tolerance of a visible model point, metres.
     """
     class_id = int(frame.meta.class_ids[instance])
+    if frame.meta.poses is None:
+        raise ValueError(f"{frame.frame_id}: no poses, so no ground truth to work out")
     pose = torch.as_tensor(frame.meta.poses[instance], dtype=torch.float32)
     rotation, translation = pose[:, :3], pose[:, 3]
     posed_model = transform_points(model.points, rotation, translation)
@@ -142,14 +150,14 @@ def annotate_instance(
         posed_model[None],
         torch.from_numpy(frame.label),
         torch.from_numpy(frame.depth),
-        torch.tensor([class_id]),
+        torch.tensor([frame.meta.label_value(instance)]),
         torch.as_tensor(frame.meta.intrinsics),
         visibility_tolerance,
     )[0]
     normals, points = pose_planes(model.plane_normals, model.plane_points, rotation, translation)
     return InstanceAnnotation(
         class_id=class_id,
-        valid_pixels=int(valid_pixel_mask(frame, class_id).sum()),
+        valid_pixels=int(valid_pixel_mask(frame, instance).sum()),
         occlusion=float(occlusion_degree(visible)),
         plane_normals=normals,
         plane_points=points,
@@ -161,9 +169,25 @@ def annotate_instance(
     )
 
 
-def observed_points(frame: Frame, class_id: int) -> Tensor:
+def unannotated_instance(frame: Frame, instance: int) -> InstanceAnnotation:
+    """An instance of a frame without ground truth: its class id (0 if unknown) and
+    pixel count, no planes, no axis, occlusion NaN (unknown)."""
+    empty = torch.zeros(0, 3)
+    return InstanceAnnotation(
+        class_id=int(frame.meta.class_ids[instance]),
+        valid_pixels=int(valid_pixel_mask(frame, instance).sum()),
+        occlusion=float("nan"),
+        plane_normals=empty,
+        plane_points=empty,
+        circumference=torch.zeros(0),
+        visible_circumference=torch.zeros(0),
+        axis=None,
+    )
+
+
+def observed_points(frame: Frame, instance: int) -> Tensor:
     """Every valid pixel of an instance back-projected: (V, 3) float32, camera frame, metres."""
-    rows, cols = np.nonzero(valid_pixel_mask(frame, class_id))
+    rows, cols = np.nonzero(valid_pixel_mask(frame, instance))
     return backproject(
         torch.from_numpy(cols.astype(np.float32)),
         torch.from_numpy(rows.astype(np.float32)),
@@ -307,7 +331,7 @@ class PreparedInstance:
 def prepare_instance(
     frame: Frame,
     instance: int,
-    model: ObjectModel,
+    model: ObjectModel | None,
     config: SampleConfig,
     annotation: InstanceAnnotation | None = None,
 ) -> PreparedInstance:
@@ -316,19 +340,24 @@ def prepare_instance(
     Args:
         frame: the frame.
         instance: index of the instance in ``frame.meta``.
-        model: the instance's class model.
+        model: the instance's class model (needed only without ``annotation``).
         config: sampling options.
-        annotation: the instance's :func:`annotate_instance`, if already worked out.
+        annotation: the instance's :func:`annotate_instance` (or
+            :func:`unannotated_instance`), if already worked out.
     """
     if frame.color is None:
         raise ValueError(f"{frame.frame_id}: preparing a sample needs the colour image")
     if annotation is None:
+        if model is None:
+            raise ValueError("prepare_instance needs the class model or the annotation")
         annotation = annotate_instance(frame, instance, model, config.visibility_tolerance)
-    class_id = annotation.class_id
     if annotation.valid_pixels == 0:
-        raise ValueError(f"{frame.frame_id}: instance {instance} (class {class_id}) has no pixels")
-    valid = valid_pixel_mask(frame, class_id)
-    row_min, row_max, col_min, col_max = densefusion_bbox(frame.label == class_id)
+        raise ValueError(
+            f"{frame.frame_id}: instance {instance} (class {annotation.class_id}) has no pixels"
+        )
+    pixels = instance_mask(frame, instance)
+    valid = pixels & (frame.depth > 0)
+    row_min, row_max, col_min, col_max = densefusion_bbox(pixels)
     crop_rows, crop_cols = np.nonzero(valid[row_min:row_max, col_min:col_max])
     crop = np.ascontiguousarray(frame.color[row_min:row_max, col_min:col_max])
     if config.crop_size is not None:
@@ -336,7 +365,7 @@ def prepare_instance(
         crop = cv2.resize(crop, (size, size), interpolation=cv2.INTER_LINEAR)
     window, window_camera = depth_window(
         frame.depth,
-        frame.label == class_id,
+        pixels,
         frame.meta.intrinsics,
         config.depth_window,
         config.depth_window_scale,

@@ -20,6 +20,8 @@ import scipy.io
 MAX_PLANES = 3
 #: Fields every ``-meta.mat`` must hold.
 META_FIELDS = ("cls_indexes", "poses", "intrinsic_matrix", "factor_depth")
+#: The fields that describe the camera alone.
+CAMERA_FIELDS = ("intrinsic_matrix", "factor_depth")
 
 
 class DatasetError(RuntimeError):
@@ -165,16 +167,25 @@ class FrameMeta:
     """The annotation of one frame, from its ``-meta.mat``.
 
     Attributes:
-        class_ids: (N,) int64 class id of each instance.
-        poses: (N, 3, 4) float64 object-to-camera ``[R|t]``, metres.
+        class_ids: (N,) int64 class id of each instance (0: unknown).
+        poses: (N, 3, 4) float64 object-to-camera ``[R|t]``, metres; None for a frame
+            without ground truth (one to predict on).
         intrinsics: (3, 3) float64 camera matrix.
         depth_factor: depth PNG units per metre.
+        label_values: (N,) the label image's value of each instance; None: its class id
+            (the YCB-Video convention, one instance per class).
     """
 
     class_ids: np.ndarray
-    poses: np.ndarray
+    poses: np.ndarray | None
     intrinsics: np.ndarray
     depth_factor: float
+    label_values: np.ndarray | None = None
+
+    def label_value(self, instance: int) -> int:
+        """The label image's value of the pixels of ``instance``."""
+        values = self.class_ids if self.label_values is None else self.label_values
+        return int(values[instance])
 
 
 @dataclass
@@ -196,19 +207,43 @@ class Frame:
     meta: FrameMeta
 
 
+def _load_mat(path: Path, fields: tuple[str, ...]) -> dict[str, np.ndarray]:
+    _require_file(path, f"MATLAB meta file with {', '.join(fields)}")
+    try:
+        mat = scipy.io.loadmat(path, variable_names=fields)
+    except Exception as error:  # scipy raises several types for corrupt files
+        raise DatasetError(f"{path}: cannot be read as a MATLAB file: {error}") from error
+    missing = [field for field in fields if field not in mat]
+    if missing:
+        raise DatasetError(
+            f"{path}: missing field(s) {', '.join(missing)} (expected {', '.join(fields)})"
+        )
+    return mat
+
+
+def _camera_fields(mat: dict[str, np.ndarray], path: Path) -> tuple[np.ndarray, float]:
+    intrinsics = np.asarray(mat["intrinsic_matrix"], dtype=np.float64)
+    if intrinsics.shape != (3, 3):
+        raise DatasetError(
+            f"{path}: field 'intrinsic_matrix' has shape {intrinsics.shape}, expected (3, 3)"
+        )
+    depth_factor = float(np.asarray(mat["factor_depth"]).reshape(-1)[0])
+    if not depth_factor > 0:
+        raise DatasetError(f"{path}: field 'factor_depth' is {depth_factor}, expected > 0")
+    return intrinsics, depth_factor
+
+
+def read_camera(path: str | Path) -> tuple[np.ndarray, float]:
+    """The camera of a ``-meta.mat`` file: (3, 3) float64 intrinsics and depth units per
+    metre (``intrinsic_matrix`` and ``factor_depth``; no annotation needed)."""
+    path = Path(path)
+    return _camera_fields(_load_mat(path, CAMERA_FIELDS), path)
+
+
 def read_meta(path: str | Path, num_classes: int | None = None) -> FrameMeta:
     """Read a ``-meta.mat`` file (without its large ``vertmap``)."""
     path = Path(path)
-    _require_file(path, f"MATLAB meta file with {', '.join(META_FIELDS)}")
-    try:
-        mat = scipy.io.loadmat(path, variable_names=META_FIELDS)
-    except Exception as error:  # scipy raises several types for corrupt files
-        raise DatasetError(f"{path}: cannot be read as a MATLAB file: {error}") from error
-    missing = [field for field in META_FIELDS if field not in mat]
-    if missing:
-        raise DatasetError(
-            f"{path}: missing field(s) {', '.join(missing)} (expected {', '.join(META_FIELDS)})"
-        )
+    mat = _load_mat(path, META_FIELDS)
     class_ids = np.asarray(mat["cls_indexes"]).reshape(-1).astype(np.int64)
     poses = np.asarray(mat["poses"], dtype=np.float64)
     if poses.ndim == 2:  # MATLAB drops the trailing singleton dimension of a 3x4x1 array
@@ -218,14 +253,7 @@ def read_meta(path: str | Path, num_classes: int | None = None) -> FrameMeta:
             f"{path}: field 'poses' has shape {poses.shape}, expected (3, 4, {len(class_ids)}) "
             "for the instances of 'cls_indexes'"
         )
-    intrinsics = np.asarray(mat["intrinsic_matrix"], dtype=np.float64)
-    if intrinsics.shape != (3, 3):
-        raise DatasetError(
-            f"{path}: field 'intrinsic_matrix' has shape {intrinsics.shape}, expected (3, 3)"
-        )
-    depth_factor = float(np.asarray(mat["factor_depth"]).reshape(-1)[0])
-    if not depth_factor > 0:
-        raise DatasetError(f"{path}: field 'factor_depth' is {depth_factor}, expected > 0")
+    intrinsics, depth_factor = _camera_fields(mat, path)
     if num_classes is not None:
         unknown = sorted({int(c) for c in class_ids if not 1 <= c <= num_classes})
         if unknown:
@@ -255,7 +283,11 @@ def frame_path(root: str | Path, frame_id: str, suffix: str) -> Path:
 
 
 def read_frame(
-    root: str | Path, frame_id: str, num_classes: int | None = None, load_color: bool = True
+    root: str | Path,
+    frame_id: str,
+    num_classes: int | None = None,
+    load_color: bool = True,
+    annotated: bool = True,
 ) -> Frame:
     """Read a frame's colour, depth, label and meta files.
 
@@ -264,8 +296,12 @@ def read_frame(
         frame_id: root-relative id (see :func:`normalise_frame_id`).
         num_classes: if given, class ids in the meta file must lie in 1..num_classes.
         load_color: skip decoding the colour image when False.
+        annotated: take the instances and poses from the meta file; False takes only
+            the camera from it and one instance per class id in the label image, in
+            increasing order, without poses (a frame to predict on).
     """
-    meta = read_meta(frame_path(root, frame_id, "meta.mat"), num_classes)
+    meta_path = frame_path(root, frame_id, "meta.mat")
+    meta = read_meta(meta_path, num_classes) if annotated else None
     depth_path = frame_path(root, frame_id, "depth.png")
     depth_raw = _read_image(depth_path, cv2.IMREAD_UNCHANGED, "16-bit depth PNG")
     if depth_raw.ndim != 2 or depth_raw.dtype != np.uint16:
@@ -280,6 +316,16 @@ def read_frame(
             f"{label_path}: expected a single-channel label of shape {depth_raw.shape}, "
             f"got {label.shape}"
         )
+    if meta is None:
+        intrinsics, depth_factor = read_camera(meta_path)
+        class_ids = np.unique(label)
+        class_ids = class_ids[class_ids > 0].astype(np.int64)
+        if num_classes is not None and class_ids.size and class_ids.max() > num_classes:
+            raise DatasetError(
+                f"{label_path}: label value(s) {class_ids[class_ids > num_classes].tolist()} "
+                f"are not class ids (expected 1..{num_classes})"
+            )
+        meta = FrameMeta(class_ids, None, intrinsics, depth_factor)
     color = None
     if load_color:
         color_path = frame_path(root, frame_id, "color.png")

@@ -15,6 +15,7 @@ from torchmetrics import CatMetric, MetricCollection
 from torchmetrics.classification import BinaryPrecision, BinaryRecall
 
 from symlit.geometry import normal_angle_deg
+from symlit.inference import Detections
 from symlit.losses import (
     normal_loss,
     onplane_loss,
@@ -137,6 +138,9 @@ class SymmetryModule(L.LightningModule):
         self.val_metrics = metrics.clone(prefix="val/")
         self.val_angles = CatMetric()
         self.pr_metric = pr_metric
+        #: Seeds the fusion's draws over a ``trainer.predict`` run (batches in order).
+        self.prediction_seed = 0
+        self._prediction_generator: torch.Generator | None = None
 
     def forward(self, batch: dict[str, Any]) -> dict[str, Tensor]:
         return self.net(batch["points"], batch["rgb"], batch["choose"], batch["class_id"])
@@ -296,6 +300,31 @@ class SymmetryModule(L.LightningModule):
         writer.add_mesh(
             "val/onplane_confidence", vertices=points, colors=colours, global_step=self.global_step
         )
+
+    def on_predict_start(self) -> None:
+        if self.inference is None:
+            raise ValueError("SymmetryModule.predict_step needs an inference config")
+        self._prediction_generator = torch.Generator(device=self.device)
+        self._prediction_generator.manual_seed(self.prediction_seed)
+
+    def predict_step(self, batch: dict[str, Any] | None, batch_idx: int) -> Detections | None:
+        """The planes of a batch of instances (``self.inference``), or None for a batch
+        whose samples were all unreadable."""
+        if batch is None:
+            return None
+        outputs = self(batch)
+        # The fusion measures millimetres: float32 even under mixed precision.
+        with torch.autocast(self.device.type, enabled=False):
+            planes = detect_network_planes(
+                batch["points"],
+                outputs,
+                batch["depth_window"],
+                batch["window_intrinsics"],
+                self.inference,
+                self._prediction_generator,
+                plane_limits=class_plane_limits(self.planes_per_class, batch["class_id"]),
+            )
+        return Detections.of_batch(batch, planes)
 
     def on_fit_start(self) -> None:
         objects = getattr(self.trainer.datamodule, "objects", None)

@@ -251,13 +251,18 @@ class SymmetryNet(nn.Module):
         self.onplane_head = PointHead(point_dim, sample_dim, head_widths, outputs, batch_norm)
         self.normal_head = PointHead(point_dim, sample_dim, head_widths, 3 * outputs, batch_norm)
 
+    @property
+    def needs_class_ids(self) -> bool:
+        """Whether the outputs depend on the class (per-class heads or a class embedding)."""
+        return self.per_class_heads or self.class_embedding is not None
+
     def forward(self, points: Tensor, rgb: Tensor, choose: Tensor, class_id: Tensor):
         """
         Args:
             points: (B, N, 3) camera-frame points, metres.
             rgb: (B, 3, H, W) normalised crops.
             choose: (B, N) pixel index of each point in the flattened crop.
-            class_id: (B,) 1-based classes.
+            class_id: (B,) 1-based classes (any value where not :attr:`needs_class_ids`).
 
         Returns:
             dict with ``onplane_logits`` (B, N) and ``normals`` (B, N, 3) unit vectors; with
@@ -265,7 +270,9 @@ class SymmetryNet(nn.Module):
             ``proposal_points`` (B, P, 3) a point on each plane, metres (camera frame). All
             float32, also under autocast.
         """
-        if int(class_id.max()) > self.num_classes or int(class_id.min()) < 1:
+        if self.needs_class_ids and (
+            int(class_id.max()) > self.num_classes or int(class_id.min()) < 1
+        ):
             raise ValueError(
                 f"class ids {class_id.tolist()} outside the model's 1..{self.num_classes}; "
                 "set model.num_classes to the dataset's class count"

@@ -1,0 +1,159 @@
+"""Plane predictors: from batches of instance samples to :class:`Detections`.
+
+One interface for every way symlit produces planes, used by ``symlit.predict`` and
+``symlit.evaluate`` alike: :meth:`PlanePredictor.detect` takes a loader of collated
+samples (with or without ground truth) and yields one :class:`Detections` per batch, in
+the loader's order.
+
+- :class:`NetworkPredictor`: a trained :class:`SymmetryModule` through ``trainer.predict``
+  (batching, devices and precision as in training) and its ``predict_step``;
+- :class:`GeometricPredictor`: the geometric baseline (Ecins et al.) on every valid pixel
+  of each instance, with the frame's depth image;
+- :class:`FilePredictor`: planes read from a predictions file.
+"""
+
+from __future__ import annotations
+
+import logging
+import warnings
+import zlib
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any, Protocol
+
+import lightning as L
+import torch
+from rich.progress import track
+from torch.utils.data import DataLoader
+
+from symlit.baselines.geometric import GeometricConfig, detect_planes
+from symlit.data.samples import observed_points
+from symlit.data.ycb import Frame
+from symlit.inference import Detections, FusedPlanes
+from symlit.model.module import SymmetryModule
+from symlit.predictions import planes_from_json
+from symlit.verification import InferenceConfig
+
+
+class PlanePredictor(Protocol):
+    """Anything that detects planes on batches of instance samples."""
+
+    def detect(self, loader: DataLoader) -> Iterator[Detections]:
+        """One :class:`Detections` per non-empty batch of ``loader``, in order."""
+        ...
+
+
+class NetworkPredictor:
+    """A trained network and the fusion of its outputs (``inference``).
+
+    Args:
+        module: the trained module (e.g. :func:`symlit.checkpoints.load_module`).
+        inference: how planes are detected from the outputs.
+        trainer: runs ``trainer.predict`` (its accelerator and precision).
+        seed: seeds the fusion's random draws, once per run.
+    """
+
+    def __init__(
+        self,
+        module: SymmetryModule,
+        inference: InferenceConfig,
+        trainer: L.Trainer,
+        seed: int,
+    ) -> None:
+        self.module = module
+        self.inference = inference
+        self.trainer = trainer
+        self.seed = seed
+
+    def detect(self, loader: DataLoader) -> Iterator[Detections]:
+        self.module.inference = self.inference
+        self.module.prediction_seed = self.seed
+        for detections in self.trainer.predict(self.module, dataloaders=loader) or []:
+            if detections is not None:
+                yield detections
+
+
+class GeometricPredictor:
+    """The geometric baseline on each instance's pixels, with the frame's depth image.
+
+    Each instance draws its random numbers from a seed of its own (``seed``, frame,
+    instance), so its planes do not depend on which other instances are detected.
+
+    Args:
+        config: the baseline's parameters (``conf/baseline/geometric.yaml``).
+        seed: base seed.
+        frame: the frame of an id (the dataset's ``frame``), for all of an instance's
+            pixels and the depth image.
+    """
+
+    def __init__(self, config: GeometricConfig, seed: int, frame: Callable[[str], Frame]) -> None:
+        self.config = config
+        self.seed = seed
+        self.frame = frame
+
+    def detect_instance(self, frame: Frame, instance: int) -> FusedPlanes:
+        """The planes of one instance: (1, K) :class:`FusedPlanes`."""
+        key = zlib.crc32(f"{frame.frame_id}/{instance}".encode())
+        generator = torch.Generator().manual_seed(self.seed * 2**32 + key)
+        return detect_planes(
+            observed_points(frame, instance),
+            self.config,
+            depth=torch.from_numpy(frame.depth),
+            intrinsics=torch.as_tensor(frame.meta.intrinsics, dtype=torch.float32),
+            generator=generator,
+        )
+
+    def detect(self, loader: DataLoader) -> Iterator[Detections]:
+        for batch in track(loader, description="Geometric baseline", transient=True):
+            if batch is None:
+                continue
+            planes = [
+                self.detect_instance(self.frame(frame_id), instance)
+                for frame_id, instance in zip(batch["frame"], batch["instance"], strict=True)
+            ]
+            yield Detections.of_batch(batch, FusedPlanes.cat(planes))
+
+
+def prediction_trainer(device: str, precision: str) -> L.Trainer:
+    """A quiet Lightning trainer for ``trainer.predict`` on one device.
+
+    Args:
+        device: ``auto``, ``cpu`` or ``cuda``.
+        precision: Lightning's precision (``32-true``, ``bf16-mixed``, ...).
+    """
+    accelerators = {"auto": "auto", "cpu": "cpu", "cuda": "gpu"}
+    if device not in accelerators:
+        raise ValueError(f"device={device!r} is not available (expected auto, cpu or cuda)")
+    # Inference needs none of the trainer's start-up notes (devices found, tips).
+    logging.getLogger("lightning.pytorch.utilities.rank_zero").setLevel(logging.WARNING)
+    warnings.filterwarnings("ignore", message=".*LeafSpec.*is deprecated")
+    return L.Trainer(
+        accelerator=accelerators[device],
+        devices=1,
+        precision=precision,
+        logger=False,
+        enable_checkpointing=False,
+        enable_model_summary=False,
+    )
+
+
+class FilePredictor:
+    """Planes read from a predictions file; instances missing from it have none.
+
+    Args:
+        table: ``(frame id, class id) -> plane entries``
+            (:func:`symlit.predictions.read_predictions`).
+        source: the file, named in errors about its entries.
+    """
+
+    def __init__(self, table: dict[tuple[str, int], list[dict[str, Any]]], source: Path) -> None:
+        self.table = table
+        self.source = source
+
+    def detect(self, loader: DataLoader) -> Iterator[Detections]:
+        for batch in track(loader, description="Scoring predictions", transient=True):
+            if batch is None:
+                continue
+            keys = zip(batch["frame"], batch["class_id"].tolist(), strict=True)
+            planes = planes_from_json([self.table.get(key, []) for key in keys], self.source)
+            yield Detections.of_batch(batch, planes)
