@@ -15,6 +15,31 @@ from symlit.model.module import SymmetryModule
 log = logging.getLogger(__name__)
 
 
+def read_checkpoint(path: str | Path, device: torch.device | str = "cpu") -> dict[str, Any]:
+    """A checkpoint written by ``symlit.train``, opened safely (``weights_only``).
+
+    Raises:
+        DatasetError: naming the file when it is missing, empty, truncated, not a
+            checkpoint, or lacks the state dict.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"{path}: checkpoint not found")
+    if path.stat().st_size == 0:
+        raise DatasetError(f"{path}: the checkpoint file is empty")
+    try:
+        checkpoint = torch.load(path, map_location=device, weights_only=True)
+    except Exception as error:  # torch raises several types for damaged files
+        reason = str(error).splitlines()[0] if str(error) else type(error).__name__
+        raise DatasetError(
+            f"{path}: cannot be read as a checkpoint of symlit.train (truncated or another "
+            f"format?): {reason}"
+        ) from error
+    if not isinstance(checkpoint, dict) or "state_dict" not in checkpoint:
+        raise DatasetError(f"{path}: no 'state_dict' (expected a checkpoint of symlit.train)")
+    return checkpoint
+
+
 def load_module(
     ckpt_path: str | Path, device: torch.device | str = "cpu"
 ) -> tuple[SymmetryModule, dict[str, Any]]:
@@ -25,9 +50,7 @@ def load_module(
         (``num_points``, ``crop_size``; empty for older checkpoints).
     """
     path = Path(ckpt_path)
-    if not path.is_file():
-        raise DatasetError(f"{path}: checkpoint not found")
-    checkpoint = torch.load(path, map_location=device, weights_only=True)
+    checkpoint = read_checkpoint(path, device)
     config = checkpoint.get("model_config")
     if config is None:
         raise DatasetError(f"{path}: no 'model_config' (expected a checkpoint of symlit.train)")

@@ -32,13 +32,14 @@ from rich.table import Table
 from symlit.baselines.geometric import GeometricConfig
 from symlit.checkpoints import load_module
 from symlit.data.datamodule import SymmetryDataModule
-from symlit.data.dataset import SymmetryDataset
+from symlit.data.dataset import SymmetryDataset, skipped_report
 from symlit.data.samples import observed_points
 from symlit.data.ycb import DatasetError
+from symlit.errors import instantiate
 from symlit.inference import TARGET_KEYS, Detections
 from symlit.metrics import BIN_KEYS, SymmetryPR
 from symlit.paths import CONFIG_DIR
-from symlit.predictions import prediction_rows, read_predictions
+from symlit.predictions import check_rows_known, prediction_rows, read_predictions
 from symlit.predictors import (
     FilePredictor,
     GeometricPredictor,
@@ -111,31 +112,45 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
             )
         if cfg.method == "network" and not cfg.ckpt_path:
             raise ValueError("method=network needs ckpt_path=CKPT (or predictions=FILE)")
-    out = Path(cfg.out) if cfg.out else Path(HydraConfig.get().runtime.output_dir)
-    out.mkdir(parents=True, exist_ok=True)
     module, overrides = None, {}
     network = not cfg.predictions and cfg.method == "network"
     if network:
         module, overrides = load_module(cfg.ckpt_path)
         # Feed the network samples like those it was trained on.
         log.info("sample settings from the checkpoint: %s", overrides)
-    datamodule: SymmetryDataModule = hydra.utils.instantiate(cfg.data, **overrides)
+    datamodule: SymmetryDataModule = instantiate(cfg.data, **overrides)
     datamodule.prepare_data()
     split = "test" if cfg.split == "test" else "validate"
     datamodule.setup(split)
     dataset = datamodule.datasets[split]
+    if len(dataset) == 0:
+        list_file = datamodule.lists[split]
+        raise DatasetError(
+            f"{list_file}: no instance with at least data.min_valid_pixels pixels with depth "
+            f"in the {split} split (under {datamodule.root}); nothing to evaluate"
+        )
     loader = datamodule.test_dataloader() if split == "test" else datamodule.val_dataloader()
-    metric: SymmetryPR = hydra.utils.instantiate(cfg.metric)
+    metric: SymmetryPR = instantiate(cfg.metric)
     predictor: PlanePredictor
     if cfg.predictions:
         source = Path(cfg.predictions)
-        predictor = FilePredictor(read_predictions(source), source)
+        table = read_predictions(source)
+        check_rows_known(
+            table,
+            [(ref.frame, ref.class_id, ref.instance) for ref in dataset.instances],
+            source,
+            {frame for frame, instance, _ in dataset.skipped if instance is None},
+        )
+        predictor = FilePredictor(table, source)
     elif network:
         inference = InferenceConfig.from_mapping(OmegaConf.to_container(cfg.inference))
         trainer = prediction_trainer(cfg.device, cfg.precision)
         predictor = NetworkPredictor(module, inference, trainer, cfg.seed)
     else:
         predictor = GeometricPredictor(GeometricConfig(**cfg.baseline), cfg.seed, dataset.frame)
+    # Made only once every input has been checked: a bad input leaves no run folder behind.
+    out = Path(cfg.out) if cfg.out else Path(HydraConfig.get().runtime.output_dir)
+    out.mkdir(parents=True, exist_ok=True)
     rows = score(predictor.detect(loader), metric)
     written = []
     if cfg.predictions:
@@ -147,7 +162,11 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
                 stream.write(json.dumps(row) + "\n")
                 written.append(row)
     result = metric.compute()
-    metrics = {key: result[key] for key in BIN_KEYS}
+    metrics: dict[str, Any] = {key: result[key] for key in BIN_KEYS}
+    metrics["skipped"] = [
+        {"frame": frame, "instance": instance, "reason": why}
+        for frame, instance, why in dataset.skipped
+    ]
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     for key in BIN_KEYS:
         figure = metric.plot(result, bins=[key])
@@ -157,6 +176,8 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     first = f"{metric.distance_thresholds[0]:.2f}"
     print_table(metrics, cfg.paper_table1, first, Console(width=120))
     print(f"wrote {out / 'metrics.json'}")
+    for line in skipped_report(dataset.skipped):
+        print(line, file=sys.stderr)
     return metrics
 
 

@@ -33,7 +33,7 @@ from symlit.baselines.geometric import GeometricConfig
 from symlit.checkpoints import load_module
 from symlit.data.collate import collate_samples
 from symlit.data.datamodule import resolve_list
-from symlit.data.dataset import FrameInstanceDataset, FrameReader
+from symlit.data.dataset import FrameInstanceDataset, FrameReader, skipped_report
 from symlit.data.rgbd import read_rgbd_frame
 from symlit.data.samples import SampleConfig, observed_points, valid_pixel_mask
 from symlit.data.ycb import (
@@ -229,11 +229,8 @@ def predict(cfg: DictConfig) -> list[dict[str, Any]]:
     planes = sum(len(row["planes"]) for row in written)
     frames = len({row["frame"] for row in written})
     print(f"{planes} plane(s) on {len(written)} instance(s) of {frames} frame(s); wrote {out}")
-    if dataset.skipped:
-        print(f"skipped {len(dataset.skipped)}:", file=sys.stderr)
-        for frame_id, instance, why in dataset.skipped:
-            where = frame_id if instance is None else f"{frame_id} instance {instance}"
-            print(f"  {where}: {why}", file=sys.stderr)
+    for line in skipped_report(dataset.skipped):
+        print(line, file=sys.stderr)
     return written
 
 

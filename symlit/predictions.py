@@ -12,6 +12,7 @@ planes are :class:`symlit.inference.FusedPlanes`.
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -74,22 +75,107 @@ def prediction_rows(detections: Detections) -> list[dict[str, Any]]:
     ]
 
 
-def read_predictions(path: str | Path) -> dict[tuple[str, int], list[dict[str, Any]]]:
-    """A predictions file: ``(frame id, class id) -> planes``; frame ids in either form."""
+#: A row's instance: frame id, class id, and instance index (None where the row has none).
+RowKey = tuple[str, int, int | None]
+
+
+def _plane_problem(plane: Any) -> str | None:
+    """What is wrong with one plane entry, or None."""
+    if not isinstance(plane, dict):
+        return f"a plane must be an object, got {plane!r}"
+    for key in ("normal", "point"):
+        value = plane.get(key)
+        if not (isinstance(value, list) and len(value) == 3):
+            return f"'{key}' must be 3 numbers, got {value!r}"
+        if not all(isinstance(v, int | float) and math.isfinite(v) for v in value):
+            return f"'{key}' must be finite, got {value!r}"
+    if math.hypot(*plane["normal"]) < 1e-9:
+        return f"'normal' has length 0: {plane['normal']!r}"
+    confidence = plane.get("confidence")
+    if not (isinstance(confidence, int | float) and 0.0 <= confidence <= 1.0):
+        return f"'confidence' must be a number in [0, 1], got {confidence!r}"
+    return None
+
+
+def read_predictions(path: str | Path) -> dict[RowKey, list[dict[str, Any]]]:
+    """A predictions file, checked: ``(frame id, class id, instance) -> planes``.
+
+    Frame ids are accepted in either form; ``instance`` may be left out (YCB-Video has one
+    instance per class and frame). Every row needs ``planes`` (``[]`` for none), every
+    plane a finite ``point``, a finite non-zero ``normal`` and a ``confidence`` in [0, 1];
+    one row per instance. Anything else raises a :class:`DatasetError` naming the line.
+    """
     path = Path(path)
     if not path.is_file():
         raise DatasetError(f"{path}: predictions file not found")
-    table: dict[tuple[str, int], list[dict[str, Any]]] = {}
+    table: dict[RowKey, list[dict[str, Any]]] = {}
+    lines: dict[RowKey, int] = {}
     for number, line in enumerate(path.read_text().splitlines(), start=1):
         if not line.strip():
             continue
         try:
             row = json.loads(line)
-            key = (normalise_frame_id(row["frame"]), int(row["class_id"]))
-            table[key] = list(row.get("planes", []))
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as error:
+            instance = row.get("instance")
+            key = (
+                normalise_frame_id(row["frame"]),
+                int(row["class_id"]),
+                None if instance is None else int(instance),
+            )
+            planes = row["planes"]
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError, AttributeError) as error:
             raise DatasetError(
-                f"{path}:{number}: expected a JSON object with 'frame', 'class_id' and "
-                f"'planes': {error}"
+                f"{path}:{number}: expected a JSON object with 'frame', 'class_id', "
+                f"'planes' (and optionally 'instance'): {error!r}"
             ) from error
+        if not isinstance(planes, list):
+            raise DatasetError(f"{path}:{number}: 'planes' must be a list, got {planes!r}")
+        for plane in planes:
+            problem = _plane_problem(plane)
+            if problem is not None:
+                raise DatasetError(f"{path}:{number}: {problem}")
+        if key in lines:
+            raise DatasetError(
+                f"{path}:{number}: a second row for frame {key[0]}, class {key[1]}, instance "
+                f"{key[2]} (the first is line {lines[key]}); expected one row per instance"
+            )
+        lines[key] = number
+        table[key] = planes
     return table
+
+
+def check_rows_known(
+    table: dict[RowKey, list[dict[str, Any]]],
+    instances: list[tuple[str, int, int]],
+    source: str | Path,
+    skipped_frames: set[str],
+) -> None:
+    """Raise a :class:`DatasetError` when a row names no instance of ``instances``
+    (frame, class id, instance) or two rows name one instance (with and without
+    ``instance``). Rows of ``skipped_frames`` (unreadable, reported already) are let be."""
+    known = set(instances)
+    by_class = {(frame, class_id) for frame, class_id, _ in instances}
+    unknown = [
+        key
+        for key in table
+        if key[0] not in skipped_frames
+        and (key not in known if key[2] is not None else key[:2] not in by_class)
+    ]
+    if unknown:
+        frame, class_id, instance = unknown[0]
+        raise DatasetError(
+            f"{source}: {len(unknown)} row(s) name no instance of the split, e.g. frame "
+            f"{frame}, class {class_id}, instance {instance} (expected the frames of the "
+            "evaluated list)"
+        )
+    both = [key for key in table if key[2] is not None and (*key[:2], None) in table]
+    if both:
+        raise DatasetError(
+            f"{source}: frame {both[0][0]}, class {both[0][1]} has rows with and without "
+            "'instance'; expected one row per instance"
+        )
+
+
+def planes_of(table: dict[RowKey, list[dict[str, Any]]], key: RowKey) -> list[dict[str, Any]]:
+    """The planes a file gives an instance (its row, else its frame and class's row
+    without ``instance``; none if neither is there)."""
+    return table.get(key, table.get((*key[:2], None), []))

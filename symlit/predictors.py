@@ -31,7 +31,7 @@ from symlit.data.samples import observed_points
 from symlit.data.ycb import Frame
 from symlit.inference import Detections, FusedPlanes
 from symlit.model.module import SymmetryModule
-from symlit.predictions import planes_from_json
+from symlit.predictions import RowKey, planes_from_json, planes_of
 from symlit.verification import InferenceConfig
 
 
@@ -141,12 +141,12 @@ class FilePredictor:
     """Planes read from a predictions file; instances missing from it have none.
 
     Args:
-        table: ``(frame id, class id) -> plane entries``
+        table: ``(frame id, class id, instance) -> plane entries``
             (:func:`symlit.predictions.read_predictions`).
         source: the file, named in errors about its entries.
     """
 
-    def __init__(self, table: dict[tuple[str, int], list[dict[str, Any]]], source: Path) -> None:
+    def __init__(self, table: dict[RowKey, list[dict[str, Any]]], source: Path) -> None:
         self.table = table
         self.source = source
 
@@ -154,6 +154,7 @@ class FilePredictor:
         for batch in track(loader, description="Scoring predictions", transient=True):
             if batch is None:
                 continue
-            keys = zip(batch["frame"], batch["class_id"].tolist(), strict=True)
-            planes = planes_from_json([self.table.get(key, []) for key in keys], self.source)
+            keys = zip(batch["frame"], batch["class_id"].tolist(), batch["instance"], strict=True)
+            rows = [planes_of(self.table, key) for key in keys]
+            planes = planes_from_json(rows, self.source)
             yield Detections.of_batch(batch, planes)

@@ -12,20 +12,37 @@ from __future__ import annotations
 
 import json
 import logging
+import sys
 from pathlib import Path
 from typing import Any
 
 import hydra
 import lightning as L
-import torch
 from hydra.core.hydra_config import HydraConfig
 from lightning.pytorch.callbacks import ModelCheckpoint
 from omegaconf import DictConfig, OmegaConf
 
 from symlit.callbacks import StageSwitch
+from symlit.checkpoints import read_checkpoint
+from symlit.data.ycb import DatasetError
+from symlit.errors import ConfigError, instantiate, is_integer, require
 from symlit.paths import CONFIG_DIR
 
 log = logging.getLogger(__name__)
+
+
+def check_run_config(cfg: DictConfig) -> None:
+    """Raise a :class:`ConfigError` naming the key when the run cannot train anything."""
+    steps = cfg.trainer.get("max_steps", -1)
+    if is_integer(steps) and steps > 0:
+        return
+    epochs = cfg.trainer.get("max_epochs")
+    require(
+        is_integer(epochs) and epochs >= 1,
+        "trainer.max_epochs",
+        epochs,
+        "an integer >= 1 (or trainer.max_steps > 0)",
+    )
 
 
 def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -34,22 +51,26 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     Returns:
         the metrics written to ``metrics.json`` and the objects (datamodule, model, trainer).
     """
+    check_run_config(cfg)
+    # Damaged checkpoints are named before any data is rendered or prepared.
+    init_state = read_checkpoint(cfg.init_from) if cfg.init_from else None
+    if cfg.ckpt_path:
+        read_checkpoint(cfg.ckpt_path)
     L.seed_everything(cfg.seed, workers=True)
-    datamodule = hydra.utils.instantiate(cfg.data)
-    model = hydra.utils.instantiate(
+    datamodule = instantiate(cfg.data)
+    model = instantiate(
         cfg.model,
-        pr_metric=hydra.utils.instantiate(cfg.metric),
+        pr_metric=instantiate(cfg.metric),
         inference=OmegaConf.to_container(cfg.inference, resolve=True),
     )
     model.model_config = OmegaConf.to_container(cfg.model, resolve=True)
     model.input_config = {"num_points": cfg.data.num_points, "crop_size": cfg.data.crop_size}
-    if cfg.init_from:
-        state = torch.load(cfg.init_from, map_location="cpu", weights_only=True)
-        model.load_state_dict(state["state_dict"])
+    if init_state is not None:
+        model.load_state_dict(init_state["state_dict"])
         log.info("initialised weights from %s", cfg.init_from)
-    callbacks = [hydra.utils.instantiate(c) for c in cfg.callbacks.values()]
-    logger = hydra.utils.instantiate(cfg.logger)
-    trainer: L.Trainer = hydra.utils.instantiate(cfg.trainer, callbacks=callbacks, logger=logger)
+    callbacks = [instantiate(c) for c in cfg.callbacks.values()]
+    logger = instantiate(cfg.logger)
+    trainer: L.Trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=logger)
     trainer.fit(model, datamodule=datamodule, ckpt_path=cfg.ckpt_path)
 
     checkpoint = next(
@@ -77,7 +98,11 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
 
 @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="config")
 def main(cfg: DictConfig) -> float | None:
-    metrics, _ = train(cfg)
+    try:
+        metrics, _ = train(cfg)
+    except (DatasetError, ConfigError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        sys.exit(1)
     return metrics.get("val/quality")  # the value a sweeper optimises
 
 

@@ -25,12 +25,13 @@ from .test_ycb_reader import run_inspect
 
 
 def flat(tree: dict, prefix: str = "") -> dict[str, float]:
-    """Nested metrics as one level, for approximate comparison."""
+    """Nested metrics as one level, for approximate comparison (lists, such as the
+    skipped frames, are left out)."""
     items: dict[str, float] = {}
     for key, value in tree.items():
         if isinstance(value, dict):
             items.update(flat(value, f"{prefix}{key}/"))
-        else:
+        elif not isinstance(value, list):
             items[f"{prefix}{key}"] = value
     return items
 
@@ -79,7 +80,7 @@ def test_scoring_a_predictions_file_of_the_gt_itself(ycb_root, tmp_path):
     result = evaluate(f"predictions={predictions}", f"out={out}", *sample_overrides(ycb_root))
     assert result.returncode == 0, result.stderr[-3000:]
     metrics = json.loads((out / "metrics.json").read_text())
-    assert set(metrics) == set(BIN_KEYS)
+    assert set(metrics) == {*BIN_KEYS, "skipped"} and metrics["skipped"] == []
     total = sum(len(e["planes"]) for e in entries)
     for d_th in ("0.01", "0.02", "0.03", "0.04", "0.05"):
         row = metrics["all"][d_th]
@@ -119,7 +120,7 @@ def test_geometric_baseline_evaluation_of_the_real_sample(ycb_root, tmp_path):
         assert confidences == sorted(confidences, reverse=True)
         assert all(0 < c <= 1 for c in confidences)
     metrics = json.loads((out / "metrics.json").read_text())
-    assert set(metrics) == set(BIN_KEYS)
+    assert set(metrics) == {*BIN_KEYS, "skipped"} and metrics["skipped"] == []
     total = sum(len(e["planes"]) for e in entries)
     assert metrics["all"]["0.05"]["num_gt"] == total
     # Real planes are found on the real frame (seeded, so this is stable).

@@ -16,6 +16,7 @@ from symlit.data.dataset import FrameGroupedSampler, SymmetryDataset
 from symlit.data.objects import ObjectLibrary
 from symlit.data.samples import SampleConfig
 from symlit.data.ycb import MissingFileError, read_frame_list
+from symlit.errors import is_integer, require
 
 
 def resolve_list(root: Path, list_file: str | Path) -> Path:
@@ -101,6 +102,18 @@ class SymmetryDataModule(L.LightningDataModule):
             depth_window=depth_window,
             depth_window_scale=depth_window_scale,
             crop_size=crop_size,
+        )
+        require(
+            is_integer(batch_size) and batch_size >= 1,
+            "data.batch_size",
+            batch_size,
+            "an integer >= 1",
+        )
+        require(
+            is_integer(num_workers) and num_workers >= 0,
+            "data.num_workers",
+            num_workers,
+            "an integer >= 0",
         )
         if isinstance(augmentation, Mapping):
             augmentation = Augmentation(**augmentation)

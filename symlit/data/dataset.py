@@ -70,6 +70,21 @@ def _index_key(root: Path, frames: Sequence[str], min_valid_pixels: int) -> str:
     return digest.hexdigest()
 
 
+#: What a dataset left out: ``(frame id, instance or None for the whole frame, why)``.
+Skipped = tuple[str, int | None, str]
+
+
+def skipped_report(skipped: Sequence[Skipped]) -> list[str]:
+    """Lines that report what was left out, a count first (none when nothing was)."""
+    if not skipped:
+        return []
+    lines = [f"skipped {len(skipped)} frame(s) or instance(s):"]
+    for frame_id, instance, why in skipped:
+        where = frame_id if instance is None else f"{frame_id} instance {instance}"
+        lines.append(f"  {where}: {why}")
+    return lines
+
+
 def build_index(
     root: Path,
     frames: Sequence[str],
@@ -78,39 +93,51 @@ def build_index(
     skip_bad_frames: bool,
     cache_dir: Path | None = None,
     description: str = "Indexing frames",
-) -> list[InstanceRef]:
+) -> tuple[list[InstanceRef], list[Skipped]]:
     """Scan frames for instances; optionally cache the result keyed by files and mtimes.
 
-    A frame that cannot be read raises, or is logged and left out when ``skip_bad_frames``.
+    A frame that cannot be read raises, or is logged and left out when ``skip_bad_frames``;
+    an index with a skipped frame is not cached, so the next run reads it again. A cache
+    file that cannot be read is rebuilt with a warning naming it.
+
+    Returns:
+        the instances, and the frames left out.
     """
     cache_file = None
     if cache_dir is not None:
         cache_file = Path(cache_dir) / f"index-{_index_key(root, frames, min_valid_pixels)}.json"
         if cache_file.is_file():
-            return [InstanceRef(**entry) for entry in json.loads(cache_file.read_text())]
+            try:
+                entries = json.loads(cache_file.read_text())
+                return [InstanceRef(**entry) for entry in entries], []
+            except (OSError, ValueError, TypeError) as error:
+                log.warning("rebuilding the unreadable index cache %s: %s", cache_file, error)
     refs: list[InstanceRef] = []
+    skipped: list[Skipped] = []
     iterator: Iterable[str] = frames
     if len(frames) > 200:
         iterator = track(frames, description=description, transient=True)
-    bad = 0
     for frame_id in iterator:
         try:
             refs.extend(index_frame(root, frame_id, objects, min_valid_pixels))
         except DatasetError as error:
             if not skip_bad_frames:
                 raise
-            bad += 1
+            skipped.append((frame_id, None, str(error)))
             log.warning("skipping frame %s: %s", frame_id, error)
-    if bad:
+    if skipped:
         log.warning(
-            "%d of %d frames under %s could not be read and were skipped", bad, len(frames), root
+            "%d of %d frames under %s could not be read and were skipped",
+            len(skipped),
+            len(frames),
+            root,
         )
-    if cache_file is not None and not bad:
+    if cache_file is not None and not skipped:
         cache_file.parent.mkdir(parents=True, exist_ok=True)
         tmp = cache_file.with_suffix(".tmp")
         tmp.write_text(json.dumps([ref.__dict__ for ref in refs]))
         tmp.replace(cache_file)
-    return refs
+    return refs, skipped
 
 
 class FrameGroupedSampler(Sampler[int]):
@@ -184,7 +211,9 @@ class SymmetryDataset(Dataset):
         self.augmentation = augmentation
         self.seed = seed
         self.skip_bad_frames = skip_bad_frames
-        self.instances = build_index(
+        #: What was left out: unreadable frames (and instances, once observed).
+        self.skipped: list[Skipped]
+        self.instances, self.skipped = build_index(
             self.root,
             list(frames),
             objects,
@@ -242,6 +271,7 @@ class SymmetryDataset(Dataset):
                 if not self.skip_bad_frames:
                     raise
                 log.warning("skipping instance %d of frame %s: %s", ref.instance, ref.frame, error)
+                self.skipped.append((ref.frame, ref.instance, str(error)))
                 continue
             yield ref, frame, annotation
 
@@ -324,8 +354,8 @@ class FrameInstanceDataset(Dataset):
         self.config = config
         self.seed = seed
         self.instances: list[InstanceRef] = []
-        #: ``(frame id, instance or None for the whole frame, why)`` of what was left out.
-        self.skipped: list[tuple[str, int | None, str]] = []
+        #: What was left out.
+        self.skipped: list[Skipped] = []
         iterator: Iterable[str] = frame_ids
         if len(frame_ids) > 200:
             iterator = track(frame_ids, description="Indexing frames", transient=True)

@@ -19,7 +19,7 @@ import hydra
 from omegaconf import DictConfig
 
 from symlit.data.datamodule import resolve_list
-from symlit.data.dataset import SymmetryDataset
+from symlit.data.dataset import Skipped, SymmetryDataset, skipped_report
 from symlit.data.objects import ObjectLibrary
 from symlit.data.samples import SampleConfig
 from symlit.data.ycb import DatasetError, read_frame_list
@@ -30,8 +30,9 @@ def _round(values, digits: int = 6) -> list[float]:
     return [round(float(v), digits) for v in values]
 
 
-def inspect_frames(cfg: DictConfig) -> list[dict[str, Any]]:
-    """The JSON-ready ground truth of every indexed instance of ``cfg.frames``."""
+def inspect_frames(cfg: DictConfig) -> tuple[list[dict[str, Any]], list[Skipped]]:
+    """The JSON-ready ground truth of every indexed instance of ``cfg.frames``, and what
+    was left out."""
     root = Path(cfg.data.root).expanduser()
     objects = ObjectLibrary(
         cfg.data.classes, cfg.data.symmetries, cfg.data.models_root, cfg.data.circumference_band
@@ -70,18 +71,21 @@ def inspect_frames(cfg: DictConfig) -> list[dict[str, Any]]:
                 "planes": planes,
             }
         )
-    return entries
+    return entries, dataset.skipped
 
 
 @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="inspect")
 def main(cfg: DictConfig) -> None:
     try:
-        entries = inspect_frames(cfg)
+        entries, skipped = inspect_frames(cfg)
     except DatasetError as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(1)
     json.dump(entries, sys.stdout, indent=cfg.indent)
     sys.stdout.write("\n")
+    # This command's logging is off (stdout is the JSON): what was left out goes to stderr.
+    for line in skipped_report(skipped):
+        print(line, file=sys.stderr)
 
 
 if __name__ == "__main__":

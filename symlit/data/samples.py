@@ -21,6 +21,7 @@ from torch import Tensor
 from symlit.data.augment import Augmentation
 from symlit.data.objects import ObjectModel
 from symlit.data.ycb import MAX_PLANES, Frame
+from symlit.errors import is_integer, is_number, require
 from symlit.geometry import (
     backproject,
     occlusion_degree,
@@ -61,15 +62,18 @@ class SampleConfig:
     crop_size: int | None = None
 
     def __post_init__(self) -> None:
-        if self.num_points < 1:
-            raise ValueError(f"num_points must be >= 1, got {self.num_points}")
-        if self.depth_window < 1 or self.depth_window_scale <= 0:
-            raise ValueError(
-                f"depth_window must be >= 1 pixel and depth_window_scale > 0, got "
-                f"{self.depth_window} and {self.depth_window_scale}"
-            )
-        if self.crop_size is not None and self.crop_size < 8:
-            raise ValueError(f"crop_size must be None or >= 8 pixels, got {self.crop_size}")
+        for key in ("num_points", "min_valid_pixels", "depth_window"):
+            value = getattr(self, key)
+            require(is_integer(value) and value >= 1, f"data.{key}", value, "an integer >= 1")
+        for key in ("visibility_tolerance", "depth_window_scale"):
+            value = getattr(self, key)
+            require(is_number(value) and value > 0, f"data.{key}", value, "a number > 0")
+        require(
+            self.crop_size is None or (is_integer(self.crop_size) and self.crop_size >= 8),
+            "data.crop_size",
+            self.crop_size,
+            "null or an integer >= 8 (pixels)",
+        )
 
 
 class Sample(TypedDict):

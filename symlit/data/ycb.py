@@ -16,16 +16,14 @@ import cv2
 import numpy as np
 import scipy.io
 
+from symlit.errors import DatasetError
+
 #: Most reflective planes an object carries in ``symmetries.txt`` (rows 2 to 4 of a block).
 MAX_PLANES = 3
 #: Fields every ``-meta.mat`` must hold.
 META_FIELDS = ("cls_indexes", "poses", "intrinsic_matrix", "factor_depth")
 #: The fields that describe the camera alone.
 CAMERA_FIELDS = ("intrinsic_matrix", "factor_depth")
-
-
-class DatasetError(RuntimeError):
-    """A dataset file is missing, unreadable or not in the expected format."""
 
 
 class MissingFileError(DatasetError, FileNotFoundError):
@@ -100,6 +98,11 @@ def read_symmetries(path: str | Path, num_classes: int | None = None) -> list[Sy
             ) from error
         if len(values) != 3:
             raise DatasetError(f"{path}:{line_number}: expected 3 numbers, got {len(values)}")
+        if not np.isfinite(values).all():
+            raise DatasetError(
+                f"{path}:{line_number}: expected 3 finite numbers (zeros mean none), "
+                f"got {line.strip()!r}"
+            )
         blocks[-1].append((line_number, values))
     blocks = [block for block in blocks if block]
     if num_classes is not None and len(blocks) != num_classes:
@@ -137,6 +140,12 @@ def read_model_points(path: str | Path) -> np.ndarray:
         raise DatasetError(f"{path}: expected 'x y z' per line: {error}") from error
     if points.shape[1] != 3 or len(points) == 0:
         raise DatasetError(f"{path}: expected M x 3 model points, got shape {points.shape}")
+    bad = ~np.isfinite(points).all(axis=1)
+    if bad.any():
+        raise DatasetError(
+            f"{path}:{int(np.argmax(bad)) + 1}: {int(bad.sum())} model point(s) are not finite "
+            "(expected metres)"
+        )
     return points
 
 
@@ -227,8 +236,13 @@ def _camera_fields(mat: dict[str, np.ndarray], path: Path) -> tuple[np.ndarray, 
         raise DatasetError(
             f"{path}: field 'intrinsic_matrix' has shape {intrinsics.shape}, expected (3, 3)"
         )
+    if not np.isfinite(intrinsics).all() or not (intrinsics[0, 0] > 0 and intrinsics[1, 1] > 0):
+        raise DatasetError(
+            f"{path}: field 'intrinsic_matrix' is {intrinsics.tolist()}, expected finite "
+            "values with focal lengths > 0"
+        )
     depth_factor = float(np.asarray(mat["factor_depth"]).reshape(-1)[0])
-    if not depth_factor > 0:
+    if not (np.isfinite(depth_factor) and depth_factor > 0):
         raise DatasetError(f"{path}: field 'factor_depth' is {depth_factor}, expected > 0")
     return intrinsics, depth_factor
 
@@ -252,6 +266,12 @@ def read_meta(path: str | Path, num_classes: int | None = None) -> FrameMeta:
         raise DatasetError(
             f"{path}: field 'poses' has shape {poses.shape}, expected (3, 4, {len(class_ids)}) "
             "for the instances of 'cls_indexes'"
+        )
+    bad = [k for k in range(poses.shape[2]) if not np.isfinite(poses[:, :, k]).all()]
+    if bad:
+        raise DatasetError(
+            f"{path}: field 'poses' is not finite for instance(s) {bad} (classes "
+            f"{class_ids[bad].tolist()}; expected [R|t] in metres)"
         )
     intrinsics, depth_factor = _camera_fields(mat, path)
     if num_classes is not None:

@@ -14,6 +14,7 @@ from torch import Tensor
 from torchmetrics import CatMetric, MetricCollection
 from torchmetrics.classification import BinaryPrecision, BinaryRecall
 
+from symlit.errors import is_number, require
 from symlit.geometry import normal_angle_deg
 from symlit.inference import Detections
 from symlit.losses import (
@@ -96,6 +97,20 @@ class SymmetryModule(L.LightningModule):
         compile_network: bool = False,
     ) -> None:
         super().__init__()
+        for key, value in (
+            ("eps1", eps1),
+            ("eps2", eps2),
+            ("proposal_offset_scale", proposal_offset_scale),
+        ):
+            require(is_number(value) and value > 0, f"model.{key}", value, "metres > 0")
+        require(
+            is_number(confidence_threshold) and 0 <= confidence_threshold < 1,
+            "model.confidence_threshold",
+            confidence_threshold,
+            "a probability in [0, 1)",
+        )
+        for key, value in (("normal_weight", normal_weight), ("proposal_weight", proposal_weight)):
+            require(is_number(value) and value >= 0, f"model.{key}", value, "a weight >= 0")
         # Plain values only: checkpoints stay loadable with torch.load(weights_only=True).
         self.save_hyperparameters(
             ignore=["net", "optimizer", "scheduler", "pr_metric", "inference"]

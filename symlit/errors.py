@@ -1,0 +1,54 @@
+"""Errors that stop a command with one line naming the file or key, the value and what
+was expected, and the helpers that raise them."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import hydra
+from hydra.errors import InstantiationException
+
+
+class DatasetError(RuntimeError):
+    """A dataset file is missing, unreadable or not in the expected format."""
+
+
+class ConfigError(ValueError):
+    """A config value is of the wrong type or out of range."""
+
+
+def instantiate(config: Any, **kwargs: Any) -> Any:
+    """``hydra.utils.instantiate``, re-raising a :class:`ConfigError` or
+    :class:`DatasetError` of the constructor as itself (Hydra wraps it in an
+    ``InstantiationException`` whose message holds a traceback-like chain)."""
+    try:
+        return hydra.utils.instantiate(config, **kwargs)
+    except InstantiationException as error:
+        cause = error.__cause__
+        while isinstance(cause, InstantiationException):
+            cause = cause.__cause__
+        if isinstance(cause, ConfigError | DatasetError):
+            raise cause from None
+        raise
+
+
+def require(condition: bool, key: str, value: Any, expected: str) -> None:
+    """Raise a :class:`ConfigError` ``"<key>: expected <expected>, got <value>"`` unless
+    ``condition`` holds."""
+    if not condition:
+        raise ConfigError(f"{key}: expected {expected}, got {value!r}")
+
+
+def is_integer(value: Any) -> bool:
+    """An int that is not a bool."""
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def is_number(value: Any) -> bool:
+    """A finite int or float that is not a bool."""
+    return (
+        isinstance(value, int | float)
+        and not isinstance(value, bool)
+        and value == value
+        and abs(value) != float("inf")
+    )
