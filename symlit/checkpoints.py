@@ -30,10 +30,10 @@ def read_checkpoint(path: str | Path, device: torch.device | str = "cpu") -> dic
     try:
         checkpoint = torch.load(path, map_location=device, weights_only=True)
     except Exception as error:  # torch raises several types for damaged files
-        reason = str(error).splitlines()[0] if str(error) else type(error).__name__
+        # torch's own message can advise weights_only=False: not for files of unknown origin.
         raise DatasetError(
-            f"{path}: cannot be read as a checkpoint of symlit.train (truncated or another "
-            f"format?): {reason}"
+            f"{path}: cannot be read as a checkpoint of symlit.train (truncated, or another "
+            f"format; {type(error).__name__})"
         ) from error
     if not isinstance(checkpoint, dict) or "state_dict" not in checkpoint:
         raise DatasetError(f"{path}: no 'state_dict' (expected a checkpoint of symlit.train)")

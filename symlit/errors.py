@@ -3,7 +3,9 @@ was expected, and the helpers that raise them."""
 
 from __future__ import annotations
 
-from typing import Any
+import sys
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 import hydra
 from hydra.errors import InstantiationException
@@ -52,3 +54,17 @@ def is_number(value: Any) -> bool:
         and value == value
         and abs(value) != float("inf")
     )
+
+
+Result = TypeVar("Result")
+
+
+def exit_on_bad_input(task: Callable[[], Result]) -> Result:
+    """Run a command's ``task``; a :class:`DatasetError` or a ``ValueError`` (bad input,
+    :class:`ConfigError` included) ends it with one line ``error: ...`` on stderr and exit
+    status 1 instead of a traceback."""
+    try:
+        return task()
+    except (DatasetError, ValueError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        sys.exit(1)

@@ -35,7 +35,7 @@ from symlit.data.datamodule import SymmetryDataModule
 from symlit.data.dataset import SymmetryDataset, skipped_report
 from symlit.data.samples import observed_points
 from symlit.data.ycb import DatasetError
-from symlit.errors import instantiate
+from symlit.errors import exit_on_bad_input, instantiate
 from symlit.inference import TARGET_KEYS, Detections
 from symlit.metrics import BIN_KEYS, SymmetryPR
 from symlit.paths import CONFIG_DIR
@@ -183,11 +183,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
 
 @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="evaluate")
 def main(cfg: DictConfig) -> None:
-    try:
-        evaluate(cfg)
-    except (DatasetError, ValueError) as error:
-        print(f"error: {error}", file=sys.stderr)
-        sys.exit(1)
+    exit_on_bad_input(lambda: evaluate(cfg))
 
 
 if __name__ == "__main__":

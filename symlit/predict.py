@@ -37,13 +37,13 @@ from symlit.data.dataset import FrameInstanceDataset, FrameReader, skipped_repor
 from symlit.data.rgbd import read_rgbd_frame
 from symlit.data.samples import SampleConfig, observed_points, valid_pixel_mask
 from symlit.data.ycb import (
-    DatasetError,
     Frame,
     normalise_frame_id,
     read_classes,
     read_frame,
     read_frame_list,
 )
+from symlit.errors import exit_on_bad_input
 from symlit.paths import CONFIG_DIR
 from symlit.predictions import prediction_rows
 from symlit.predictors import (
@@ -236,11 +236,7 @@ def predict(cfg: DictConfig) -> list[dict[str, Any]]:
 
 @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="predict")
 def main(cfg: DictConfig) -> None:
-    try:
-        predict(cfg)
-    except (DatasetError, ValueError) as error:
-        print(f"error: {error}", file=sys.stderr)
-        sys.exit(1)
+    exit_on_bad_input(lambda: predict(cfg))
 
 
 if __name__ == "__main__":

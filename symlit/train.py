@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import logging
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -24,8 +23,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from symlit.callbacks import StageSwitch
 from symlit.checkpoints import read_checkpoint
-from symlit.data.ycb import DatasetError
-from symlit.errors import ConfigError, instantiate, is_integer, require
+from symlit.errors import exit_on_bad_input, instantiate, is_integer, require
 from symlit.paths import CONFIG_DIR
 
 log = logging.getLogger(__name__)
@@ -98,11 +96,7 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
 
 @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="config")
 def main(cfg: DictConfig) -> float | None:
-    try:
-        metrics, _ = train(cfg)
-    except (DatasetError, ConfigError) as error:
-        print(f"error: {error}", file=sys.stderr)
-        sys.exit(1)
+    metrics, _ = exit_on_bad_input(lambda: train(cfg))
     return metrics.get("val/quality")  # the value a sweeper optimises
 
 

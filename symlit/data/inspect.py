@@ -22,7 +22,8 @@ from symlit.data.datamodule import resolve_list
 from symlit.data.dataset import Skipped, SymmetryDataset, skipped_report
 from symlit.data.objects import ObjectLibrary
 from symlit.data.samples import SampleConfig
-from symlit.data.ycb import DatasetError, read_frame_list
+from symlit.data.ycb import read_frame_list
+from symlit.errors import exit_on_bad_input
 from symlit.paths import CONFIG_DIR
 
 
@@ -76,11 +77,7 @@ def inspect_frames(cfg: DictConfig) -> tuple[list[dict[str, Any]], list[Skipped]
 
 @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="inspect")
 def main(cfg: DictConfig) -> None:
-    try:
-        entries, skipped = inspect_frames(cfg)
-    except DatasetError as error:
-        print(f"error: {error}", file=sys.stderr)
-        sys.exit(1)
+    entries, skipped = exit_on_bad_input(lambda: inspect_frames(cfg))
     json.dump(entries, sys.stdout, indent=cfg.indent)
     sys.stdout.write("\n")
     # This command's logging is off (stdout is the JSON): what was left out goes to stderr.
