@@ -5,12 +5,16 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import os
 import shutil
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from filelock import FileLock, Timeout
+
 from symlit.data.datamodule import SymmetryDataModule
+from symlit.data.ycb import DatasetError, frame_path, read_frame_list
 from symlit.synth import scene_config
 from symlit.synth.generate import GENERATOR_VERSION, generate_dataset
 from symlit.synth.scene import SceneConfig
@@ -52,6 +56,22 @@ def synth_cache_key(
         "png_compression": png_compression,
     }
     return hashlib.sha1(json.dumps(description, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def check_rendered(root: Path) -> None:
+    """Raise a :class:`DatasetError` unless every frame of ``root``'s lists has its four
+    files (a render that lost files is not marked complete)."""
+    missing = []
+    for listing in sorted((root / "image_sets").glob("*.txt")):
+        for frame_id in read_frame_list(listing):
+            for suffix in ("color.png", "depth.png", "label.png", "meta.mat"):
+                if not frame_path(root, frame_id, suffix).is_file():
+                    missing.append(frame_path(root, frame_id, suffix))
+    if missing:
+        raise DatasetError(
+            f"{root}: the render is incomplete, {len(missing)} file(s) missing (e.g. "
+            f"{missing[0]}); it is not used"
+        )
 
 
 class SyntheticDataModule(SymmetryDataModule):
@@ -133,19 +153,39 @@ class SyntheticDataModule(SymmetryDataModule):
         return (self.root / _COMPLETE).is_file()
 
     def prepare_data(self) -> None:
-        """Render the dataset unless the cache already holds it (runs on one process)."""
+        """Render the dataset unless the cache already holds it (runs on one process).
+
+        A lock file beside the dataset makes concurrent runs on one cache wait for a
+        single render. Each render goes to a folder of its own (``<key>.partial-<pid>``),
+        is checked against its frame lists, and is renamed into place only when complete.
+        """
         if self.is_rendered:
             log.info("using the cached synthetic dataset %s", self.root)
             return
-        if self.root.exists():
-            log.warning("discarding an incomplete synthetic dataset at %s", self.root)
-            shutil.rmtree(self.root)
-        log.info("rendering the synthetic dataset into %s", self.root)
-        partial = self.root.with_name(self.root.name + ".partial")
-        shutil.rmtree(partial, ignore_errors=True)
-        generate_dataset(partial, **self.generator)
-        (partial / _COMPLETE).write_text("")
-        partial.rename(self.root)
+        lock = FileLock(str(self.root) + ".lock")
+        try:
+            lock.acquire(timeout=0)
+        except Timeout:
+            log.info("waiting for another run rendering %s (%s)", self.root, lock.lock_file)
+            lock.acquire()
+        try:
+            if self.is_rendered:  # rendered by the run this one waited for
+                log.info("using the cached synthetic dataset %s", self.root)
+                return
+            if self.root.exists():
+                log.warning("discarding an incomplete synthetic dataset at %s", self.root)
+                shutil.rmtree(self.root)
+            for stale in self.root.parent.glob(f"{self.root.name}.partial*"):
+                log.warning("removing the unfinished render %s", stale)
+                shutil.rmtree(stale, ignore_errors=True)
+            log.info("rendering the synthetic dataset into %s", self.root)
+            partial = self.root.with_name(f"{self.root.name}.partial-{os.getpid()}")
+            generate_dataset(partial, **self.generator)
+            check_rendered(partial)
+            (partial / _COMPLETE).write_text("")
+            partial.rename(self.root)
+        finally:
+            lock.release()
 
     def setup(self, stage: str | None = None) -> None:
         if not self.is_rendered:  # e.g. used without a Trainer

@@ -17,6 +17,9 @@ import io
 import json
 import math
 import multiprocessing
+import os
+import threading
+import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -209,10 +212,20 @@ def render_scene(job: SceneJob, classes: list[ObjectClass], config: SceneConfig)
 _WORKER_STATE: tuple[list[ObjectClass], SceneConfig] | None = None
 
 
-def _init_worker(classes: list[ObjectClass], config: SceneConfig) -> None:
+def _exit_with(parent: int) -> None:
+    """Poll the parent process; exit this worker once it is gone (a ``kill -9`` of the
+    parent leaves spawned pool workers blocked on their queue forever otherwise)."""
+    while True:
+        time.sleep(1.0)
+        if os.getppid() != parent:
+            os._exit(1)
+
+
+def _init_worker(classes: list[ObjectClass], config: SceneConfig, parent: int) -> None:
     global _WORKER_STATE
     _WORKER_STATE = (classes, config)
     torch.set_num_threads(1)  # one process per core: threads would only compete
+    threading.Thread(target=_exit_with, args=(parent,), daemon=True).start()
 
 
 def _render_in_worker(job: SceneJob) -> list[dict]:
@@ -294,7 +307,10 @@ def generate_dataset(
             # Spawned, not forked: a fork after torch has started its thread pool deadlocks.
             context = multiprocessing.get_context("spawn")
             with ProcessPoolExecutor(
-                workers, mp_context=context, initializer=_init_worker, initargs=(classes, config)
+                workers,
+                mp_context=context,
+                initializer=_init_worker,
+                initargs=(classes, config, os.getpid()),
             ) as pool:
                 for scene_stats in pool.map(_render_in_worker, jobs):
                     stats.extend(scene_stats)
