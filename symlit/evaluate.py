@@ -39,6 +39,7 @@ from symlit.errors import exit_on_bad_input, instantiate
 from symlit.inference import TARGET_KEYS, Detections
 from symlit.metrics import BIN_KEYS, SymmetryPR
 from symlit.paths import CONFIG_DIR
+from symlit.plane_errors import ANGLE_LIMITS, PlaneErrors
 from symlit.predictions import check_rows_known, prediction_rows, read_predictions
 from symlit.predictors import (
     FilePredictor,
@@ -53,11 +54,22 @@ from symlit.visualize import draw_instance_planes
 log = logging.getLogger(__name__)
 
 
-def score(detections: Iterable[Detections], metric: SymmetryPR) -> Iterator[dict[str, Any]]:
-    """Score every batch of detections against the ground truth of its own samples;
-    yields predictions-file rows, one per instance."""
+def score(
+    detections: Iterable[Detections], metric: SymmetryPR, errors: PlaneErrors
+) -> Iterator[dict[str, Any]]:
+    """Score every batch of detections against the ground truth of its own samples (Table 1
+    and the one-to-one F1 and matched-plane errors); yields predictions-file rows, one per
+    instance."""
     for batch in detections:
         metric.update(*(batch.targets[key] for key in TARGET_KEYS), planes=batch.planes)
+        targets = batch.targets
+        errors.update(
+            targets["plane_normals"],
+            targets["plane_points"],
+            targets["plane_mask"],
+            targets["occlusion"],
+            planes=batch.planes,
+        )
         yield from prediction_rows(batch)
 
 
@@ -100,6 +112,35 @@ def print_table(metrics: dict[str, Any], reference: DictConfig, d_th: str, conso
                 cell += f" [{paper[name]:.3f}]"
             cells.append(cell)
         table.add_row(label, *cells, f"{row['ap']:.3f}", str(row["num_gt"]))
+    console.print(table)
+
+
+def print_errors(metrics: dict[str, Any], d_th: str, console) -> None:
+    """The one-to-one F1 and the matched planes' errors per occlusion bin."""
+    table = Table(
+        title=f"One-to-one F1 (Hungarian) and errors of the matched planes, d_th = {d_th} m"
+    )
+    for column in ("occlusion", "F1", "P", "R", "matched", "angle", "offset", "<= 5/10/15 deg"):
+        table.add_column(column, justify="right")
+    labels = {"all": "all", "occ_lt60": "< 60 %", "occ_60_80": "60-80 %", "occ_ge80": ">= 80 %"}
+    for key, label in labels.items():
+        f1, error = metrics["fscore"][key], metrics["errors"][key]
+        if error["matched"]:
+            shares = "/".join(f"{error[f'within_{k:g}_deg']:.2f}" for k in ANGLE_LIMITS)
+            angle = f"{error['median_angle_deg']:.1f} deg"
+            offset = f"{error['median_offset_mm']:.1f} mm"
+        else:
+            shares = angle = offset = "-"
+        table.add_row(
+            label,
+            f"{f1['f1']:.3f}",
+            f"{f1['precision']:.3f}",
+            f"{f1['recall']:.3f}",
+            str(error["matched"]),
+            angle,
+            offset,
+            shares,
+        )
     console.print(table)
 
 
@@ -151,7 +192,8 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     # Made only once every input has been checked: a bad input leaves no run folder behind.
     out = Path(cfg.out) if cfg.out else Path(HydraConfig.get().runtime.output_dir)
     out.mkdir(parents=True, exist_ok=True)
-    rows = score(predictor.detect(loader), metric)
+    errors = PlaneErrors.like(metric)
+    rows = score(predictor.detect(loader), metric, errors)
     written = []
     if cfg.predictions:
         written = list(rows)
@@ -163,6 +205,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
                 written.append(row)
     result = metric.compute()
     metrics: dict[str, Any] = {key: result[key] for key in BIN_KEYS}
+    metrics.update(errors.compute())
     metrics["skipped"] = [
         {"frame": frame, "instance": instance, "reason": why}
         for frame, instance, why in dataset.skipped
@@ -174,7 +217,9 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
         plt.close(figure)
     draw_examples(dataset, written, cfg.figures, out)
     first = f"{metric.distance_thresholds[0]:.2f}"
-    print_table(metrics, cfg.paper_table1, first, Console(width=120))
+    console = Console(width=120)
+    print_table(metrics, cfg.paper_table1, first, console)
+    print_errors(metrics, first, console)
     print(f"wrote {out / 'metrics.json'}")
     for line in skipped_report(dataset.skipped):
         print(line, file=sys.stderr)

@@ -16,6 +16,7 @@ import torch.multiprocessing as mp
 
 from symlit.inference import fuse_planes
 from symlit.metrics import BIN_KEYS, SymmetryPR
+from symlit.plane_errors import PlaneErrors
 from symlit.testing import box_predictions
 
 from .conftest import REPO_ROOT
@@ -34,6 +35,18 @@ def flat(tree: dict, prefix: str = "") -> dict[str, float]:
         elif not isinstance(value, list):
             items[f"{prefix}{key}"] = value
     return items
+
+
+def assert_same_figures(rescored: dict, original: dict) -> None:
+    """A predictions file scores to its run's figures: the counts exactly, the matched
+    planes' errors to the file's 6 digits."""
+    counted = {k: v for k, v in rescored.items() if k != "errors"}
+    assert flat(counted) == pytest.approx(
+        flat({k: v for k, v in original.items() if k != "errors"}), nan_ok=True, abs=1e-6
+    )
+    errors = flat(rescored["errors"])
+    for key, value in flat(original["errors"]).items():
+        assert errors[key] == (value if value is None else pytest.approx(value, rel=1e-3)), key
 
 
 def evaluate(*overrides: str, cwd: Path = REPO_ROOT) -> subprocess.CompletedProcess:
@@ -80,7 +93,7 @@ def test_scoring_a_predictions_file_of_the_gt_itself(ycb_root, tmp_path):
     result = evaluate(f"predictions={predictions}", f"out={out}", *sample_overrides(ycb_root))
     assert result.returncode == 0, result.stderr[-3000:]
     metrics = json.loads((out / "metrics.json").read_text())
-    assert set(metrics) == {*BIN_KEYS, "skipped"} and metrics["skipped"] == []
+    assert set(metrics) == {*BIN_KEYS, "fscore", "errors", "skipped"} and metrics["skipped"] == []
     total = sum(len(e["planes"]) for e in entries)
     for d_th in ("0.01", "0.02", "0.03", "0.04", "0.05"):
         row = metrics["all"][d_th]
@@ -120,7 +133,7 @@ def test_geometric_baseline_evaluation_of_the_real_sample(ycb_root, tmp_path):
         assert confidences == sorted(confidences, reverse=True)
         assert all(0 < c <= 1 for c in confidences)
     metrics = json.loads((out / "metrics.json").read_text())
-    assert set(metrics) == {*BIN_KEYS, "skipped"} and metrics["skipped"] == []
+    assert set(metrics) == {*BIN_KEYS, "fscore", "errors", "skipped"} and metrics["skipped"] == []
     total = sum(len(e["planes"]) for e in entries)
     assert metrics["all"]["0.05"]["num_gt"] == total
     # Real planes are found on the real frame (seeded, so this is stable).
@@ -135,7 +148,7 @@ def test_geometric_baseline_evaluation_of_the_real_sample(ycb_root, tmp_path):
     )
     assert result.returncode == 0, result.stderr[-3000:]
     rescored = json.loads((again / "metrics.json").read_text())
-    assert flat(rescored) == pytest.approx(flat(metrics), nan_ok=True, abs=1e-6)
+    assert_same_figures(rescored, metrics)
 
 
 def test_an_unknown_method_is_reported(ycb_root, tmp_path):
@@ -181,7 +194,7 @@ def test_network_evaluation_end_to_end(tmp_path):
     )
     assert result.returncode == 0, result.stderr[-3000:]
     rescored = json.loads((again / "metrics.json").read_text())
-    assert flat(rescored) == pytest.approx(flat(written), nan_ok=True, abs=1e-6)
+    assert_same_figures(rescored, written)
 
 
 def _free_port() -> int:
@@ -201,37 +214,40 @@ def _batches():
     return points, confidence, normals, gt_normals, gt_points, gt_mask, occlusion, circumference
 
 
-def _update(metric: SymmetryPR, rows: slice) -> None:
+def _update(metrics: tuple[SymmetryPR, PlaneErrors], rows: slice) -> None:
     points, confidence, normals, gt_n, gt_p, gt_m, occ, circ = _batches()
-    metric.update(
-        gt_n[rows],
-        gt_p[rows],
-        gt_m[rows],
-        occ[rows],
-        circ[rows],
-        planes=fuse_planes(
-            points[rows],
-            confidence[rows],
-            normals[rows],
-            ransac_config(),
-            generator=torch.Generator().manual_seed(0),
-        ),
+    planes = fuse_planes(
+        points[rows],
+        confidence[rows],
+        normals[rows],
+        ransac_config(),
+        generator=torch.Generator().manual_seed(0),
     )
+    pr, errors = metrics
+    pr.update(gt_n[rows], gt_p[rows], gt_m[rows], occ[rows], circ[rows], planes=planes)
+    errors.update(gt_n[rows], gt_p[rows], gt_m[rows], occ[rows], planes=planes)
 
 
-def _metric() -> SymmetryPR:
-    return SymmetryPR([0.01, 0.02, 0.03, 0.04, 0.05], 20.0, [0.6, 0.8], [0.10, 0.15])
+def _metric() -> tuple[SymmetryPR, PlaneErrors]:
+    pr = SymmetryPR([0.01, 0.02, 0.03, 0.04, 0.05], 20.0, [0.6, 0.8], [0.10, 0.15])
+    return pr, PlaneErrors.like(pr)
+
+
+def _results(metrics: tuple[SymmetryPR, PlaneErrors]) -> dict:
+    pr, errors = metrics
+    result = pr.compute()
+    return {**{k: result[k] for k in BIN_KEYS}, **errors.compute()}
 
 
 def _rank(rank: int, port: int, out: str) -> None:
     os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
     dist.init_process_group("gloo", rank=rank, world_size=2)
-    metric = _metric()
+    metrics = _metric()
     # Different numbers of instances per rank: 7 and 3.
-    _update(metric, slice(0, 7) if rank == 0 else slice(7, 10))
-    result = metric.compute()
+    _update(metrics, slice(0, 7) if rank == 0 else slice(7, 10))
+    result = _results(metrics)
     if rank == 0:
-        Path(out).write_text(json.dumps({k: result[k] for k in BIN_KEYS}))
+        Path(out).write_text(json.dumps(result))
     dist.destroy_process_group()
 
 
@@ -242,7 +258,8 @@ def test_symmetry_pr_is_the_same_on_two_ranks_as_in_one_process(tmp_path):
     single = _metric()
     _update(single, slice(0, 7))
     _update(single, slice(7, 10))
-    expected = {k: single.compute()[k] for k in BIN_KEYS}
+    expected = _results(single)
+    assert expected["errors"]["all"]["matched"] > 0
     out = tmp_path / "ddp.json"
     mp.spawn(_rank, args=(_free_port(), str(out)), nprocs=2, join=True)
     assert flat(json.loads(out.read_text())) == pytest.approx(flat(expected), nan_ok=True)

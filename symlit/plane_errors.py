@@ -1,0 +1,229 @@
+"""The field's other plane figures, on the same predictions as Table 1.
+
+- **One-to-one F1** (``fscore``): per instance, the predictions at or above a confidence
+  threshold are matched one to one to the GT planes (Hungarian assignment,
+  ``scipy.optimize.linear_sum_assignment``) among the pairs that match by the paper's rule
+  (within ``angle_threshold`` degrees and ``d_th`` metres, DESIGN.md section 4); matched
+  pairs are true positives, the other predictions false positives, the other GT planes
+  false negatives. F1 = 2 TP / (2 TP + FP + FN), summed over instances, at the threshold
+  that maximises it. Unlike Table 1's rule, a second prediction of one GT plane is a false
+  positive here.
+- **Errors of matched planes** (``errors``): for every GT plane matched by the paper's rule,
+  the angle (degrees, sign-free) and offset (metres, ``|n_gt . (c - c_gt)|``) of its most
+  confident matching prediction: median, and the share within 5, 10 and 15 degrees.
+
+Both per occlusion bin (``all``, ``occ_lt60``, ``occ_60_80``, ``occ_ge80``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from scipy.optimize import linear_sum_assignment
+from torch import Tensor
+from torchmetrics import Metric
+
+from symlit.geometry import normal_angle_deg
+from symlit.inference import FusedPlanes
+from symlit.metrics import bin_membership, score_bins
+
+#: The bins of these figures: all instances, then the occlusion bins.
+OCCLUSION_KEYS = ("all", "occ_lt60", "occ_60_80", "occ_ge80")
+#: Angle limits of the ``within_<k>_deg`` shares.
+ANGLE_LIMITS = (5.0, 10.0, 15.0)
+
+
+def plane_match_errors(
+    pred_normals: Tensor,
+    pred_points: Tensor,
+    gt_normals: Tensor,
+    gt_points: Tensor,
+) -> tuple[Tensor, Tensor]:
+    """Angle and offset of every prediction to every GT plane of its instance.
+
+    Args:
+        pred_normals, pred_points: (B, P, 3); gt_normals, gt_points: (B, G, 3).
+
+    Returns:
+        angles (B, P, G), degrees in [0, 90]; offsets (B, P, G), metres,
+        ``|n_gt . (c_pred - c_gt)|``.
+    """
+    angles = normal_angle_deg(pred_normals[:, :, None], gt_normals[:, None])
+    offsets = ((pred_points[:, :, None] - gt_points[:, None]) * gt_normals[:, None]).sum(-1)
+    return angles, offsets.abs()
+
+
+def one_to_one_counts(
+    admissible: np.ndarray, confidence_bins: np.ndarray, num_gt: int, num_thresholds: int
+) -> np.ndarray:
+    """TP, FP, FN of one instance at every confidence threshold.
+
+    Args:
+        admissible: (P, G) bool, pairs that match by the paper's rule (real ones only).
+        confidence_bins: (P,) :func:`symlit.metrics.score_bins` of the predictions'
+            confidences (a prediction passes thresholds ``1 .. bin``).
+        num_gt: the instance's GT planes.
+        num_thresholds: T.
+
+    Returns:
+        (T, 3) int64: TP, FP, FN at thresholds ``1 .. T``.
+    """
+    order = np.argsort(-confidence_bins, kind="stable")
+    # The predictions kept at a threshold are always the k most confident.
+    table = np.zeros((len(order) + 1, 3), dtype=np.int64)
+    for k in range(len(order) + 1):
+        kept = admissible[order[:k]]
+        rows, cols = linear_sum_assignment(kept, maximize=True) if k else ([], [])
+        tp = int(kept[rows, cols].sum()) if k else 0
+        table[k] = (tp, k - tp, num_gt - tp)
+    thresholds = np.arange(1, num_thresholds + 1)
+    kept_count = (confidence_bins[None, :] >= thresholds[:, None]).sum(1)
+    return table[kept_count]
+
+
+def best_f1(counts: Tensor) -> dict[str, float]:
+    """F1, precision and recall at the threshold maximising F1 (the lowest on ties).
+
+    Args:
+        counts: (T, 3) summed TP, FP, FN per threshold ``k / T``.
+    """
+    tp, fp, fn = counts.double().unbind(-1)
+    f1 = 2 * tp / (2 * tp + fp + fn).clamp_min(1)
+    best = int(f1.argmax())
+    return {
+        "f1": float(f1[best]),
+        "precision": float(tp[best] / (tp[best] + fp[best]).clamp_min(1)),
+        "recall": float(tp[best] / (tp[best] + fn[best]).clamp_min(1)),
+        "threshold": (best + 1) / counts.shape[0],
+    }
+
+
+def error_summary(angles: Tensor, offsets: Tensor) -> dict[str, float | int | None]:
+    """Median angle (degrees) and offset (mm) of matched planes and the share of angles
+    within each of :data:`ANGLE_LIMITS`; None (no figure) where no plane matched."""
+    summary: dict[str, float | int | None] = {"matched": int(angles.numel())}
+    empty = angles.numel() == 0
+    summary["median_angle_deg"] = None if empty else float(angles.median())
+    summary["median_offset_mm"] = None if empty else float(offsets.median() * 1000)
+    for limit in ANGLE_LIMITS:
+        share = None if empty else float((angles <= limit).double().mean())
+        summary[f"within_{limit:g}_deg"] = share
+    return summary
+
+
+class PlaneErrors(Metric):
+    """One-to-one F1 and the errors of matched planes (see the module docstring), per
+    occlusion bin, at one distance threshold. DDP-safe: TP / FP / FN per threshold are
+    summed, the matched planes' errors concatenated.
+
+    Args:
+        distance_threshold: d_th, metres (Table 1's first, 0.01).
+        angle_threshold: degrees (20).
+        occlusion_edges: occlusion bin edges (0.6, 0.8).
+        num_thresholds: confidence grid size (1000: 0.001 ... 1.000).
+    """
+
+    is_differentiable = False
+    higher_is_better = True
+    full_state_update = False
+
+    def __init__(
+        self,
+        distance_threshold: float,
+        angle_threshold: float,
+        occlusion_edges: Sequence[float],
+        num_thresholds: int,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(**kwargs)
+        self.distance_threshold = float(distance_threshold)
+        self.angle_threshold = float(angle_threshold)
+        self.occlusion_edges = [float(e) for e in occlusion_edges]
+        self.num_thresholds = num_thresholds
+        shape = (len(OCCLUSION_KEYS), num_thresholds, 3)
+        self.add_state("counts", torch.zeros(shape, dtype=torch.long), dist_reduce_fx="sum")
+        self.add_state("angles", [], dist_reduce_fx="cat")
+        self.add_state("offsets", [], dist_reduce_fx="cat")
+        self.add_state("bins", [], dist_reduce_fx="cat")
+
+    @classmethod
+    def like(cls, metric: Any) -> PlaneErrors:
+        """The figures at the settings of a :class:`symlit.metrics.SymmetryPR`, at its
+        first distance threshold."""
+        return cls(
+            metric.distance_thresholds[0],
+            metric.angle_threshold,
+            metric.occlusion_edges,
+            metric.num_thresholds,
+        )
+
+    def update(
+        self,
+        gt_normals: Tensor,
+        gt_points: Tensor,
+        gt_mask: Tensor,
+        occlusion: Tensor,
+        planes: FusedPlanes,
+    ) -> None:
+        """Add a batch: GT planes (B, G, 3) with ``gt_mask`` (B, G), occlusion (B,), and the
+        instances' detections."""
+        angles, offsets = plane_match_errors(
+            planes.normals.to(gt_points.dtype),
+            planes.points.to(gt_points.dtype),
+            gt_normals,
+            gt_points,
+        )
+        admissible = (
+            (angles <= self.angle_threshold)
+            & (offsets <= self.distance_threshold)
+            & planes.mask[:, :, None]
+            & gt_mask[:, None]
+        )
+        membership = torch.cat(
+            [
+                torch.ones_like(occlusion, dtype=torch.bool)[:, None],
+                bin_membership(occlusion, self.occlusion_edges),
+            ],
+            dim=1,
+        )  # (B, 4)
+        confidence_bins = score_bins(planes.confidence, self.num_thresholds)
+        confidence_bins = torch.where(planes.mask, confidence_bins, 0)
+        for b in range(gt_mask.shape[0]):
+            num_gt = int(gt_mask[b].sum())
+            if num_gt == 0:  # instances without reflective planes do not count
+                continue
+            counts = one_to_one_counts(
+                admissible[b].cpu().numpy(),
+                confidence_bins[b].cpu().numpy(),
+                num_gt,
+                self.num_thresholds,
+            )
+            self.counts[membership[b]] += torch.from_numpy(counts).to(self.counts.device)
+        # Each matched GT plane's most confident matching prediction.
+        confidence = torch.where(admissible, planes.confidence[:, :, None], -1.0)
+        best = confidence.argmax(dim=1, keepdim=True)  # (B, 1, G)
+        matched = admissible.any(dim=1)  # (B, G)
+        self.angles.append(angles.gather(1, best)[:, 0][matched])
+        self.offsets.append(offsets.gather(1, best)[:, 0][matched])
+        self.bins.append(membership[:, None].expand(-1, gt_mask.shape[1], -1)[matched])
+
+    def compute(self) -> dict[str, dict[str, dict[str, float]]]:
+        """``{"fscore": {bin: {f1, precision, recall, threshold}}, "errors": {bin: ...}}``."""
+        angles = _cat(self.angles)
+        offsets = _cat(self.offsets)
+        bins = _cat(self.bins).reshape(-1, len(OCCLUSION_KEYS)).bool()
+        fscore, errors = {}, {}
+        for index, key in enumerate(OCCLUSION_KEYS):
+            fscore[key] = best_f1(self.counts[index])
+            errors[key] = error_summary(angles[bins[:, index]], offsets[bins[:, index]])
+        return {"fscore": fscore, "errors": errors}
+
+
+def _cat(values: Tensor | list[Tensor]) -> Tensor:
+    """A list state concatenated (after a DDP sync it is one tensor already)."""
+    if isinstance(values, Tensor):
+        return values
+    return torch.cat(values) if values else torch.zeros(0)
