@@ -15,6 +15,7 @@ predictions: null      # score this predictions.jsonl instead of running a model
 split: test            # test | validate
 out: null              # default: the run folder outputs/evaluate/runs/<time>
 seed: 0
+per_class: false       # also P, R, PxR, AP and the median angle error per class (metrics.json per_class)
 figures: 6             # planes_<k>.png: points with predicted and GT planes of this many instances
 device: auto           # auto | cpu | cuda
 precision: 32-true     # of the network's forward pass (Lightning's: 32-true, bf16-mixed, ...)

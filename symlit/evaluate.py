@@ -54,15 +54,25 @@ from symlit.visualize import draw_instance_planes
 log = logging.getLogger(__name__)
 
 
-def score(
-    detections: Iterable[Detections], metric: SymmetryPR, errors: PlaneErrors
-) -> Iterator[dict[str, Any]]:
-    """Score every batch of detections against the ground truth of its own samples (Table 1
-    and the one-to-one F1 and matched-plane errors); yields predictions-file rows, one per
-    instance."""
-    for batch in detections:
-        metric.update(*(batch.targets[key] for key in TARGET_KEYS), planes=batch.planes)
+class Scoring:
+    """Table 1, the one-to-one F1 and the matched planes' errors of a split, overall and,
+    with ``per_class``, per class (bin ``all``, the first ``d_th``).
+
+    Args:
+        metric: Table 1's metric; the other figures take its settings.
+        per_class: also score each class on its own.
+    """
+
+    def __init__(self, metric: SymmetryPR, per_class: bool) -> None:
+        self.metric = metric
+        self.errors = PlaneErrors.like(metric)
+        self.per_class = per_class
+        self.classes: dict[int, tuple[SymmetryPR, PlaneErrors]] = {}
+
+    def _update(self, metrics: tuple[SymmetryPR, PlaneErrors], batch: Detections) -> None:
+        pr, errors = metrics
         targets = batch.targets
+        pr.update(*(targets[key] for key in TARGET_KEYS), planes=batch.planes)
         errors.update(
             targets["plane_normals"],
             targets["plane_points"],
@@ -70,6 +80,42 @@ def score(
             targets["occlusion"],
             planes=batch.planes,
         )
+
+    def update(self, batch: Detections) -> None:
+        """Score a batch against the ground truth its own samples carry."""
+        self._update((self.metric, self.errors), batch)
+        if not self.per_class:
+            return
+        for class_id in batch.class_id.unique().tolist():
+            if class_id not in self.classes:
+                self.classes[class_id] = (self.metric.clone(), PlaneErrors.like(self.metric))
+                self.classes[class_id][0].reset()
+            self._update(self.classes[class_id], batch.select(batch.class_id == class_id))
+
+    def compute(self, names: list[str]) -> dict[str, Any]:
+        """The sections of ``metrics.json`` (``per_class`` keyed by class id, with
+        ``names[id - 1]``)."""
+        result = self.metric.compute()
+        metrics: dict[str, Any] = {key: result[key] for key in BIN_KEYS}
+        metrics.update(self.errors.compute())
+        if self.per_class:
+            first = f"{self.metric.distance_thresholds[0]:.2f}"
+            metrics["per_class"] = {}
+            for class_id in sorted(self.classes):
+                pr, errors = self.classes[class_id]
+                table = pr.compute()["all"][first]
+                metrics["per_class"][str(class_id)] = {
+                    "name": names[class_id - 1],
+                    **{key: table[key] for key in ("precision", "recall", "pxr", "ap", "num_gt")},
+                    "median_angle_deg": errors.compute()["errors"]["all"]["median_angle_deg"],
+                }
+        return metrics
+
+
+def score(detections: Iterable[Detections], scoring: Scoring) -> Iterator[dict[str, Any]]:
+    """Score every batch of detections; yields predictions-file rows, one per instance."""
+    for batch in detections:
+        scoring.update(batch)
         yield from prediction_rows(batch)
 
 
@@ -144,6 +190,22 @@ def print_errors(metrics: dict[str, Any], d_th: str, console) -> None:
     console.print(table)
 
 
+def print_classes(per_class: dict[str, Any], d_th: str, console) -> None:
+    """P, R, PxR, AP and the median angle error per class (all bins)."""
+    table = Table(title=f"Per class at d_th = {d_th} m, 20 deg")
+    for column in ("class", "P", "R", "PxR", "AP", "angle", "GT planes"):
+        table.add_column(column, justify="right")
+    for class_id, row in per_class.items():
+        angle = row["median_angle_deg"]
+        table.add_row(
+            f"{class_id} {row['name']}",
+            *(f"{row[key]:.3f}" for key in ("precision", "recall", "pxr", "ap")),
+            "-" if angle is None else f"{angle:.1f} deg",
+            str(row["num_gt"]),
+        )
+    console.print(table)
+
+
 def evaluate(cfg: DictConfig) -> dict[str, Any]:
     """Run the evaluation described by ``cfg`` and write its outputs; returns the metrics."""
     if not cfg.predictions:
@@ -192,8 +254,8 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     # Made only once every input has been checked: a bad input leaves no run folder behind.
     out = Path(cfg.out) if cfg.out else Path(HydraConfig.get().runtime.output_dir)
     out.mkdir(parents=True, exist_ok=True)
-    errors = PlaneErrors.like(metric)
-    rows = score(predictor.detect(loader), metric, errors)
+    scoring = Scoring(metric, cfg.per_class)
+    rows = score(predictor.detect(loader), scoring)
     written = []
     if cfg.predictions:
         written = list(rows)
@@ -203,9 +265,8 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
             for row in rows:
                 stream.write(json.dumps(row) + "\n")
                 written.append(row)
+    metrics = scoring.compute(dataset.objects.names)
     result = metric.compute()
-    metrics: dict[str, Any] = {key: result[key] for key in BIN_KEYS}
-    metrics.update(errors.compute())
     metrics["skipped"] = [
         {"frame": frame, "instance": instance, "reason": why}
         for frame, instance, why in dataset.skipped
@@ -220,6 +281,8 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     console = Console(width=120)
     print_table(metrics, cfg.paper_table1, first, console)
     print_errors(metrics, first, console)
+    if cfg.per_class:
+        print_classes(metrics["per_class"], first, console)
     print(f"wrote {out / 'metrics.json'}")
     for line in skipped_report(dataset.skipped):
         print(line, file=sys.stderr)

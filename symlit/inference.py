@@ -88,6 +88,12 @@ class FusedPlanes:
             )
         )
 
+    def select(self, rows: Tensor) -> FusedPlanes:
+        """The planes of the objects at ``rows`` ((B,) bool or indices)."""
+        return FusedPlanes(
+            self.normals[rows], self.points[rows], self.confidence[rows], self.mask[rows]
+        )
+
     def to(self, device: torch.device | str) -> FusedPlanes:
         """The same planes on ``device``."""
         return FusedPlanes(
@@ -116,6 +122,17 @@ class Detections:
     class_id: Tensor
     planes: FusedPlanes
     targets: dict[str, Tensor]
+
+    def select(self, rows: Tensor) -> Detections:
+        """The detections of the instances at ``rows`` ((B,) bool)."""
+        kept = rows.nonzero()[:, 0].tolist()
+        return Detections(
+            frame=[self.frame[i] for i in kept],
+            instance=[self.instance[i] for i in kept],
+            class_id=self.class_id[rows],
+            planes=self.planes.select(rows),
+            targets={key: value[rows] for key, value in self.targets.items()},
+        )
 
     @classmethod
     def of_batch(cls, batch: Mapping[str, Any], planes: FusedPlanes) -> Detections:

@@ -90,9 +90,20 @@ def test_scoring_a_predictions_file_of_the_gt_itself(ycb_root, tmp_path):
                 + "\n"
             )
     out = tmp_path / "out"
-    result = evaluate(f"predictions={predictions}", f"out={out}", *sample_overrides(ycb_root))
+    result = evaluate(
+        f"predictions={predictions}", f"out={out}", "per_class=true", *sample_overrides(ycb_root)
+    )
     assert result.returncode == 0, result.stderr[-3000:]
     metrics = json.loads((out / "metrics.json").read_text())
+    # Per class: the predicted classes are found exactly, the left-out one not at all.
+    per_class = metrics.pop("per_class")
+    assert list(per_class) == [str(c) for c in sorted(e["class_id"] for e in entries)]
+    for entry in entries:
+        row = per_class[str(entry["class_id"])]
+        assert row["name"] == entry["class_name"] and row["num_gt"] == len(entry["planes"])
+        found = entry is not entries[-1]
+        assert row["recall"] == (1.0 if found else 0.0)
+        assert row["median_angle_deg"] == (pytest.approx(0.0, abs=1e-3) if found else None)
     assert set(metrics) == {*BIN_KEYS, "fscore", "errors", "skipped"} and metrics["skipped"] == []
     total = sum(len(e["planes"]) for e in entries)
     for d_th in ("0.01", "0.02", "0.03", "0.04", "0.05"):
