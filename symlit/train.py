@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +24,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from symlit.callbacks import StageSwitch
 from symlit.checkpoints import read_checkpoint
-from symlit.errors import exit_on_bad_input, instantiate, is_integer, require
+from symlit.errors import ConfigError, exit_on_bad_input, instantiate, is_integer, require
 from symlit.paths import CONFIG_DIR
 
 log = logging.getLogger(__name__)
@@ -43,6 +44,19 @@ def check_run_config(cfg: DictConfig) -> None:
     )
 
 
+def check_resumable(checkpoint: dict[str, Any], cfg: DictConfig) -> None:
+    """Raise a :class:`ConfigError` when the checkpoint's run has already trained all of
+    ``trainer.max_epochs`` (resuming it would train nothing)."""
+    progress = checkpoint.get("loops", {}).get("fit_loop", {}).get("epoch_progress", {})
+    done = progress.get("current", {}).get("processed", 0)
+    epochs, steps = cfg.trainer.get("max_epochs"), cfg.trainer.get("max_steps", -1)
+    if (steps is None or steps < 0) and is_integer(epochs) and done >= epochs:
+        raise ConfigError(
+            f"ckpt_path={cfg.ckpt_path}: its run finished all {done} of trainer.max_epochs = "
+            f"{epochs} epochs; nothing to resume (raise trainer.max_epochs to train on)"
+        )
+
+
 def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     """Instantiate everything from ``cfg``, fit, validate the best checkpoint.
 
@@ -52,8 +66,13 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     check_run_config(cfg)
     # Damaged checkpoints are named before any data is rendered or prepared.
     init_state = read_checkpoint(cfg.init_from) if cfg.init_from else None
+    resume_dir = None
     if cfg.ckpt_path:
-        read_checkpoint(cfg.ckpt_path)
+        check_resumable(read_checkpoint(cfg.ckpt_path), cfg)
+        # The resumed run's checkpoints go on in its own folder: its best score and best
+        # checkpoint carry on (a new folder would make Lightning drop them).
+        resume_dir = Path(cfg.ckpt_path).resolve().parent
+        log.info("resuming %s: checkpoints continue in %s", cfg.ckpt_path, resume_dir)
     L.seed_everything(cfg.seed, workers=True)
     datamodule = instantiate(cfg.data)
     model = instantiate(
@@ -66,7 +85,12 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     if init_state is not None:
         model.load_state_dict(init_state["state_dict"])
         log.info("initialised weights from %s", cfg.init_from)
-    callbacks = [instantiate(c) for c in cfg.callbacks.values()]
+    callbacks = [
+        instantiate(c, dirpath=str(resume_dir))
+        if resume_dir is not None and str(c.get("_target_", "")).endswith("ModelCheckpoint")
+        else instantiate(c)
+        for c in cfg.callbacks.values()
+    ]
     logger = instantiate(cfg.logger)
     trainer: L.Trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=logger)
     trainer.fit(model, datamodule=datamodule, ckpt_path=cfg.ckpt_path)
@@ -83,10 +107,12 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     metrics: dict[str, Any] = {key: float(value) for key, value in results[0].items()}
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     metrics["stage_switch_step"] = switch_step
-    # Relative to the run folder, so that a moved or copied run stays valid.
+    # Relative to the run folder, so that a moved or copied run stays valid (a resumed run's
+    # checkpoints are in the folder of the run it resumed: "../<run>/checkpoints/...").
     metrics["best_ckpt"] = (
-        str(Path(best).resolve().relative_to(run_dir.resolve())) if best else None
+        os.path.relpath(Path(best).resolve(), run_dir.resolve()) if best else None
     )
+    metrics["resumed_from"] = str(Path(cfg.ckpt_path).resolve()) if cfg.ckpt_path else None
     metrics["global_step"] = trainer.global_step
     if trainer.is_global_zero:
         (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")

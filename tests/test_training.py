@@ -286,6 +286,36 @@ def test_train_command_writes_checkpoints_logs_and_metrics(cache_dir, tmp_path):
     assert checkpoint["planes_per_class"] == objects.planes_per_class()
     assert "epoch 1" in result.stdout  # one progress line per epoch without a terminal
 
+    # Resuming the finished run is a clear message, not a crash ...
+    last = runs[0] / "checkpoints" / "last.ckpt"
+    resume = ("experiment=stage2", "+trainer.limit_train_batches=3", "+trainer.limit_val_batches=2")
+    again = run_train(
+        tmp_path,
+        f"data.cache_dir={cache_dir}",
+        *resume,
+        f"ckpt_path={last}",
+        "trainer.max_epochs=2",
+        "hydra.run.dir=resumed",
+    )
+    assert again.returncode == 1
+    assert f"ckpt_path={last}: its run finished all 2 of trainer.max_epochs = 2" in again.stderr
+    assert not (tmp_path / "resumed").exists() or not any((tmp_path / "resumed").rglob("*.ckpt"))
+    # ... and with a longer run it trains on, its checkpoints in the resumed run's folder.
+    longer = run_train(
+        tmp_path,
+        f"data.cache_dir={cache_dir}",
+        *resume,
+        f"ckpt_path={last}",
+        "trainer.max_epochs=3",
+        "hydra.run.dir=resumed",
+    )
+    assert longer.returncode == 0, longer.stderr[-3000:]
+    resumed = json.loads((tmp_path / "resumed" / "metrics.json").read_text())
+    assert resumed["resumed_from"] == str(last.resolve())
+    assert (tmp_path / "resumed" / resumed["best_ckpt"]).resolve().parent == last.parent.resolve()
+    assert resumed["global_step"] > metrics["global_step"]
+    assert "dirpath has changed" not in longer.stderr + longer.stdout
+
 
 def test_ycb_experiment_renders_the_shared_models_and_keeps_the_best_planes(cache_dir):
     cfg = compose_train(cache_dir, "experiment=ycb")
