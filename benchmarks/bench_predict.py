@@ -2,7 +2,8 @@
 end to end, and the geometric method's milliseconds per object.
 
     python benchmarks/bench_predict.py --ckpt RUN/checkpoints/best.ckpt \
-        [--frames image_sets/real_val.txt] [--root ../shared/ycb] [--threads 2] [--repeats 3]
+        [--frames image_sets/real_val.txt] [--root ../shared/ycb] [--threads 2] [--repeats 3] \
+        [overrides of conf/predict.yaml, e.g. data.batch_size=32]
 
 On the frames of ``--frames`` (by default the 10 shared real validation frames, 50
 instances), in batches of ``data.batch_size``, best of ``--repeats`` passes:
@@ -59,9 +60,9 @@ def main() -> None:
     parser.add_argument("--root", default="../shared/ycb")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=3)
-    args = parser.parse_args()
+    args, extra = parser.parse_known_args()
     torch.set_num_threads(args.threads)
-    overrides = [f"frames={args.frames}", f"data.root={args.root}", "data.num_workers=0"]
+    overrides = [f"frames={args.frames}", f"data.root={args.root}", "data.num_workers=0", *extra]
     cfgs = {}
     for name in ("default", "paper"):
         with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -42,6 +43,19 @@ def check_run_config(cfg: DictConfig) -> None:
         epochs,
         "an integer >= 1 (or trainer.max_steps > 0)",
     )
+
+
+def check_finite(metrics: dict[str, float], checkpoint: str | None) -> None:
+    """Raise a :class:`ConfigError` naming the non-finite validation figures: a run whose
+    losses diverged writes no ``metrics.json`` and exits with an error, not 0."""
+    bad = {key: value for key, value in metrics.items() if not math.isfinite(value)}
+    if bad:
+        names = ", ".join(f"{key} = {value}" for key, value in sorted(bad.items()))
+        raise ConfigError(
+            f"validation of {checkpoint or 'the last weights'}: {names} (expected finite "
+            "figures; the training diverged: lower model.optimizer.lr or check the data); "
+            "metrics.json not written"
+        )
 
 
 def check_resumable(checkpoint: dict[str, Any], cfg: DictConfig) -> None:
@@ -105,6 +119,7 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     switch_step = None if switch is None else switch.switched_at_step
     results = trainer.validate(model, datamodule=datamodule, ckpt_path=best or None)
     metrics: dict[str, Any] = {key: float(value) for key, value in results[0].items()}
+    check_finite(metrics, cfg.ckpt_path or best)
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     metrics["stage_switch_step"] = switch_step
     # Relative to the run folder, so that a moved or copied run stays valid (a resumed run's

@@ -18,7 +18,7 @@ from symlit.data.ycb import DatasetError, read_frame
 from symlit.errors import ConfigError
 from symlit.evaluate import evaluate
 from symlit.paths import CONFIG_DIR
-from symlit.train import train
+from symlit.train import check_finite, train
 
 from .test_training import TINY
 
@@ -266,3 +266,9 @@ def test_an_unreadable_index_cache_is_rebuilt_with_a_warning(ycb_root, tmp_path,
     assert again.instances == first.instances
     assert any(cache_file.name in record.getMessage() for record in caplog.records)
     assert json.loads(cache_file.read_text())  # rewritten whole
+
+
+def test_non_finite_validation_figures_are_an_error_not_a_metrics_file():
+    check_finite({"val/loss_op": 0.5, "val/quality": 0.7}, "best.ckpt")
+    with pytest.raises(ConfigError, match=r"best\.ckpt: val/loss_pl = nan .* not written"):
+        check_finite({"val/loss_op": 0.5, "val/loss_pl": float("nan")}, "best.ckpt")
