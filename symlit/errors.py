@@ -3,6 +3,7 @@ was expected, and the helpers that raise them."""
 
 from __future__ import annotations
 
+import math
 import sys
 from collections.abc import Callable
 from typing import Any, TypeVar
@@ -48,23 +49,20 @@ def is_integer(value: Any) -> bool:
 
 def is_number(value: Any) -> bool:
     """A finite int or float that is not a bool."""
-    return (
-        isinstance(value, int | float)
-        and not isinstance(value, bool)
-        and value == value
-        and abs(value) != float("inf")
-    )
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
 
 
 Result = TypeVar("Result")
 
 
-def exit_on_bad_input(task: Callable[[], Result]) -> Result:
-    """Run a command's ``task``; a :class:`DatasetError` or a ``ValueError`` (bad input,
-    :class:`ConfigError` included) ends it with one line ``error: ...`` on stderr and exit
-    status 1 instead of a traceback."""
+def exit_on_bad_input(
+    task: Callable[[], Result],
+    errors: tuple[type[Exception], ...] = (DatasetError, ValueError),
+) -> Result:
+    """Run a command's ``task``; one of ``errors`` (bad input) ends it with one line
+    ``error: ...`` on stderr and exit status 1 instead of a traceback."""
     try:
         return task()
-    except (DatasetError, ValueError) as error:
+    except errors as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(1)

@@ -25,7 +25,14 @@ from omegaconf import DictConfig, OmegaConf
 
 from symlit.callbacks import StageSwitch
 from symlit.checkpoints import read_checkpoint
-from symlit.errors import ConfigError, exit_on_bad_input, instantiate, is_integer, require
+from symlit.errors import (
+    ConfigError,
+    DatasetError,
+    exit_on_bad_input,
+    instantiate,
+    is_integer,
+    require,
+)
 from symlit.paths import CONFIG_DIR
 
 log = logging.getLogger(__name__)
@@ -137,7 +144,8 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
 
 @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="config")
 def main(cfg: DictConfig) -> float | None:
-    metrics, _ = exit_on_bad_input(lambda: train(cfg))
+    # Only symlit's own input errors: a ValueError from deep inside training keeps its traceback.
+    metrics, _ = exit_on_bad_input(lambda: train(cfg), (DatasetError, ConfigError))
     return metrics.get("val/quality")  # the value a sweeper optimises
 
 
