@@ -46,6 +46,7 @@ from symlit.predictors import (
     GeometricPredictor,
     NetworkPredictor,
     PlanePredictor,
+    accelerator,
     prediction_trainer,
 )
 from symlit.verification import InferenceConfig
@@ -215,6 +216,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
             )
         if cfg.method == "network" and not cfg.ckpt_path:
             raise ValueError("method=network needs ckpt_path=CKPT (or predictions=FILE)")
+    accelerator(cfg.device)  # checked before any work
     module, overrides = None, {}
     network = not cfg.predictions and cfg.method == "network"
     if network:

@@ -50,6 +50,7 @@ from symlit.predictors import (
     GeometricPredictor,
     NetworkPredictor,
     PlanePredictor,
+    accelerator,
     prediction_trainer,
 )
 from symlit.verification import InferenceConfig
@@ -173,6 +174,7 @@ def predict(cfg: DictConfig) -> list[dict[str, Any]]:
     unknown = sorted(set(cfg.views) - set(VIEWS))
     if unknown:
         raise ValueError(f"views: {unknown} not available (expected some of {list(VIEWS)})")
+    accelerator(cfg.device)  # checked before any work
     module, sample_settings = None, {}
     if cfg.method == "network":
         module, sample_settings = load_module(cfg.ckpt_path)

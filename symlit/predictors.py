@@ -114,6 +114,14 @@ class GeometricPredictor:
             yield Detections.of_batch(batch, FusedPlanes.cat(planes))
 
 
+def accelerator(device: str) -> str:
+    """Lightning's accelerator of a ``device`` setting (``auto``, ``cpu``, ``cuda``)."""
+    accelerators = {"auto": "auto", "cpu": "cpu", "cuda": "gpu"}
+    if device not in accelerators:
+        raise ValueError(f"device={device!r} is not available (expected auto, cpu or cuda)")
+    return accelerators[device]
+
+
 def prediction_trainer(device: str, precision: str) -> L.Trainer:
     """A quiet Lightning trainer for ``trainer.predict`` on one device.
 
@@ -121,14 +129,12 @@ def prediction_trainer(device: str, precision: str) -> L.Trainer:
         device: ``auto``, ``cpu`` or ``cuda``.
         precision: Lightning's precision (``32-true``, ``bf16-mixed``, ...).
     """
-    accelerators = {"auto": "auto", "cpu": "cpu", "cuda": "gpu"}
-    if device not in accelerators:
-        raise ValueError(f"device={device!r} is not available (expected auto, cpu or cuda)")
+    chosen = accelerator(device)
     # Inference needs none of the trainer's start-up notes (devices found, tips).
     logging.getLogger("lightning.pytorch.utilities.rank_zero").setLevel(logging.WARNING)
     warnings.filterwarnings("ignore", message=".*LeafSpec.*is deprecated")
     return L.Trainer(
-        accelerator=accelerators[device],
+        accelerator=chosen,
         devices=1,
         precision=precision,
         logger=False,

@@ -13,9 +13,12 @@ import pytest
 import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
+from hydra import compose, initialize_config_dir
 
+from symlit.evaluate import evaluate as run_evaluate
 from symlit.inference import fuse_planes
 from symlit.metrics import BIN_KEYS, SymmetryPR
+from symlit.paths import CONFIG_DIR
 from symlit.plane_errors import PlaneErrors
 from symlit.testing import box_predictions
 
@@ -275,3 +278,23 @@ def test_symmetry_pr_is_the_same_on_two_ranks_as_in_one_process(tmp_path):
     mp.spawn(_rank, args=(_free_port(), str(out)), nprocs=2, join=True)
     assert flat(json.loads(out.read_text())) == pytest.approx(flat(expected), nan_ok=True)
     assert expected["all"]["0.01"]["recall"] > 0  # a case where detections do count
+
+
+def test_the_validation_split_and_an_unknown_device_in_process(ycb_root, tmp_path):
+    def config(*overrides: str):
+        with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+            return compose(
+                "evaluate",
+                overrides=[
+                    *sample_overrides(ycb_root),
+                    "data.val_list=image_sets/sample.txt",
+                    "data.test_list=image_sets/missing.txt",  # split=validate never reads it
+                    "figures=0",
+                    *overrides,
+                ],
+            )
+
+    metrics = run_evaluate(config("method=geometric", "split=validate", f"out={tmp_path / 'v'}"))
+    assert metrics["all"]["0.01"]["num_gt"] == 8  # the sample frame's GT planes
+    with pytest.raises(ValueError, match=r"device='tpu' is not available"):
+        run_evaluate(config(f"ckpt_path={tmp_path / 'x.ckpt'}", "split=validate", "device=tpu"))

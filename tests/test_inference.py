@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 import torch.nn.functional as F
 from hydra import compose, initialize_config_dir
@@ -72,10 +73,17 @@ def test_batched_fusion_equals_per_object_fusion():
             config,
             generator=torch.Generator().manual_seed(1),
         )
+        assert alone.mask[0].any()  # a comparison, not a pass by default
         for k in range(3):
             if alone.mask[0, k]:
-                angle = normal_angle_deg(alone.normals[0, k], together.normals[b]).min()
-                assert float(angle) < 2.0
+                # Each plane found alone is in the batch's: same normal, same confidence.
+                angles = normal_angle_deg(alone.normals[0, k], together.normals[b])
+                angles = torch.where(together.mask[b], angles, torch.inf)
+                closest = int(angles.argmin())
+                assert float(angles[closest]) < 2.0
+                assert float(together.confidence[b, closest]) == pytest.approx(
+                    float(alone.confidence[0, k]), abs=1e-3
+                )
 
 
 def test_refinement_fixes_collinear_votes_with_the_normals():

@@ -86,7 +86,8 @@ def test_normal_loss_without_gated_points_is_zero_and_differentiable():
     loss, gate = normal_loss(predicted, torch.zeros(1, 4), distances, normals, 0.003, 0.6)
     assert not gate.any() and float(loss) == 0.0
     loss.backward()
-    assert predicted.grad is not None
+    # A finite zero gradient (no 0 / 0 of an empty mean), not a missing or NaN one.
+    assert torch.equal(predicted.grad, torch.zeros_like(predicted))
 
 
 def test_sign_invariant_l1_is_symmetric_under_flips():
@@ -152,4 +153,4 @@ def test_plane_set_loss_covers_every_gt_plane_and_ignores_samples_without_planes
     plane_set_loss(
         proposals, both_points, normals, points, torch.zeros_like(mask), reference, 0.01
     ).backward()
-    assert proposals.grad is not None
+    assert torch.equal(proposals.grad, torch.zeros_like(proposals))
