@@ -32,6 +32,26 @@ from symlit.inference import FusedPlanes
 BIN_KEYS = ("all", "occ_lt60", "occ_60_80", "occ_ge80", "circ_lt10", "circ_10_15", "circ_ge15")
 
 
+def plane_match_errors(
+    pred_normals: Tensor,
+    pred_points: Tensor,
+    gt_normals: Tensor,
+    gt_points: Tensor,
+) -> tuple[Tensor, Tensor]:
+    """Angle and offset of every prediction to every GT plane of its instance.
+
+    Args:
+        pred_normals, pred_points: (B, P, 3); gt_normals, gt_points: (B, G, 3).
+
+    Returns:
+        angles (B, P, G), degrees in [0, 90]; offsets (B, P, G), metres,
+        ``|n_gt . (c_pred - c_gt)|``.
+    """
+    angles = normal_angle_deg(pred_normals[:, :, None], gt_normals[:, None])
+    offsets = ((pred_points[:, :, None] - gt_points[:, None]) * gt_normals[:, None]).sum(-1)
+    return angles, offsets.abs()
+
+
 def match_planes(
     pred_normals: Tensor,
     pred_points: Tensor,
@@ -54,13 +74,10 @@ def match_planes(
         compared (B, P) int64 index of the GT plane each prediction is compared with, and
         matched (B, P, D) bool.
     """
-    angles = normal_angle_deg(pred_normals[:, :, None], gt_normals[:, None])  # (B, P, G)
+    angles, offsets = plane_match_errors(pred_normals, pred_points, gt_normals, gt_points)
     angles = torch.where(gt_mask[:, None], angles, torch.full_like(angles, torch.inf))
     best_angle, compared = angles.min(dim=2)
-    index = compared[..., None].expand(-1, -1, 3)
-    gt_normal = gt_normals.gather(1, index)
-    gt_point = gt_points.gather(1, index)
-    offset = ((pred_points - gt_point) * gt_normal).sum(-1).abs()  # (B, P)
+    offset = offsets.gather(2, compared[..., None])[..., 0]  # (B, P)
     matched = (best_angle <= angle_threshold)[..., None] & (
         offset[..., None] <= distance_thresholds
     )

@@ -26,34 +26,13 @@ from scipy.optimize import linear_sum_assignment
 from torch import Tensor
 from torchmetrics import Metric
 
-from symlit.geometry import normal_angle_deg
 from symlit.inference import FusedPlanes
-from symlit.metrics import bin_membership, score_bins
+from symlit.metrics import bin_membership, plane_match_errors, score_bins
 
 #: The bins of these figures: all instances, then the occlusion bins.
 OCCLUSION_KEYS = ("all", "occ_lt60", "occ_60_80", "occ_ge80")
 #: Angle limits of the ``within_<k>_deg`` shares.
 ANGLE_LIMITS = (5.0, 10.0, 15.0)
-
-
-def plane_match_errors(
-    pred_normals: Tensor,
-    pred_points: Tensor,
-    gt_normals: Tensor,
-    gt_points: Tensor,
-) -> tuple[Tensor, Tensor]:
-    """Angle and offset of every prediction to every GT plane of its instance.
-
-    Args:
-        pred_normals, pred_points: (B, P, 3); gt_normals, gt_points: (B, G, 3).
-
-    Returns:
-        angles (B, P, G), degrees in [0, 90]; offsets (B, P, G), metres,
-        ``|n_gt . (c_pred - c_gt)|``.
-    """
-    angles = normal_angle_deg(pred_normals[:, :, None], gt_normals[:, None])
-    offsets = ((pred_points[:, :, None] - gt_points[:, None]) * gt_normals[:, None]).sum(-1)
-    return angles, offsets.abs()
 
 
 def one_to_one_counts(
