@@ -17,18 +17,21 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from symlit.data.ycb import DatasetError, Frame, FrameMeta, MissingFileError
+from symlit.data.ycb import DatasetError, Frame, FrameMeta, MissingFileError, read_image
 
 log = logging.getLogger(__name__)
 
 
 def _image(path: Path, flags: int, what: str) -> np.ndarray:
+    """:func:`symlit.data.ycb.read_image`, and ``.npy`` arrays."""
+    if path.suffix != ".npy":
+        return read_image(path, flags, what)
     if not path.is_file():
         raise MissingFileError(f"{path}: file not found (expected {what})")
-    image = np.load(path) if path.suffix == ".npy" else cv2.imread(str(path), flags)
-    if image is None:
-        raise DatasetError(f"{path}: cannot be decoded as an image (expected {what})")
-    return image
+    try:
+        return np.load(path)
+    except (OSError, ValueError) as error:
+        raise DatasetError(f"{path}: cannot be read as a NumPy array (expected {what})") from error
 
 
 def read_depth(path: str | Path, depth_scale: float | None) -> np.ndarray:

@@ -289,7 +289,9 @@ def read_meta(path: str | Path, num_classes: int | None = None) -> FrameMeta:
     )
 
 
-def _read_image(path: Path, flags: int, what: str) -> np.ndarray:
+def read_image(path: Path, flags: int, what: str) -> np.ndarray:
+    """An image decoded by OpenCV with ``flags``; a missing or undecodable file raises a
+    :class:`DatasetError` naming it and ``what`` was expected."""
     _require_file(path, what)
     image = cv2.imread(str(path), flags)
     if image is None:
@@ -323,14 +325,14 @@ def read_frame(
     meta_path = frame_path(root, frame_id, "meta.mat")
     meta = read_meta(meta_path, num_classes) if annotated else None
     depth_path = frame_path(root, frame_id, "depth.png")
-    depth_raw = _read_image(depth_path, cv2.IMREAD_UNCHANGED, "16-bit depth PNG")
+    depth_raw = read_image(depth_path, cv2.IMREAD_UNCHANGED, "16-bit depth PNG")
     if depth_raw.ndim != 2 or depth_raw.dtype != np.uint16:
         raise DatasetError(
             f"{depth_path}: expected a single-channel 16-bit depth PNG, got "
             f"{depth_raw.dtype} with shape {depth_raw.shape}"
         )
     label_path = frame_path(root, frame_id, "label.png")
-    label = _read_image(label_path, cv2.IMREAD_UNCHANGED, "single-channel label PNG")
+    label = read_image(label_path, cv2.IMREAD_UNCHANGED, "single-channel label PNG")
     if label.ndim != 2 or label.shape != depth_raw.shape:
         raise DatasetError(
             f"{label_path}: expected a single-channel label of shape {depth_raw.shape}, "
@@ -349,7 +351,7 @@ def read_frame(
     color = None
     if load_color:
         color_path = frame_path(root, frame_id, "color.png")
-        bgr = _read_image(color_path, cv2.IMREAD_COLOR, "colour PNG")
+        bgr = read_image(color_path, cv2.IMREAD_COLOR, "colour PNG")
         if bgr.shape[:2] != depth_raw.shape:
             raise DatasetError(
                 f"{color_path}: expected size {depth_raw.shape}, got {bgr.shape[:2]}"
