@@ -180,13 +180,6 @@ def predict(cfg: DictConfig) -> list[dict[str, Any]]:
         module, sample_settings = load_module(cfg.ckpt_path)
     num_classes = None if module is None else module.net.num_classes
     frame_ids, read = open_frames(cfg, num_classes)
-    if module is not None and module.net.needs_class_ids:
-        first = read(frame_ids[0], False)
-        if (first.meta.class_ids == 0).any():
-            raise ValueError(
-                f"{cfg.ckpt_path}: the network's heads are per class: give class_ids=[...] "
-                "(the class id of each mask value, in order)"
-            )
     data = {**OmegaConf.to_container(cfg.data, resolve=True), **sample_settings}
     config = SampleConfig(
         num_points=data["num_points"],
@@ -197,6 +190,12 @@ def predict(cfg: DictConfig) -> list[dict[str, Any]]:
         crop_size=data["crop_size"],
     )
     dataset = FrameInstanceDataset(frame_ids, read, config, cfg.seed, data["skip_bad_frames"])
+    unknown = any(ref.class_id == 0 for ref in dataset.instances)
+    if module is not None and module.net.needs_class_ids and unknown:
+        raise ValueError(
+            f"{cfg.ckpt_path}: the network's heads are per class: give class_ids=[...] "
+            "(the class id of each mask value, in order)"
+        )
     if len(dataset) == 0:
         raise ValueError(
             f"no instance with at least data.min_valid_pixels = {config.min_valid_pixels} "

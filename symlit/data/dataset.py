@@ -46,17 +46,27 @@ class InstanceRef:
     valid_pixels: int
 
 
+def frame_instances(
+    frame: Frame, min_valid_pixels: int
+) -> tuple[list[InstanceRef], list[tuple[int, int]]]:
+    """The instances of a frame with at least ``min_valid_pixels`` valid pixels, and
+    ``(instance, valid pixels)`` of those with fewer."""
+    refs, small = [], []
+    for instance, class_id in enumerate(frame.meta.class_ids.tolist()):
+        count = int(valid_pixel_mask(frame, instance).sum())
+        if count >= min_valid_pixels:
+            refs.append(InstanceRef(frame.frame_id, instance, class_id, count))
+        else:
+            small.append((instance, count))
+    return refs, small
+
+
 def index_frame(
     root: Path, frame_id: str, objects: ObjectLibrary, min_valid_pixels: int
 ) -> list[InstanceRef]:
     """The instances of one frame with at least ``min_valid_pixels`` valid pixels."""
     frame = read_frame(root, frame_id, objects.num_classes, load_color=False)
-    refs = []
-    for instance, class_id in enumerate(frame.meta.class_ids.tolist()):
-        count = int(valid_pixel_mask(frame, instance).sum())
-        if count >= min_valid_pixels:
-            refs.append(InstanceRef(frame_id, instance, class_id, count))
-    return refs
+    return frame_instances(frame, min_valid_pixels)[0]
 
 
 def _index_key(root: Path, frames: Sequence[str], min_valid_pixels: int) -> str:
@@ -368,11 +378,9 @@ class FrameInstanceDataset(Dataset):
                 log.warning("skipping frame %s: %s", frame_id, error)
                 self.skipped.append((frame_id, None, str(error)))
                 continue
-            for instance, class_id in enumerate(frame.meta.class_ids.tolist()):
-                count = int(valid_pixel_mask(frame, instance).sum())
-                if count >= config.min_valid_pixels:
-                    self.instances.append(InstanceRef(frame_id, instance, class_id, count))
-                    continue
+            refs, small = frame_instances(frame, config.min_valid_pixels)
+            self.instances.extend(refs)
+            for instance, count in small:
                 why = (
                     f"{count} pixels with depth, fewer than data.min_valid_pixels = "
                     f"{config.min_valid_pixels}"
