@@ -93,9 +93,9 @@ class Scoring:
                 self.classes[class_id][0].reset()
             self._update(self.classes[class_id], batch.select(batch.class_id == class_id))
 
-    def compute(self, names: list[str]) -> dict[str, Any]:
+    def compute(self, names: list[str]) -> tuple[dict[str, Any], dict[str, Any]]:
         """The sections of ``metrics.json`` (``per_class`` keyed by class id, with
-        ``names[id - 1]``)."""
+        ``names[id - 1]``), and Table 1's full result with its curves (for the plots)."""
         result = self.metric.compute()
         metrics: dict[str, Any] = {key: result[key] for key in BIN_KEYS}
         metrics.update(self.errors.compute())
@@ -110,7 +110,7 @@ class Scoring:
                     **{key: table[key] for key in ("precision", "recall", "pxr", "ap", "num_gt")},
                     "median_angle_deg": errors.compute()["errors"]["all"]["median_angle_deg"],
                 }
-        return metrics
+        return metrics, result
 
 
 def score(detections: Iterable[Detections], scoring: Scoring) -> Iterator[dict[str, Any]]:
@@ -267,8 +267,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
             for row in rows:
                 stream.write(json.dumps(row) + "\n")
                 written.append(row)
-    metrics = scoring.compute(dataset.objects.names)
-    result = metric.compute()
+    metrics, result = scoring.compute(dataset.objects.names)
     metrics["skipped"] = [
         {"frame": frame, "instance": instance, "reason": why}
         for frame, instance, why in dataset.skipped
