@@ -6,9 +6,10 @@
 
 Runs the network once on every instance of the evaluation split (by default the shared
 real validation frames), then times :func:`symlit.verification.detect_network_planes` on
-those outputs in batches of ``data.batch_size`` for ``inference=paper`` (RANSAC alone) and
-``inference=default`` (RANSAC + verification). Prints milliseconds per object (the best of
-``--repeats`` passes).
+those outputs in batches of ``data.batch_size`` for ``inference=paper`` (RANSAC alone),
+``inference=default`` (RANSAC + verification, with the class templates registered to each
+object) and the default without the templates. Prints milliseconds per object (the best
+of ``--repeats`` passes).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from omegaconf import OmegaConf
 
 from symlit.checkpoints import load_module
 from symlit.paths import CONFIG_DIR
-from symlit.verification import InferenceConfig, detect_network_planes
+from symlit.verification import InferenceConfig, class_plane_limits, detect_network_planes
 
 REAL_VAL = [
     "data=ycb",
@@ -40,16 +41,24 @@ def main() -> None:
     args, overrides = parser.parse_known_args()
     torch.set_num_threads(args.threads)
     configs = {}
-    for name in ("paper", "default"):
+    variants = {
+        "paper": ["inference=paper"],
+        "default": ["inference=default"],
+        "default without the class templates": [
+            "inference=default",
+            "inference.verification.templates=null",
+        ],
+    }
+    for name, choice in variants.items():
         with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
             cfg = compose(
                 "evaluate",
                 overrides=[
-                    f"inference={name}",
+                    *choice,
                     *REAL_VAL,
                     "data.num_workers=0",
                     # inference=paper has no verification to override.
-                    *[o for o in overrides if name == "default" or "verification" not in o],
+                    *[o for o in overrides if name != "paper" or "verification" not in o],
                 ],
             )
         configs[name] = InferenceConfig.from_mapping(
@@ -58,6 +67,8 @@ def main() -> None:
     module, sample_settings = load_module(args.ckpt, torch.device("cpu"))
     datamodule = hydra.utils.instantiate(cfg.data, **sample_settings)
     datamodule.setup("test")
+    if module.class_templates is None:
+        module.build_templates(datamodule.objects, configs["default"].verification)
     batches = []
     with torch.no_grad():
         for batch in datamodule.test_dataloader():
@@ -80,9 +91,11 @@ def main() -> None:
                         batch["window_intrinsics"],
                         inference,
                         generator,
+                        class_plane_limits(module.planes_per_class, batch["class_id"]),
+                        module.templates_of(batch["class_id"]),
                     )
             best = min(best, time.perf_counter() - start)
-        print(f"inference={name}: {1000 * best / objects:.2f} ms per object")
+        print(f"{name}: {1000 * best / objects:.2f} ms per object")
 
 
 if __name__ == "__main__":

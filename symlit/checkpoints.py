@@ -56,8 +56,9 @@ def load_module(
         raise DatasetError(f"{path}: no 'model_config' (expected a checkpoint of symlit.train)")
     module: SymmetryModule = hydra.utils.instantiate(config)
     module.load_state_dict(checkpoint["state_dict"])
-    module.stage = checkpoint.get("stage", 1)
-    module.planes_per_class = checkpoint.get("planes_per_class")
+    module.on_load_checkpoint(checkpoint)
     if module.planes_per_class is None:
         log.info("%s holds no planes_per_class: the verification runs without a class prior", path)
+    if module.class_templates is None:
+        log.info("%s holds no class templates: no model is registered to the objects", path)
     return module.to(device).eval(), checkpoint.get("input_config") or {}

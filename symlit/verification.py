@@ -3,16 +3,19 @@
 Batched over objects ``B`` and candidates ``H`` (CPU or GPU). Per object:
 
 1. candidates: the RANSAC planes of the network's votes, the network's plane proposals,
-   the three principal planes of the observed cloud, and the modes of the planes proposed
+   the three principal planes of the observed cloud, the modes of the planes proposed
    by point pairs whose normals mirror each other (the geometric baseline's hypotheses;
-   normals estimated from the points themselves);
+   normals estimated from the points themselves) and, where the object's class is known,
+   the annotated planes of its model registered to the observed points (the class
+   prior: :func:`symlit.geometry.registration.fit_template`, a few poses each);
 2. each is refined on the observed points by a light symmetric fit
    (:func:`symlit.geometry.symmetric_fit`: the mirrored cloud is pulled onto the observed
    one) and, with ``keep_unrefined``, scored both as proposed and as fitted;
 3. evidence from the frame (:class:`CandidateFeatures`): the share of points whose mirror
    image lands on the observed surface with a compatible normal, the share whose mirror
    image lands in space the depth image saw as empty, the share of points far enough from
-   the plane to tell, and the agreement of the network's point-wise votes;
+   the plane to tell, the agreement of the network's point-wise votes and, for a model's
+   planes, how well its pose explains the view;
 4. a calibrated confidence, ``sigmoid(bias + sum_k w_k feature_k)``: a logistic model
    fitted on candidates of a synthetic validation split labelled by Table 1's matching
    rule (``benchmarks/calibrate_verification.py``; the weights live in
@@ -34,20 +37,52 @@ import torch
 from torch import Tensor
 
 from symlit.geometry import (
+    RegistrationConfig,
+    Templates,
     estimate_normals,
+    fit_template,
     mirror_evidence,
     mirror_pair_planes,
     plane_from_normal_point,
     plane_modes,
     plane_normal_point,
+    pose_planes,
     principal_planes,
     select_planes,
     symmetric_fit,
+    uniform_rotations,
 )
 from symlit.inference import FusedPlanes, RansacConfig, fuse_planes
 
 #: Where a candidate comes from (the ``sources`` codes of :func:`verify_planes`).
-RANSAC, PROPOSAL, PRINCIPAL, MIRROR_PAIRS = 0, 1, 2, 3
+RANSAC, PROPOSAL, PRINCIPAL, MIRROR_PAIRS, TEMPLATE = 0, 1, 2, 3, 4
+
+#: The per-candidate scores its origin gives (0 for candidates of other origins).
+ORIGIN_SCORES = ("ransac_score", "template_inliers", "template_violation")
+
+
+@dataclass(frozen=True)
+class TemplateConfig:
+    """The class prior: each class's model registered to the observed points.
+
+    Attributes:
+        points: model points per class in the templates (sampled once when they are
+            built; stored with the checkpoint).
+        observed_points: observed points (a random subset) the model is registered to.
+        registration: the settings of :func:`fit_template`.
+    """
+
+    points: int
+    observed_points: int
+    registration: RegistrationConfig
+
+    @classmethod
+    def from_mapping(cls, values: Mapping[str, Any], free_space_margin: float) -> TemplateConfig:
+        """From ``verification.templates`` (its free-space margin is the verification's)."""
+        values = dict(values)
+        points, observed = values.pop("points"), values.pop("observed_points")
+        registration = RegistrationConfig(**values, free_space_margin=free_space_margin)
+        return cls(points=points, observed_points=observed, registration=registration)
 
 
 @dataclass(frozen=True)
@@ -81,6 +116,8 @@ class VerificationConfig:
         min_pair_separation: ... at least this far apart, metres;
         cluster_angle: planes closer than this (degrees) ...
         cluster_distance: ... and this (metres) vote for one mode.
+        templates: the class prior (:class:`TemplateConfig`, given as its mapping), or
+            None for none.
         calibration: the logistic model, ``bias`` and one weight per
             :class:`CandidateFeatures` field.
         merge_angle: kept planes closer than this (degrees) ...
@@ -112,6 +149,7 @@ class VerificationConfig:
     min_pair_separation: float
     cluster_angle: float
     cluster_distance: float
+    templates: TemplateConfig | Mapping[str, Any] | None
     calibration: Mapping[str, float]
     merge_angle: float
     merge_distance: float
@@ -121,6 +159,9 @@ class VerificationConfig:
     max_planes: int
 
     def __post_init__(self) -> None:
+        if self.templates is not None and not isinstance(self.templates, TemplateConfig):
+            templates = TemplateConfig.from_mapping(self.templates, self.free_space_margin)
+            object.__setattr__(self, "templates", templates)
         expected = {"bias", *CandidateFeatures.names()}
         given = set(self.calibration)
         if given != expected:
@@ -148,7 +189,11 @@ class CandidateFeatures:
         support: share of the object's on-plane probability mass near the plane with
             agreeing predicted normals.
         ransac_score: the RANSAC's own confidence (0 for other candidates).
-        is_ransac, is_proposal, is_principal, is_pair: the candidate's origin, 0 or 1.
+        template_inliers: for a model's plane, the share of the observed points its
+            model's pose explains (0 for other candidates) ...
+        template_violation: ... and the share of the posed model the camera saw through.
+        is_ransac, is_proposal, is_principal, is_pair, is_template: the candidate's
+            origin, 0 or 1.
         is_refined: 1 for a candidate after symmetric fitting, 0 as proposed.
     """
 
@@ -158,10 +203,13 @@ class CandidateFeatures:
     onplane: Tensor
     support: Tensor
     ransac_score: Tensor
+    template_inliers: Tensor
+    template_violation: Tensor
     is_ransac: Tensor
     is_proposal: Tensor
     is_principal: Tensor
     is_pair: Tensor
+    is_template: Tensor
     is_refined: Tensor
 
     @classmethod
@@ -244,7 +292,7 @@ def verify_planes(
     candidates: Tensor,
     candidate_mask: Tensor,
     sources: Tensor,
-    ransac_score: Tensor,
+    origin_scores: Mapping[str, Tensor],
     depth: Tensor,
     intrinsics: Tensor,
     config: VerificationConfig,
@@ -258,8 +306,10 @@ def verify_planes(
         onplane: (B, N) the network's on-plane probabilities; predicted_normals (B, N, 3).
         candidates: (B, H, 4) camera-frame planes; candidate_mask (B, H) real ones.
         sources: (B, H) int64 origin codes (:data:`RANSAC`, :data:`PROPOSAL`,
-            :data:`PRINCIPAL`; the :data:`MIRROR_PAIRS` candidates are added here);
-            ransac_score (B, H) the RANSAC's confidence (0 elsewhere).
+            :data:`PRINCIPAL`, :data:`TEMPLATE`; the :data:`MIRROR_PAIRS` candidates are
+            added here).
+        origin_scores: (B, H) each, the scores of :data:`ORIGIN_SCORES` (0 where the
+            candidate's origin gives none).
         depth: (B, S, S) each object's depth window, metres (0: no reading);
             intrinsics (B, 3, 3) its camera matrix.
         config: settings.
@@ -299,7 +349,10 @@ def verify_planes(
         sources = torch.cat(
             [sources, torch.full_like(pairs[1], MIRROR_PAIRS, dtype=torch.int64)], 1
         )
-        ransac_score = torch.cat([ransac_score, torch.zeros_like(pairs[1], dtype=dtype)], 1)
+        origin_scores = {
+            name: torch.cat([score, torch.zeros_like(pairs[1], dtype=dtype)], 1)
+            for name, score in origin_scores.items()
+        }
     refined = torch.zeros_like(candidate_mask, dtype=dtype)
     if config.fit_radii:
         fitted = symmetric_fit(
@@ -317,7 +370,7 @@ def verify_planes(
             planes = torch.cat([planes, fitted], dim=1)
             candidate_mask = candidate_mask.repeat(1, 2)
             sources = sources.repeat(1, 2)
-            ransac_score = ransac_score.repeat(1, 2)
+            origin_scores = {name: score.repeat(1, 2) for name, score in origin_scores.items()}
             refined = torch.cat([refined, torch.ones_like(refined)], dim=1)
         else:
             planes = fitted
@@ -340,11 +393,12 @@ def verify_planes(
         informative=evidence.informative,
         onplane=mean_onplane,
         support=support,
-        ransac_score=ransac_score.to(dtype),
+        **{name: origin_scores[name].to(dtype) for name in ORIGIN_SCORES},
         is_ransac=(sources == RANSAC).to(dtype),
         is_proposal=(sources == PROPOSAL).to(dtype),
         is_principal=(sources == PRINCIPAL).to(dtype),
         is_pair=(sources == MIRROR_PAIRS).to(dtype),
+        is_template=(sources == TEMPLATE).to(dtype),
         is_refined=refined,
     )
     confidence = calibrated_confidence(features, config.calibration)
@@ -407,23 +461,81 @@ class InferenceConfig:
         )
 
 
+def template_candidates(
+    points: Tensor,
+    templates: Templates,
+    depth: Tensor,
+    intrinsics: Tensor,
+    config: TemplateConfig,
+    generator: torch.Generator | None = None,
+) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """The annotated planes of each object's model, posed by its best registrations.
+
+    Args:
+        points: (B, N, 3) observed points, camera frame, metres.
+        templates: one row per object (:meth:`Templates.rows` of the class ids).
+        depth: (B, S, S) depth windows, metres; intrinsics (B, 3, 3).
+        config: settings.
+        generator: draws the registered subset of the points.
+
+    Returns:
+        planes (B, P * K, 4) camera frame (P poses of K planes), mask (B, P * K) real
+        ones, and per candidate its pose's inlier and violation shares (B, P * K).
+    """
+    batch, count, _ = points.shape
+    keep = min(config.observed_points, count)
+    order = torch.rand(batch, count, generator=generator, device=points.device).argsort(dim=1)
+    observed = points.gather(1, order[:, :keep, None].expand(-1, -1, 3))
+    # A fixed set of start rotations: the registration does not depend on the draws.
+    fixed = torch.Generator().manual_seed(0)
+    starts = uniform_rotations(config.registration.starts, fixed).to(points)
+    fit = fit_template(
+        observed,
+        templates.points.to(points),
+        templates.normals.to(points),
+        starts,
+        depth,
+        intrinsics,
+        config.registration,
+    )
+    normals, centres = pose_planes(  # (B, P, K, 3) each
+        templates.plane_normals.to(points)[:, None],
+        templates.plane_points.to(points)[:, None],
+        fit.rotations,
+        fit.translations,
+    )
+    planes = plane_from_normal_point(normals, centres).flatten(1, 2)
+    poses, planes_per_pose = fit.inliers.shape[1], templates.plane_mask.shape[1]
+    mask = templates.plane_mask[:, None].expand(-1, poses, -1).flatten(1)
+    return (
+        planes,
+        mask.to(points.device),
+        fit.inliers[..., None].expand(-1, -1, planes_per_pose).flatten(1),
+        fit.violation[..., None].expand(-1, -1, planes_per_pose).flatten(1),
+    )
+
+
 def candidate_planes(
     points: Tensor,
     fused: FusedPlanes,
     proposal_normals: Tensor | None,
     proposal_points: Tensor | None,
     principal: bool,
-) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-    """Every candidate of each object: the RANSAC planes, the proposals, the principal planes.
+    template: tuple[Tensor, Tensor, Tensor, Tensor] | None = None,
+) -> tuple[Tensor, Tensor, Tensor, dict[str, Tensor]]:
+    """Every candidate of each object: the RANSAC planes, the proposals, the principal
+    planes and the model's planes (``template``: what :func:`template_candidates` returns).
 
     Returns:
-        planes (B, H, 4) camera frame, mask (B, H), source codes (B, H), RANSAC scores
-        (B, H).
+        planes (B, H, 4) camera frame, mask (B, H), source codes (B, H), and the
+        :data:`ORIGIN_SCORES` (B, H) each.
     """
     parts = [plane_from_normal_point(fused.normals, fused.points)]
     masks = [fused.mask]
     codes = [torch.full_like(fused.mask, RANSAC, dtype=torch.int64)]
-    scores = [fused.confidence]
+    zeros = torch.zeros_like(fused.confidence)
+    scores = {"ransac_score": [fused.confidence], "template_inliers": [zeros],
+              "template_violation": [zeros]}  # fmt: skip
     extra = []
     if proposal_normals is not None and proposal_points is not None:
         extra.append((plane_from_normal_point(proposal_normals, proposal_points), PROPOSAL))
@@ -433,8 +545,22 @@ def candidate_planes(
         parts.append(planes.to(points.dtype))
         masks.append(torch.ones_like(planes[..., 0], dtype=torch.bool))
         codes.append(torch.full_like(planes[..., 0], code, dtype=torch.int64))
-        scores.append(torch.zeros_like(planes[..., 0]))
-    return torch.cat(parts, 1), torch.cat(masks, 1), torch.cat(codes, 1), torch.cat(scores, 1)
+        for name in ORIGIN_SCORES:
+            scores[name].append(torch.zeros_like(planes[..., 0]))
+    if template is not None:
+        planes, mask, inliers, violation = template
+        parts.append(planes)
+        masks.append(mask)
+        codes.append(torch.full_like(mask, TEMPLATE, dtype=torch.int64))
+        scores["ransac_score"].append(torch.zeros_like(inliers))
+        scores["template_inliers"].append(inliers)
+        scores["template_violation"].append(violation)
+    return (
+        torch.cat(parts, 1),
+        torch.cat(masks, 1),
+        torch.cat(codes, 1),
+        {name: torch.cat(values, 1) for name, values in scores.items()},
+    )
 
 
 def verify_network_planes(
@@ -445,6 +571,7 @@ def verify_network_planes(
     config: InferenceConfig,
     generator: torch.Generator | None = None,
     plane_limits: Tensor | None = None,
+    templates: Templates | None = None,
 ) -> tuple[FusedPlanes, FusedPlanes, CandidateFeatures]:
     """RANSAC fusion of the network's votes, then verification of every candidate
     (:func:`verify_planes`; ``config.verification`` must be set).
@@ -457,19 +584,27 @@ def verify_network_planes(
         config: settings.
         generator: seeds the hypothesis draws and point subsets (on the points' device).
         plane_limits: optional (B,) the most planes per object (:func:`class_plane_limits`).
+        templates: optional, each object's class model (one row per object); its planes
+            are candidates where ``config.verification.templates`` is set.
 
     Returns:
         what :func:`verify_planes` returns: the kept planes, every scored candidate and the
         candidates' features.
     """
-    if config.verification is None:
+    verification = config.verification
+    if verification is None:
         raise ValueError("verify_network_planes needs an inference config with verification")
     fused, onplane, normals = _fuse_outputs(points, outputs, config, generator)
     proposals = [outputs.get(key) for key in ("proposal_normals", "proposal_points")]
     if proposals[0] is not None and proposals[1] is not None:
         proposals = [tensor.to(points.dtype) for tensor in proposals]
+    template = None
+    if verification.templates is not None and templates is not None:
+        template = template_candidates(
+            points, templates, depth, intrinsics, verification.templates, generator
+        )
     planes, mask, sources, scores = candidate_planes(
-        points, fused, *proposals, config.verification.principal_planes
+        points, fused, *proposals, verification.principal_planes, template
     )
     return verify_planes(
         points,
@@ -481,7 +616,7 @@ def verify_network_planes(
         scores,
         depth,
         intrinsics,
-        config.verification,
+        verification,
         generator,
         plane_limits,
     )
@@ -512,6 +647,7 @@ def detect_network_planes(
     config: InferenceConfig,
     generator: torch.Generator | None = None,
     plane_limits: Tensor | None = None,
+    templates: Templates | None = None,
 ) -> FusedPlanes:
     """The network's planes: RANSAC fusion of its votes, then (unless
     ``config.verification`` is None) verification of every candidate
@@ -519,7 +655,7 @@ def detect_network_planes(
     if config.verification is None:
         return _fuse_outputs(points, outputs, config, generator)[0]
     detected, _, _ = verify_network_planes(
-        points, outputs, depth, intrinsics, config, generator, plane_limits
+        points, outputs, depth, intrinsics, config, generator, plane_limits, templates
     )
     return detected
 

@@ -20,6 +20,7 @@ from symlit.callbacks import StageSwitch
 from symlit.data.objects import ObjectLibrary
 from symlit.model.schedule import warmup_cosine
 from symlit.paths import CONFIG_DIR
+from tests.test_verification import inference_config
 
 TINY = [
     "data.scenes=3",
@@ -284,6 +285,11 @@ def test_train_command_writes_checkpoints_logs_and_metrics(cache_dir, tmp_path):
     (root,) = [path for path in (cache_dir / "synth").iterdir() if (path / ".complete").is_file()]
     objects = ObjectLibrary(root / "classes.txt", root / "symmetries.txt", root / "models", 0.004)
     assert checkpoint["planes_per_class"] == objects.planes_per_class()
+    # ... and the class models as registration templates, the same as built from the data.
+    neighbours = inference_config("default").verification.neighbours
+    templates = objects.templates(checkpoint["class_templates"]["points"].shape[1], neighbours)
+    for name, value in templates.state().items():
+        assert torch.equal(checkpoint["class_templates"][name], value), name
     assert "epoch 1" in result.stdout  # one progress line per epoch without a terminal
 
     # Resuming the finished run is a clear message, not a crash ...

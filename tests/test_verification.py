@@ -17,6 +17,7 @@ from symlit.metrics import match_planes
 from symlit.paths import CONFIG_DIR
 from symlit.testing import box_predictions
 from symlit.verification import (
+    ORIGIN_SCORES,
     PROPOSAL,
     InferenceConfig,
     VerificationConfig,
@@ -37,8 +38,10 @@ def inference_config(name: str) -> InferenceConfig:
     return InferenceConfig.from_mapping(OmegaConf.to_container(cfg.inference, resolve=True))
 
 
-def box_view(seed: int, num_points: int = 1000):
-    """A box in a random pose 0.7 m in front of a wall at 1 m, z-buffered.
+def box_view(seed: int, num_points: int = 1000, samples: int = 60):
+    """A box in a random pose 0.7 m in front of a wall at 1 m, z-buffered from
+    ``samples`` x ``samples`` points per face (at 60, the long sides' samples leave
+    holes that show the back faces: an imperfect view).
 
     Returns:
         points (N, 3) of the box's pixels, its depth window and camera matrix, and the
@@ -46,7 +49,7 @@ def box_view(seed: int, num_points: int = 1000):
     """
     rotation = Rotation.random(random_state=seed).as_matrix()
     centre = CENTRE
-    grid = np.stack(np.meshgrid(*[np.linspace(-0.5, 0.5, 60)] * 2, indexing="ij"), -1)
+    grid = np.stack(np.meshgrid(*[np.linspace(-0.5, 0.5, samples)] * 2, indexing="ij"), -1)
     faces = []
     for axis in range(3):
         for side in (-0.5, 0.5):
@@ -99,7 +102,7 @@ def verify(points, window, camera, candidates, config: VerificationConfig):
         candidates[None],
         torch.ones(1, count, dtype=torch.bool),
         torch.full((1, count), PROPOSAL),
-        torch.zeros(1, count),
+        {name: torch.zeros(1, count) for name in ORIGIN_SCORES},
         window[None],
         camera[None],
         config,

@@ -19,23 +19,38 @@ pair_normal_angle: 10.0      # deg: ... whose normals mirror each other this wel
 min_pair_separation: 0.01    # m: ... at least this far apart
 cluster_angle: 6.0           # deg and m: the same plane when voting for modes
 cluster_distance: 0.006
+templates:                   # the class prior: the class's model registered to the view poses its planes (null: off)
+  points: 300                # model points per class (drawn once; stored with the checkpoint)
+  observed_points: 300       # observed points registered (a random subset)
+  starts: 64                 # start rotations, drawn uniformly ...
+  coarse_points: 100         # ... each registered on this many of the observed points ...
+  coarse_iterations: 5       # ... in this many ICP steps ...
+  refined_starts: 8          # ... after which the best this many ...
+  iterations: 15             # ... take this many more ...
+  poses: 2                   # ... and the best this many pose their planes
+  trim: 3.0                  # ICP matches beyond trim x the median distance are outliers
+  inlier_distance: 0.005     # m: an observed point this close to the posed model is explained
+  violation_weight: 2.0      # poses ranked by inliers - violation_weight x seen-through share
 # confidence = sigmoid(bias + sum w_k feature_k), fitted on the validation split of
 # experiment=ycb's renders for its checkpoint:
 #   python benchmarks/calibrate_verification.py --ckpt <experiment=ycb run>/checkpoints/best.ckpt \
 #       data.models_root=../shared/ycb/models data.symmetries=../shared/ycb/symmetries.txt
 calibration:
-  bias: -3.691
-  fit: 1.458
-  violation: -1.86
-  informative: 0.694
-  onplane: 4.284
-  support: 3.614
-  ransac_score: 0.211
-  is_ransac: 0.327
-  is_proposal: 0.661
-  is_principal: -0.372
-  is_pair: -0.617
-  is_refined: -0.08
+  bias: -3.778
+  fit: 1.147
+  violation: -1.997
+  informative: 0.896
+  onplane: 4.353
+  support: 3.470
+  ransac_score: 0.201
+  template_inliers: -0.058
+  template_violation: -0.084
+  is_ransac: 0.102
+  is_proposal: 0.208
+  is_principal: -0.472
+  is_pair: -0.730
+  is_template: 0.892
+  is_refined: -0.046
 merge_angle: 10.0            # deg and m: near-duplicates of a more confident plane are dropped
 merge_distance: 0.01
 orthogonal_tolerance: 10.0   # deg: kept planes are perpendicular within this

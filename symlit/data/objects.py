@@ -14,13 +14,20 @@ import torch
 from torch import Tensor
 
 from symlit.data.ycb import (
+    MAX_PLANES,
     DatasetError,
     SymmetryAnnotation,
     read_classes,
     read_model_points,
     read_symmetries,
 )
-from symlit.geometry import near_plane_mask, plane_circumference, plane_from_normal_point
+from symlit.geometry import (
+    Templates,
+    estimate_normals,
+    near_plane_mask,
+    plane_circumference,
+    plane_from_normal_point,
+)
 
 
 @dataclass(frozen=True)
@@ -137,3 +144,34 @@ class ObjectLibrary:
                 class_id, name, points, self.symmetries[class_id - 1], self.circumference_band
             )
         return self._models[class_id]
+
+    def templates(self, count: int, neighbours: int) -> Templates:
+        """Every class's model as a registration template: row ``c`` is class id ``c``
+        (row 0, the unknown class, has no planes).
+
+        Each class keeps ``count`` of its model points (the same ones on every call:
+        drawn with the class id as seed), with normals by PCA of ``neighbours``
+        neighbours, oriented away from the model's centroid.
+        """
+        rows = self.num_classes + 1
+        template = Templates(
+            points=torch.zeros(rows, count, 3),
+            normals=torch.zeros(rows, count, 3),
+            plane_normals=torch.zeros(rows, MAX_PLANES, 3),
+            plane_points=torch.zeros(rows, MAX_PLANES, 3),
+            plane_mask=torch.zeros(rows, MAX_PLANES, dtype=torch.bool),
+        )
+        for class_id in range(1, rows):
+            model = self[class_id]
+            generator = torch.Generator().manual_seed(class_id)
+            draw = torch.randperm(len(model.points), generator=generator)
+            points = model.points[draw[torch.arange(count) % len(draw)]]
+            normals = estimate_normals(points[None], min(neighbours, count - 1))[0][0]
+            outward = ((points - points.mean(dim=0)) * normals).sum(-1, keepdim=True) >= 0
+            template.points[class_id] = points
+            template.normals[class_id] = torch.where(outward, normals, -normals)
+            planes = model.num_planes
+            template.plane_normals[class_id, :planes] = model.plane_normals
+            template.plane_points[class_id, :planes] = model.plane_points
+            template.plane_mask[class_id, :planes] = True
+        return template

@@ -13,6 +13,15 @@ from symlit.geometry.planes import (
     signed_distance,
     transform_points,
 )
+from symlit.geometry.registration import (
+    RegistrationConfig,
+    TemplateFit,
+    Templates,
+    facing_camera,
+    fit_template,
+    uniform_rotations,
+    weighted_kabsch,
+)
 from symlit.geometry.symmetry import (
     MirrorEvidence,
     estimate_normals,
@@ -38,9 +47,14 @@ from symlit.geometry.visibility import (
 
 __all__ = [
     "MirrorEvidence",
+    "RegistrationConfig",
+    "TemplateFit",
+    "Templates",
     "backproject",
     "convex_hull_perimeter",
     "estimate_normals",
+    "facing_camera",
+    "fit_template",
     "free_space_violations",
     "knn_indices",
     "mirror_correspondences",
@@ -66,6 +80,8 @@ __all__ = [
     "signed_distance",
     "symmetric_fit",
     "transform_points",
+    "uniform_rotations",
     "visible_circumference",
     "visible_points",
+    "weighted_kabsch",
 ]

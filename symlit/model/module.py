@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 import math
 import shutil
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import lightning as L
@@ -15,7 +15,7 @@ from torchmetrics import CatMetric, MetricCollection
 from torchmetrics.classification import BinaryPrecision, BinaryRecall
 
 from symlit.errors import is_number, require
-from symlit.geometry import normal_angle_deg
+from symlit.geometry import Templates, normal_angle_deg
 from symlit.inference import Detections
 from symlit.losses import (
     normal_loss,
@@ -26,7 +26,12 @@ from symlit.losses import (
 )
 from symlit.metrics import BinnedAUROC, SymmetryPR
 from symlit.model.network import SymmetryNet
-from symlit.verification import InferenceConfig, class_plane_limits, detect_network_planes
+from symlit.verification import (
+    InferenceConfig,
+    VerificationConfig,
+    class_plane_limits,
+    detect_network_planes,
+)
 
 log = logging.getLogger(__name__)
 
@@ -115,7 +120,7 @@ class SymmetryModule(L.LightningModule):
         self.save_hyperparameters(
             ignore=["net", "optimizer", "scheduler", "pr_metric", "inference"]
         )
-        if isinstance(inference, dict):
+        if isinstance(inference, Mapping):  # a dict, or Hydra's DictConfig
             inference = InferenceConfig.from_mapping(inference)
         if pr_metric is not None and inference is None:
             raise ValueError("SymmetryModule: a pr_metric needs an inference config")
@@ -142,6 +147,10 @@ class SymmetryModule(L.LightningModule):
         #: the verification's class prior; taken from the datamodule's class models when
         #: fitting starts, stored in checkpoints.
         self.planes_per_class: list[int] | None = None
+        #: The class models as registration templates (row c: class id c), the
+        #: verification's other class prior; built from the datamodule's class models when
+        #: fitting starts (where the verification uses them), stored in checkpoints.
+        self.class_templates: Templates | None = None
         metrics = MetricCollection(
             {
                 "onplane_auroc": BinnedAUROC(thresholds=200),
@@ -260,6 +269,7 @@ class SymmetryModule(L.LightningModule):
                     self.inference,
                     generator,
                     plane_limits=class_plane_limits(self.planes_per_class, batch["class_id"]),
+                    templates=self.templates_of(batch["class_id"]),
                 )
                 self.pr_metric.update(
                     batch["plane_normals"],
@@ -338,13 +348,31 @@ class SymmetryModule(L.LightningModule):
                 self.inference,
                 self._prediction_generator,
                 plane_limits=class_plane_limits(self.planes_per_class, batch["class_id"]),
+                templates=self.templates_of(batch["class_id"]),
             )
         return Detections.of_batch(batch, planes)
+
+    def templates_of(self, class_ids: Tensor) -> Templates | None:
+        """Each object's class template (:attr:`class_templates` rows), if there are any."""
+        if self.class_templates is None:
+            return None
+        return self.class_templates.rows(class_ids.clamp(0, len(self.class_templates.points) - 1))
+
+    def build_templates(self, objects: Any, verification: VerificationConfig | None) -> None:
+        """Set :attr:`class_templates` from a class library
+        (:meth:`symlit.data.objects.ObjectLibrary.templates`) where ``verification``
+        uses them."""
+        if verification is not None and verification.templates is not None:
+            self.class_templates = objects.templates(
+                verification.templates.points, verification.neighbours
+            ).to(self.device)
 
     def on_fit_start(self) -> None:
         objects = getattr(self.trainer.datamodule, "objects", None)
         if objects is not None:
             self.planes_per_class = objects.planes_per_class()
+            verification = None if self.inference is None else self.inference.verification
+            self.build_templates(objects, verification)
         if self.compile_network:
             compile_in_place(self.net)
 
@@ -353,10 +381,16 @@ class SymmetryModule(L.LightningModule):
         checkpoint["model_config"] = self.model_config
         checkpoint["input_config"] = self.input_config
         checkpoint["planes_per_class"] = self.planes_per_class
+        if self.class_templates is not None:
+            checkpoint["class_templates"] = {
+                name: value.cpu() for name, value in self.class_templates.state().items()
+            }
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         self.stage = checkpoint.get("stage", 1)
         self.planes_per_class = checkpoint.get("planes_per_class")
+        templates = checkpoint.get("class_templates")
+        self.class_templates = None if templates is None else Templates(**templates)
 
     def configure_optimizers(self):
         optimizer = self.optimizer_factory(params=self.parameters())

@@ -1,0 +1,169 @@
+"""Registration of a class's model to a partial view, and the planes it poses."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from scipy.spatial.transform import Rotation
+
+from symlit.data.objects import ObjectLibrary
+from symlit.geometry import (
+    RegistrationConfig,
+    Templates,
+    fit_template,
+    normal_angle_deg,
+    uniform_rotations,
+    weighted_kabsch,
+)
+from symlit.metrics import plane_match_errors
+from symlit.verification import TEMPLATE, detect_network_planes, template_candidates
+from tests.test_verification import CENTRE, SIZE, box_view, inference_config
+
+
+def box_template(count: int = 600) -> Templates:
+    """The box of :func:`box_view` in its model frame: points on its faces with their
+    outward normals, and its three symmetry planes x = 0, y = 0, z = 0 (one row)."""
+    generator = torch.Generator().manual_seed(0)
+    face = torch.randint(0, 6, (count,), generator=generator)
+    axis, side = face // 2, (face % 2).float() * 2 - 1
+    points = (torch.rand(count, 3, generator=generator) - 0.5) * torch.tensor(SIZE).float()
+    points[torch.arange(count), axis] = side * torch.tensor(SIZE).float()[axis] / 2
+    normals = torch.zeros(count, 3)
+    normals[torch.arange(count), axis] = side
+    return Templates(
+        points=points[None],
+        normals=normals[None],
+        plane_normals=torch.eye(3)[None],
+        plane_points=torch.zeros(1, 3, 3),
+        plane_mask=torch.ones(1, 3, dtype=torch.bool),
+    )
+
+
+def registration(**changes) -> RegistrationConfig:
+    values = dict(inference_config("default").verification.templates.registration.__dict__)
+    return RegistrationConfig(**{**values, **changes})
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_weighted_kabsch_recovers_a_rigid_motion_and_ignores_zero_weights(dtype):
+    generator = torch.Generator().manual_seed(1)
+    source = torch.randn(2, 50, 3, generator=generator, dtype=dtype)
+    rotation = torch.from_numpy(Rotation.random(2, random_state=3).as_matrix()).to(dtype)
+    translation = torch.tensor([[0.1, -0.2, 0.7], [0.0, 0.3, 1.2]], dtype=dtype)
+    target = source @ rotation.transpose(-1, -2) + translation[:, None]
+    weights = torch.ones(2, 50, dtype=dtype)
+    target[:, :10] += 5.0  # outliers, weighted out
+    weights[:, :10] = 0
+    found_rotation, found_translation = weighted_kabsch(source, target, weights)
+    tolerance = 1e-4 if dtype == torch.float32 else 1e-10
+    assert torch.allclose(found_rotation, rotation, atol=tolerance)
+    assert torch.allclose(found_translation, translation, atol=tolerance)
+    assert torch.allclose(torch.det(found_rotation), torch.ones(2, dtype=dtype))
+
+
+def test_uniform_rotations_are_proper_rotations_spread_over_so3():
+    rotations = uniform_rotations(500, torch.Generator().manual_seed(0)).double()
+    identity = torch.eye(3, dtype=torch.float64).expand(500, 3, 3)
+    assert torch.allclose(rotations @ rotations.transpose(-1, -2), identity, atol=1e-5)
+    assert torch.allclose(torch.det(rotations), torch.ones(500, dtype=torch.float64), atol=1e-5)
+    # Uniform on SO(3): the rotated z axes cover the sphere evenly (mean near 0).
+    assert float(rotations[:, :, 2].mean(0).norm()) < 0.1
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_box_model_registered_to_its_partial_view_poses_its_true_planes(seed):
+    points, window, camera, planes = box_view(seed, samples=150)  # a view without holes
+    template = box_template(3000)  # dense: 2 mm spacing, well inside the inlier distance
+    config = registration()
+    starts = uniform_rotations(config.starts, torch.Generator().manual_seed(0))
+    fit = fit_template(
+        points[None], template.points, template.normals, starts, window[None], camera[None],
+        config,
+    )  # fmt: skip
+    assert fit.rotations.shape == (1, config.poses, 3, 3)
+    # The best pose explains most of the view, and the camera hardly sees through it.
+    assert float(fit.inliers[0, 0]) > 0.9
+    assert float(fit.violation[0, 0]) < 0.1
+    posed_normals = (torch.eye(3) @ fit.rotations[0, 0].T)[None]
+    posed_points = fit.translations[0, 0].expand(1, 3, 3)
+    # Table 1's errors to the box's planes (through its centre): the planes come back, in
+    # some order (the pose is known up to the box's own symmetries).
+    angles, offsets = plane_match_errors(
+        posed_normals,
+        posed_points,
+        planes[None, :, :3],
+        torch.tensor(CENTRE).float().expand(1, 3, 3),
+    )
+    nearest = angles[0].argmin(dim=0)
+    assert float(angles[0].min(dim=0).values.max()) < 2.0
+    assert float(offsets[0, nearest, torch.arange(3)].max()) < 0.01  # Table 1 d_th
+
+
+def test_template_candidates_are_every_pose_times_every_annotated_plane():
+    points, window, camera, planes = box_view(4, samples=150)
+    template = box_template(3000)
+    template.plane_mask[0, 2] = False  # a class with two annotated planes
+    config = inference_config("default").verification.templates
+    candidates, mask, inliers, violation = template_candidates(
+        points[None], template, window[None], camera[None], config
+    )
+    poses = config.registration.poses
+    assert candidates.shape == (1, poses * 3, 4) and mask.shape == (1, poses * 3)
+    assert mask[0].tolist() == [True, True, False] * poses
+    assert bool((inliers[0, :3] == inliers[0, 0]).all()) and bool((violation >= 0).all())
+    angles = normal_angle_deg(candidates[0, :2, None, :3], planes[None, :, :3])
+    assert float(angles.min(dim=1).values.max()) < 5.0  # the best pose's two planes are true
+    assert TEMPLATE == 4
+
+
+def test_the_class_library_builds_one_template_row_per_class(ycb_root):
+    objects = ObjectLibrary(
+        ycb_root / "classes.txt", ycb_root / "symmetries.txt", ycb_root / "models", 0.004
+    )
+    templates = objects.templates(200, 12)
+    rows = objects.num_classes + 1
+    assert templates.points.shape == (rows, 200, 3) and templates.plane_mask.shape[0] == rows
+    assert not bool(templates.plane_mask[0].any())  # row 0: the unknown class
+    assert templates.plane_mask.sum(1)[1:].tolist() == objects.planes_per_class()
+    # Outward normals: they point away from the model's centroid on average.
+    centred = templates.points - templates.points.mean(dim=1, keepdim=True)
+    assert bool(((centred * templates.normals).sum(-1).mean(-1)[1:] > 0).all())
+    assert torch.equal(objects.templates(200, 12).points, templates.points)  # drawn the same
+    picked = templates.rows(torch.tensor([3, 0, 3]))
+    assert torch.equal(picked.points[0], templates.points[3]) and picked.points.shape[0] == 3
+    assert torch.equal(Templates(**templates.state()).plane_points, templates.plane_points)
+
+
+def matched_gt_planes(detected, planes) -> int:
+    """How many of the box's GT planes some detected plane matches (1 cm, 20 degrees)."""
+    angles, offsets = plane_match_errors(
+        detected.normals[:, detected.mask[0]],
+        detected.points[:, detected.mask[0]],
+        planes[None, :, :3],
+        torch.tensor(CENTRE).float().expand(1, 3, 3),
+    )
+    return int(((angles < 20) & (offsets < 0.01))[0].any(dim=0).sum())
+
+
+@pytest.mark.parametrize("seed", [5, 6])
+def test_the_registered_template_gives_every_plane_where_the_votes_say_nothing(seed):
+    """Uninformative votes (on-plane 0.5, random normals): with the class template the
+    verified default finds all three planes of the box."""
+    points, window, camera, planes = box_view(seed, samples=150)
+    generator = torch.Generator().manual_seed(seed)
+    outputs = {
+        "onplane_logits": torch.zeros(1, len(points)),
+        "normals": torch.nn.functional.normalize(
+            torch.randn(1, len(points), 3, generator=generator), dim=-1
+        ),
+    }
+    config = inference_config("default")
+    found = {}
+    for name, template in (("with", box_template(1000)), ("without", None)):
+        detected = detect_network_planes(
+            points[None], outputs, window[None], camera[None], config,
+            torch.Generator().manual_seed(0), templates=template,
+        )  # fmt: skip
+        found[name] = matched_gt_planes(detected, planes)
+    assert found["with"] == 3
+    assert found["with"] >= found["without"]
