@@ -11,8 +11,9 @@ instances), in batches of ``data.batch_size``, best of ``--repeats`` passes:
 - reading: the frames' files decoded, their instances listed and every instance's sample
   cut (per object);
 - the network's forward pass alone, reading excluded (objects/s);
-- the forward pass and the default fusion (RANSAC + verification) and the paper's fusion
-  (``inference=paper``), reading excluded (objects/s);
+- the forward pass and the default fusion (RANSAC + verification, with the checkpoint's
+  class templates) and the paper's fusion (``inference=paper``), reading excluded
+  (objects/s);
 - end to end: ``symlit.predict`` on the frames as the command runs it (model loading,
   reading, detection, ``predictions.jsonl``), without and with the overlays (ms/frame);
 - the geometric method per object, its frame already read (ms/object).
@@ -117,6 +118,7 @@ def main() -> None:
                         inference,
                         generator,
                         class_plane_limits(module.planes_per_class, batch["class_id"]),
+                        module.templates_of(batch["class_id"]),
                     )
 
         seconds = best_of(args.repeats, detect)

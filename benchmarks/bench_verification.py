@@ -67,8 +67,7 @@ def main() -> None:
     module, sample_settings = load_module(args.ckpt, torch.device("cpu"))
     datamodule = hydra.utils.instantiate(cfg.data, **sample_settings)
     datamodule.setup("test")
-    if module.class_templates is None:
-        module.build_templates(datamodule.objects, configs["default"].verification)
+    module.adopt_classes(datamodule.objects, configs["default"].verification)
     batches = []
     with torch.no_grad():
         for batch in datamodule.test_dataloader():

@@ -44,8 +44,7 @@ def collect(cfg, ckpt: str, split: str, seed: int) -> tuple[torch.Tensor, torch.
     inference = InferenceConfig.from_mapping(OmegaConf.to_container(cfg.inference, resolve=True))
     if inference.verification is None:
         raise SystemExit("the inference config has no verification to calibrate")
-    if module.class_templates is None:
-        module.build_templates(datamodule.objects, inference.verification)
+    module.adopt_classes(datamodule.objects, inference.verification)
     generator = torch.Generator().manual_seed(seed)
     features, labels = [], []
     for batch in track(loader, description="Collecting candidates"):

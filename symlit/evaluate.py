@@ -250,8 +250,8 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     elif network:
         inference = InferenceConfig.from_mapping(OmegaConf.to_container(cfg.inference))
         trainer = prediction_trainer(cfg.device, cfg.precision)
-        if module.class_templates is None:  # checkpoints written before they were stored
-            module.build_templates(dataset.objects, inference.verification)
+        # The objects scored are the split's classes: their models and annotation.
+        module.adopt_classes(dataset.objects, inference.verification)
         predictor = NetworkPredictor(module, inference, trainer, cfg.seed)
     else:
         predictor = GeometricPredictor(GeometricConfig(**cfg.baseline), cfg.seed, dataset.frame)

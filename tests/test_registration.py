@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import hydra
 import pytest
 import torch
+from hydra import compose, initialize_config_dir
 from scipy.spatial.transform import Rotation
 
 from symlit.data.objects import ObjectLibrary
@@ -16,6 +18,7 @@ from symlit.geometry import (
     weighted_kabsch,
 )
 from symlit.metrics import plane_match_errors
+from symlit.paths import CONFIG_DIR
 from symlit.verification import TEMPLATE, detect_network_planes, template_candidates
 from tests.test_verification import CENTRE, SIZE, box_view, inference_config
 
@@ -167,3 +170,31 @@ def test_the_registered_template_gives_every_plane_where_the_votes_say_nothing(s
         found[name] = matched_gt_planes(detected, planes)
     assert found["with"] == 3
     assert found["with"] >= found["without"]
+
+
+def test_a_module_adopts_the_class_priors_of_the_data_it_is_scored_on(ycb_root):
+    """Priors from another class library (or none, in older checkpoints) are replaced by
+    the data's; the data's own are kept."""
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose("config")
+    module = hydra.utils.instantiate(cfg.model)
+    verification = inference_config("default").verification
+    objects = ObjectLibrary(
+        ycb_root / "classes.txt", ycb_root / "symmetries.txt", ycb_root / "models", 0.004
+    )
+    assert module.adopt_classes(objects, verification)  # none held: a checkpoint before them
+    assert module.class_names == objects.names
+    assert module.planes_per_class == objects.planes_per_class()
+    assert module.class_templates.points.shape == (objects.num_classes + 1, 300, 3)
+    assert not module.adopt_classes(objects, verification)  # the data's own: kept
+    module.class_names = ["another library's class"] * objects.num_classes
+    module.planes_per_class = [3] * objects.num_classes
+    assert module.adopt_classes(objects, verification)
+    assert module.planes_per_class == objects.planes_per_class()
+    state = {"state_dict": {}}
+    module.on_save_checkpoint(state)
+    restored = hydra.utils.instantiate(cfg.model)
+    restored.on_load_checkpoint(state)
+    assert restored.class_names == objects.names
+    assert torch.equal(restored.class_templates.normals, module.class_templates.normals)
+    assert restored.templates_of(torch.tensor([5])).plane_mask.sum() == 2  # mustard: 2 planes

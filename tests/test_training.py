@@ -285,6 +285,7 @@ def test_train_command_writes_checkpoints_logs_and_metrics(cache_dir, tmp_path):
     (root,) = [path for path in (cache_dir / "synth").iterdir() if (path / ".complete").is_file()]
     objects = ObjectLibrary(root / "classes.txt", root / "symmetries.txt", root / "models", 0.004)
     assert checkpoint["planes_per_class"] == objects.planes_per_class()
+    assert checkpoint["class_names"] == objects.names
     # ... and the class models as registration templates, the same as built from the data.
     neighbours = inference_config("default").verification.neighbours
     templates = objects.templates(checkpoint["class_templates"]["points"].shape[1], neighbours)

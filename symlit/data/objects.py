@@ -145,6 +145,13 @@ class ObjectLibrary:
             )
         return self._models[class_id]
 
+    def _model_points(self, class_id: int) -> Tensor:
+        """(M, 3) the class's model points (read without deriving its model if need be)."""
+        if class_id in self._models:
+            return self._models[class_id].points
+        name = self.names[class_id - 1]
+        return torch.from_numpy(read_model_points(self.models_dir / name / "points.xyz"))
+
     def templates(self, count: int, neighbours: int) -> Templates:
         """Every class's model as a registration template: row ``c`` is class id ``c``
         (row 0, the unknown class, has no planes).
@@ -154,24 +161,28 @@ class ObjectLibrary:
         neighbours, oriented away from the model's centroid.
         """
         rows = self.num_classes + 1
-        template = Templates(
-            points=torch.zeros(rows, count, 3),
-            normals=torch.zeros(rows, count, 3),
-            plane_normals=torch.zeros(rows, MAX_PLANES, 3),
-            plane_points=torch.zeros(rows, MAX_PLANES, 3),
-            plane_mask=torch.zeros(rows, MAX_PLANES, dtype=torch.bool),
-        )
+        points = torch.zeros(rows, count, 3)
+        plane_normals = torch.zeros(rows, MAX_PLANES, 3)
+        plane_points = torch.zeros(rows, MAX_PLANES, 3)
+        plane_mask = torch.zeros(rows, MAX_PLANES, dtype=torch.bool)
         for class_id in range(1, rows):
-            model = self[class_id]
+            model_points = self._model_points(class_id)
             generator = torch.Generator().manual_seed(class_id)
-            draw = torch.randperm(len(model.points), generator=generator)
-            points = model.points[draw[torch.arange(count) % len(draw)]]
-            normals = estimate_normals(points[None], min(neighbours, count - 1))[0][0]
-            outward = ((points - points.mean(dim=0)) * normals).sum(-1, keepdim=True) >= 0
-            template.points[class_id] = points
-            template.normals[class_id] = torch.where(outward, normals, -normals)
-            planes = model.num_planes
-            template.plane_normals[class_id, :planes] = model.plane_normals
-            template.plane_points[class_id, :planes] = model.plane_points
-            template.plane_mask[class_id, :planes] = True
+            draw = torch.randperm(len(model_points), generator=generator)
+            points[class_id] = model_points[draw[torch.arange(count) % len(draw)]]
+            annotation = self.symmetries[class_id - 1]
+            normals = torch.as_tensor(annotation.normals, dtype=torch.float32).reshape(-1, 3)
+            planes = len(normals)
+            plane_normals[class_id, :planes] = normals
+            plane_points[class_id, :planes] = torch.as_tensor(annotation.center).float()
+            plane_mask[class_id, :planes] = True
+        normals = estimate_normals(points, min(neighbours, count - 1))[0]
+        outward = ((points - points.mean(dim=1, keepdim=True)) * normals).sum(-1, keepdim=True)
+        template = Templates(
+            points=points,
+            normals=torch.where(outward >= 0, normals, -normals),
+            plane_normals=plane_normals,
+            plane_points=plane_points,
+            plane_mask=plane_mask,
+        )
         return template

@@ -143,13 +143,13 @@ class SymmetryModule(L.LightningModule):
         self.model_config: dict[str, Any] | None = None
         #: The sample settings the network was trained on (num_points, crop_size).
         self.input_config: dict[str, Any] | None = None
-        #: Annotated reflective planes per class of the training data (index 0: class 1),
-        #: the verification's class prior; taken from the datamodule's class models when
-        #: fitting starts, stored in checkpoints.
+        #: The class priors of the verification, from the class library of the training
+        #: data when fitting starts (:meth:`use_classes`), stored in checkpoints: the class
+        #: names, the annotated reflective planes per class (index 0: class 1) and the
+        #: class models as registration templates (row c: class id c; where the
+        #: verification uses them).
+        self.class_names: list[str] | None = None
         self.planes_per_class: list[int] | None = None
-        #: The class models as registration templates (row c: class id c), the
-        #: verification's other class prior; built from the datamodule's class models when
-        #: fitting starts (where the verification uses them), stored in checkpoints.
         self.class_templates: Templates | None = None
         metrics = MetricCollection(
             {
@@ -358,21 +358,36 @@ class SymmetryModule(L.LightningModule):
             return None
         return self.class_templates.rows(class_ids.clamp(0, len(self.class_templates.points) - 1))
 
-    def build_templates(self, objects: Any, verification: VerificationConfig | None) -> None:
-        """Set :attr:`class_templates` from a class library
-        (:meth:`symlit.data.objects.ObjectLibrary.templates`) where ``verification``
-        uses them."""
+    def use_classes(self, objects: Any, verification: VerificationConfig | None) -> None:
+        """Take the class priors from a class library
+        (:class:`symlit.data.objects.ObjectLibrary`): its names, plane counts and, where
+        ``verification`` uses them, its templates."""
+        self.class_names = list(objects.names)
+        self.planes_per_class = objects.planes_per_class()
+        self.class_templates = None
         if verification is not None and verification.templates is not None:
             self.class_templates = objects.templates(
                 verification.templates.points, verification.neighbours
             ).to(self.device)
 
+    def adopt_classes(self, objects: Any, verification: VerificationConfig | None) -> bool:
+        """:meth:`use_classes` where the priors held are not those of ``objects`` (other
+        class names, or a checkpoint written before they were stored) or lack the
+        templates ``verification`` uses; returns whether they were replaced."""
+        wants_templates = verification is not None and verification.templates is not None
+        if self.class_names == list(objects.names) and (
+            self.class_templates is not None or not wants_templates
+        ):
+            return False
+        log.info("class priors (plane counts, templates) from the data's class library")
+        self.use_classes(objects, verification)
+        return True
+
     def on_fit_start(self) -> None:
         objects = getattr(self.trainer.datamodule, "objects", None)
         if objects is not None:
-            self.planes_per_class = objects.planes_per_class()
             verification = None if self.inference is None else self.inference.verification
-            self.build_templates(objects, verification)
+            self.use_classes(objects, verification)
         if self.compile_network:
             compile_in_place(self.net)
 
@@ -380,6 +395,7 @@ class SymmetryModule(L.LightningModule):
         checkpoint["stage"] = self.stage
         checkpoint["model_config"] = self.model_config
         checkpoint["input_config"] = self.input_config
+        checkpoint["class_names"] = self.class_names
         checkpoint["planes_per_class"] = self.planes_per_class
         if self.class_templates is not None:
             checkpoint["class_templates"] = {
@@ -388,6 +404,9 @@ class SymmetryModule(L.LightningModule):
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         self.stage = checkpoint.get("stage", 1)
+        self.model_config = checkpoint.get("model_config", self.model_config)
+        self.input_config = checkpoint.get("input_config", self.input_config)
+        self.class_names = checkpoint.get("class_names")
         self.planes_per_class = checkpoint.get("planes_per_class")
         templates = checkpoint.get("class_templates")
         self.class_templates = None if templates is None else Templates(**templates)
