@@ -33,6 +33,13 @@ REAL_VAL = [
 ]
 
 
+def skipped(variant: str, override: str) -> bool:
+    """Whether ``override`` sets a part of the inference config that ``variant`` lacks."""
+    if variant == "paper":
+        return "verification" in override
+    return variant.endswith("without the class templates") and "templates." in override
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ckpt", required=True)
@@ -57,8 +64,8 @@ def main() -> None:
                     *choice,
                     *REAL_VAL,
                     "data.num_workers=0",
-                    # inference=paper has no verification to override.
-                    *[o for o in overrides if name != "paper" or "verification" not in o],
+                    # inference=paper has no verification, the last variant no templates.
+                    *[o for o in overrides if not skipped(name, o)],
                 ],
             )
         configs[name] = InferenceConfig.from_mapping(

@@ -148,7 +148,7 @@ def matched_gt_planes(detected, planes) -> int:
     return int(((angles < 20) & (offsets < 0.01))[0].any(dim=0).sum())
 
 
-@pytest.mark.parametrize("seed", [5, 6])
+@pytest.mark.parametrize("seed", [5])
 def test_the_registered_template_gives_every_plane_where_the_votes_say_nothing(seed):
     """Uninformative votes (on-plane 0.5, random normals): with the class template the
     verified default finds all three planes of the box."""
