@@ -533,9 +533,8 @@ def candidate_planes(
     parts = [plane_from_normal_point(fused.normals, fused.points)]
     masks = [fused.mask]
     codes = [torch.full_like(fused.mask, RANSAC, dtype=torch.int64)]
-    zeros = torch.zeros_like(fused.confidence)
-    scores = {"ransac_score": [fused.confidence], "template_inliers": [zeros],
-              "template_violation": [zeros]}  # fmt: skip
+    scores = {name: [torch.zeros_like(fused.confidence)] for name in ORIGIN_SCORES}
+    scores["ransac_score"] = [fused.confidence]
     extra = []
     if proposal_normals is not None and proposal_points is not None:
         extra.append((plane_from_normal_point(proposal_normals, proposal_points), PROPOSAL))

@@ -178,11 +178,10 @@ class ObjectLibrary:
             plane_mask[class_id, :planes] = True
         normals = estimate_normals(points, min(neighbours, count - 1))[0]
         outward = ((points - points.mean(dim=1, keepdim=True)) * normals).sum(-1, keepdim=True)
-        template = Templates(
+        return Templates(
             points=points,
             normals=torch.where(outward >= 0, normals, -normals),
             plane_normals=plane_normals,
             plane_points=plane_points,
             plane_mask=plane_mask,
         )
-        return template

@@ -63,7 +63,7 @@ def weighted_kabsch(source: Tensor, target: Tensor, weights: Tensor) -> tuple[Te
     return rotations, translations
 
 
-@dataclass
+@dataclass(frozen=True)
 class Templates:
     """Model points and annotated reflective planes, model frame, one row per class or
     per object (``R`` rows; :meth:`rows` picks them).
@@ -176,10 +176,14 @@ def _nearest_facing(
     posed = transform_points(model, rotations, translations)
     facing = facing_camera(posed, normals @ rotations.transpose(-1, -2))
     reachable = torch.where(facing[..., None], posed, posed + _FAR)
-    # |o - p|^2 = |p|^2 - 2 o.p + |o|^2 by one fused product; |o|^2 does not change which
-    # p is nearest, so it is added to the minima only. One object at a time: its
-    # distance matrix stays in the cache.
+    # |o - p|^2 = |p|^2 - 2 o.p + |o|^2 by one fused product (about the observed centroid,
+    # where the terms are small and float32 keeps sub-millimetre precision); |o|^2 does not
+    # change which p is nearest, so it is added to the minima only. One object at a time:
+    # its distance matrix stays in the cache.
+    centre = observed.mean(dim=-2, keepdim=True)
+    observed = observed - centre
     queries = observed.expand(*reachable.shape[:-2], -1, -1)
+    reachable = reachable - centre
     nearest, index = [], []
     for item_queries, item_targets in zip(queries, reachable, strict=True):
         partial = torch.baddbmm(
