@@ -24,6 +24,7 @@ templates:                   # the class prior: the class's model registered to 
   observed_points: 300       # observed points registered (a random subset)
   starts: 64                 # start rotations, drawn uniformly ...
   coarse_points: 100         # ... each registered on this many of the observed points ...
+  coarse_model_points: 150   # ... to this many of the model's ...
   coarse_iterations: 5       # ... in this many ICP steps ...
   refined_starts: 8          # ... after which the best this many ...
   iterations: 15             # ... take this many more ...
@@ -36,21 +37,21 @@ templates:                   # the class prior: the class's model registered to 
 #   python benchmarks/calibrate_verification.py --ckpt <experiment=ycb run>/checkpoints/best.ckpt \
 #       data.models_root=../shared/ycb/models data.symmetries=../shared/ycb/symmetries.txt
 calibration:
-  bias: -3.778
-  fit: 1.147
-  violation: -1.997
-  informative: 0.896
-  onplane: 4.353
-  support: 3.470
+  bias: -3.780
+  fit: 1.119
+  violation: -1.978
+  informative: 0.915
+  onplane: 4.339
+  support: 3.476
   ransac_score: 0.201
-  template_inliers: -0.058
-  template_violation: -0.084
-  is_ransac: 0.102
-  is_proposal: 0.208
-  is_principal: -0.472
-  is_pair: -0.730
-  is_template: 0.892
-  is_refined: -0.046
+  template_inliers: -0.032
+  template_violation: -0.058
+  is_ransac: 0.098
+  is_proposal: 0.203
+  is_principal: -0.475
+  is_pair: -0.732
+  is_template: 0.906
+  is_refined: -0.041
 merge_angle: 10.0            # deg and m: near-duplicates of a more confident plane are dropped
 merge_distance: 0.01
 orthogonal_tolerance: 10.0   # deg: kept planes are perpendicular within this

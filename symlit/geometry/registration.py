@@ -69,7 +69,8 @@ class Templates:
     per object (``R`` rows; :meth:`rows` picks them).
 
     Attributes:
-        points: (R, T, 3) model points, metres.
+        points: (R, T, 3) model points, metres, in random order (the coarse
+            registration steps use the first ones).
         normals: (R, T, 3) their outward unit normals.
         plane_normals: (R, K, 3) unit normals of the annotated planes.
         plane_points: (R, K, 3) a point on each, metres.
@@ -132,9 +133,10 @@ class RegistrationConfig:
     Attributes:
         starts: start rotations, drawn uniformly.
         coarse_points: the first this many observed points register every start ...
+        coarse_model_points: ... to the first this many model points ...
         coarse_iterations: ... in this many ICP steps ...
         refined_starts: ... after which this many best poses ...
-        iterations: ... run this many more steps on all the observed points.
+        iterations: ... run this many more steps between all the points.
         poses: poses returned per object, best first.
         trim: matches beyond ``trim`` x the median match distance are outliers.
         inlier_distance: an observed point this close to the posed model is explained
@@ -147,6 +149,7 @@ class RegistrationConfig:
 
     starts: int
     coarse_points: int
+    coarse_model_points: int
     coarse_iterations: int
     refined_starts: int
     iterations: int
@@ -260,10 +263,10 @@ def fit_template(
     """Register each object's model to its observed points from many start rotations.
 
     Each start places the model so that the centroid of its camera-facing points meets
-    the observed centroid; every start runs ``coarse_iterations`` steps of trimmed ICP on
-    the first ``coarse_points`` observed points (pass them in random order), the
-    ``refined_starts`` best ``iterations`` more on all of them, and the ``poses`` best
-    are returned.
+    the observed centroid; every start runs ``coarse_iterations`` steps of trimmed ICP
+    from the first ``coarse_points`` observed points to the first ``coarse_model_points``
+    model points (pass both in random order), the ``refined_starts`` best ``iterations``
+    more between all of them, and the ``poses`` best are returned.
 
     Args:
         observed: (B, N, 3) observed points, camera frame, metres.
@@ -289,10 +292,14 @@ def fit_template(
     scene = (depth, intrinsics, config)
     posed = (model, model_normals)
     coarse = observed[:, : config.coarse_points]
-    rotations, translations = _icp(
-        coarse, *posed, rotations, translations, config.coarse_iterations, config
+    sparse = (
+        model[:, :, : config.coarse_model_points],
+        model_normals[:, :, : config.coarse_model_points],
     )
-    ranking = _score(coarse, *posed, rotations, translations, *scene)[2]
+    rotations, translations = _icp(
+        coarse, *sparse, rotations, translations, config.coarse_iterations, config
+    )
+    ranking = _score(coarse, *sparse, rotations, translations, *scene)[2]
     kept = ranking.topk(config.refined_starts, dim=1).indices
     rotations, translations = _take(rotations, kept), _take(translations, kept)
     rotations, translations = _icp(
