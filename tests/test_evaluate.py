@@ -49,7 +49,9 @@ def assert_same_figures(rescored: dict, original: dict) -> None:
     )
     errors = flat(rescored["errors"])
     for key, value in flat(original["errors"]).items():
-        assert errors[key] == (value if value is None else pytest.approx(value, rel=1e-3)), key
+        # The file holds points to 6 decimals of a metre: offsets agree to about 1e-3 mm.
+        expected = value if value is None else pytest.approx(value, rel=1e-3, abs=2e-3)
+        assert errors[key] == expected, key
 
 
 def evaluate(*overrides: str, cwd: Path = REPO_ROOT) -> subprocess.CompletedProcess:
