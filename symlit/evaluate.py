@@ -35,8 +35,8 @@ from symlit.data.datamodule import SymmetryDataModule
 from symlit.data.dataset import SymmetryDataset, skipped_report
 from symlit.data.samples import observed_points
 from symlit.data.ycb import DatasetError
+from symlit.detections import TARGET_KEYS, Detections
 from symlit.errors import exit_on_bad_input, instantiate
-from symlit.inference import TARGET_KEYS, Detections
 from symlit.metrics import BIN_KEYS, SymmetryPR
 from symlit.paths import CONFIG_DIR
 from symlit.plane_errors import ANGLE_LIMITS, PlaneErrors

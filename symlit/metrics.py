@@ -25,8 +25,8 @@ from torch import Tensor
 from torchmetrics import Metric
 from torchmetrics.classification import BinaryAUROC
 
+from symlit.detections import FusedPlanes
 from symlit.geometry import normal_angle_deg
-from symlit.inference import FusedPlanes
 
 #: Bin keys of the metrics file (DESIGN.md section 5), in order.
 BIN_KEYS = ("all", "occ_lt60", "occ_60_80", "occ_ge80", "circ_lt10", "circ_10_15", "circ_ge15")

@@ -26,7 +26,7 @@ from scipy.optimize import linear_sum_assignment
 from torch import Tensor
 from torchmetrics import Metric
 
-from symlit.inference import FusedPlanes
+from symlit.detections import FusedPlanes
 from symlit.metrics import bin_membership, plane_match_errors, score_bins
 
 #: The bins of these figures: all instances, then the occlusion bins.

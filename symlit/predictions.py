@@ -6,7 +6,7 @@
 Camera frame, metres, planes best first. ``symlit.predict`` and ``symlit.evaluate`` write
 it, ``symlit.evaluate predictions=FILE`` scores it; frame ids are accepted relative to
 the dataset root or to its ``data/`` folder. JSON is read and written here only: inside,
-planes are :class:`symlit.inference.FusedPlanes`.
+planes are :class:`symlit.detections.FusedPlanes`.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from typing import Any
 import torch
 
 from symlit.data.ycb import DatasetError, normalise_frame_id
-from symlit.inference import Detections, FusedPlanes
+from symlit.detections import Detections, FusedPlanes
 
 
 def planes_to_json(planes: FusedPlanes, index: int) -> list[dict[str, Any]]:

@@ -29,7 +29,7 @@ from torch.utils.data import DataLoader
 from symlit.baselines.geometric import GeometricConfig, detect_planes
 from symlit.data.samples import observed_points
 from symlit.data.ycb import Frame
-from symlit.inference import Detections, FusedPlanes
+from symlit.detections import Detections, FusedPlanes
 from symlit.model.module import SymmetryModule
 from symlit.predictions import RowKey, planes_from_json, planes_of
 from symlit.verification import InferenceConfig

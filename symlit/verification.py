@@ -36,6 +36,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from symlit.detections import FusedPlanes
 from symlit.geometry import (
     RegistrationConfig,
     Templates,
@@ -52,7 +53,7 @@ from symlit.geometry import (
     symmetric_fit,
     uniform_rotations,
 )
-from symlit.inference import FusedPlanes, RansacConfig, fuse_planes
+from symlit.inference import RansacConfig, fuse_planes
 
 #: Where a candidate comes from (the ``sources`` codes of :func:`verify_planes`).
 RANSAC, PROPOSAL, PRINCIPAL, MIRROR_PAIRS, TEMPLATE = 0, 1, 2, 3, 4

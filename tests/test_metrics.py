@@ -7,7 +7,8 @@ import math
 import pytest
 import torch
 
-from symlit.inference import FusedPlanes, fuse_planes
+from symlit.detections import FusedPlanes
+from symlit.inference import fuse_planes
 from symlit.metrics import BIN_KEYS, BinnedAUROC, SymmetryPR, pr_from_histograms
 
 from .test_inference import ransac_config

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from symlit.inference import FusedPlanes
+from symlit.detections import FusedPlanes
 from symlit.metrics import score_bins
 from symlit.plane_errors import PlaneErrors, best_f1, one_to_one_counts
 

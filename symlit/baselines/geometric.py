@@ -32,6 +32,7 @@ from dataclasses import dataclass, replace
 import torch
 from torch import Tensor
 
+from symlit.detections import FusedPlanes
 from symlit.geometry import (
     estimate_normals,
     mirror_evidence,
@@ -41,7 +42,6 @@ from symlit.geometry import (
     select_planes,
 )
 from symlit.geometry import symmetric_fit as geometry_symmetric_fit
-from symlit.inference import FusedPlanes
 
 
 @dataclass(frozen=True)

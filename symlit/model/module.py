@@ -14,9 +14,9 @@ from torch import Tensor
 from torchmetrics import CatMetric, MetricCollection
 from torchmetrics.classification import BinaryPrecision, BinaryRecall
 
+from symlit.detections import Detections
 from symlit.errors import is_number, require
 from symlit.geometry import Templates, normal_angle_deg
-from symlit.inference import Detections
 from symlit.losses import (
     normal_loss,
     onplane_loss,
