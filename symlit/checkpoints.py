@@ -57,8 +57,16 @@ def load_module(
     module: SymmetryModule = hydra.utils.instantiate(config)
     module.load_state_dict(checkpoint["state_dict"])
     module.on_load_checkpoint(checkpoint)
-    if module.planes_per_class is None:
-        log.info("%s holds no planes_per_class: the verification runs without a class prior", path)
-    if module.class_templates is None:
-        log.info("%s holds no class templates: no model is registered to the objects", path)
+    priors = {
+        "class_names": module.class_names,
+        "planes_per_class": module.planes_per_class,
+        "class_templates": module.class_templates,
+    }
+    missing = [name for name, value in priors.items() if value is None]
+    if missing:
+        log.info(
+            "%s holds no %s (symlit.evaluate takes the class priors from the split's classes)",
+            path,
+            ", ".join(missing),
+        )
     return module.to(device).eval(), checkpoint.get("input_config") or {}
