@@ -49,6 +49,7 @@ from symlit.geometry import (
     plane_normal_point,
     pose_planes,
     principal_planes,
+    same_plane,
     select_planes,
     symmetric_fit,
     uniform_rotations,
@@ -71,19 +72,24 @@ class TemplateConfig:
             built; stored with the checkpoint).
         observed_points: observed points (a random subset) the model is registered to.
         registration: the settings of :func:`fit_template`.
+        agreement_angle, agreement_distance: a candidate agrees with a posed model plane
+            within this angle (degrees) and offset at the object (metres).
     """
 
     points: int
     observed_points: int
     registration: RegistrationConfig
+    agreement_angle: float
+    agreement_distance: float
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any], free_space_margin: float) -> TemplateConfig:
         """From ``verification.templates`` (its free-space margin is the verification's)."""
         values = dict(values)
-        points, observed = values.pop("points"), values.pop("observed_points")
+        own = {name: values.pop(name) for name in ("points", "observed_points")}
+        own |= {name: values.pop(name) for name in ("agreement_angle", "agreement_distance")}
         registration = RegistrationConfig(**values, free_space_margin=free_space_margin)
-        return cls(points=points, observed_points=observed, registration=registration)
+        return cls(registration=registration, **own)
 
 
 @dataclass(frozen=True)
@@ -193,6 +199,8 @@ class CandidateFeatures:
         template_inliers: for a model's plane, the share of the observed points its
             model's pose explains (0 for other candidates) ...
         template_violation: ... and the share of the posed model the camera saw through.
+        template_agreement: 1 where the candidate is one of the posed model planes (as
+            posed) within the agreement thresholds, else 0 (0 without templates).
         is_ransac, is_proposal, is_principal, is_pair, is_template: the candidate's
             origin, 0 or 1.
         is_refined: 1 for a candidate after symmetric fitting, 0 as proposed.
@@ -206,6 +214,7 @@ class CandidateFeatures:
     ransac_score: Tensor
     template_inliers: Tensor
     template_violation: Tensor
+    template_agreement: Tensor
     is_ransac: Tensor
     is_proposal: Tensor
     is_principal: Tensor
@@ -388,6 +397,13 @@ def verify_planes(
         hypothesis_mask=candidate_mask,
     )
     mean_onplane, support = vote_features(centred, onplane, predicted_normals, planes, config)
+    agreement = torch.zeros_like(refined)
+    if config.templates is not None:
+        posed = candidate_mask & (sources == TEMPLATE) & (refined == 0)
+        close = same_plane(
+            planes, planes, config.templates.agreement_angle, config.templates.agreement_distance
+        )
+        agreement = (close & posed[:, None, :]).any(-1).to(dtype)
     features = CandidateFeatures(
         fit=evidence.fit,
         violation=evidence.violation,
@@ -395,6 +411,7 @@ def verify_planes(
         onplane=mean_onplane,
         support=support,
         **{name: origin_scores[name].to(dtype) for name in ORIGIN_SCORES},
+        template_agreement=agreement,
         is_ransac=(sources == RANSAC).to(dtype),
         is_proposal=(sources == PROPOSAL).to(dtype),
         is_principal=(sources == PRINCIPAL).to(dtype),

@@ -19,7 +19,12 @@ from symlit.geometry import (
 )
 from symlit.metrics import plane_match_errors
 from symlit.paths import CONFIG_DIR
-from symlit.verification import TEMPLATE, detect_network_planes, template_candidates
+from symlit.verification import (
+    TEMPLATE,
+    detect_network_planes,
+    template_candidates,
+    verify_network_planes,
+)
 from tests.test_verification import CENTRE, SIZE, box_view, inference_config
 
 
@@ -170,6 +175,46 @@ def test_the_registered_template_gives_every_plane_where_the_votes_say_nothing(s
         found[name] = matched_gt_planes(detected, planes)
     assert found["with"] == 3
     assert found["with"] >= found["without"]
+
+
+def test_candidates_agree_with_the_posed_model_planes_within_the_thresholds():
+    points, window, camera, _ = box_view(2, samples=150)
+    generator = torch.Generator().manual_seed(2)
+    outputs = {
+        "onplane_logits": torch.zeros(1, len(points)),
+        "normals": torch.nn.functional.normalize(
+            torch.randn(1, len(points), 3, generator=generator), dim=-1
+        ),
+    }
+    config = inference_config("default")
+    thresholds = config.verification.templates
+    features = {}
+    for name, template in (("with", box_template(1000)), ("without", None)):
+        _, candidates, features[name] = verify_network_planes(
+            points[None], outputs, window[None], camera[None], config,
+            torch.Generator().manual_seed(0), templates=template,
+        )  # fmt: skip
+        if name == "with":
+            scored = candidates
+    assert not bool(features["without"].template_agreement.any())
+    agreement, mask = features["with"].template_agreement[0], scored.mask[0]
+    posed = mask & (features["with"].is_template[0] == 1) & (features["with"].is_refined[0] == 0)
+    assert bool(posed.any()) and bool((agreement[posed] == 1).all())
+    # Every other candidate: 1 exactly when some posed plane is within both thresholds
+    # (offsets at the candidates' points, the planes' closest to the object's centroid).
+    angles, offsets = plane_match_errors(
+        scored.normals[:, mask], scored.points[:, mask],
+        scored.normals[:, posed], scored.points[:, posed],
+    )  # fmt: skip
+    clear = (angles[0] < thresholds.agreement_angle - 0.5) & (
+        offsets[0] < thresholds.agreement_distance - 5e-4
+    )
+    far = (angles[0] > thresholds.agreement_angle + 0.5) | (
+        offsets[0] > thresholds.agreement_distance + 5e-4
+    )
+    agrees = agreement[mask] == 1
+    assert bool(agrees[clear.any(1)].all()) and not bool(agrees[far.all(1)].any())
+    assert bool((~agrees).any())  # some candidates disagree with the model
 
 
 def test_a_module_adopts_the_class_priors_of_the_data_it_is_scored_on(ycb_root):

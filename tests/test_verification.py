@@ -172,7 +172,9 @@ def test_calibrated_confidence_is_higher_for_matching_candidates():
     # Ranking: the share of (matched, unmatched) pairs ordered right (the AUROC).
     ordered = (confidence[label][:, None] > confidence[~label][None]).double().mean()
     assert float(ordered) > 0.75
-    assert float(confidence[label].mean()) > float(confidence[~label].mean()) + 0.1
+    # Without a class model no candidate has its agreement: confidences are low, but the
+    # matching ones clearly higher.
+    assert float(confidence[label].mean()) > 1.5 * float(confidence[~label].mean())
 
 
 def detect_on_boxes(batch: int, num_points: int, seed: int, inference: str, limits=None):

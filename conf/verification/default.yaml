@@ -32,26 +32,29 @@ templates:                   # the class prior: the class's model registered to 
   trim: 3.0                  # ICP matches beyond trim x the median distance are outliers
   inlier_distance: 0.005     # m: an observed point this close to the posed model is explained
   violation_weight: 2.0      # poses ranked by inliers - violation_weight x seen-through share
+  agreement_angle: 10.0      # deg: a candidate within this angle ...
+  agreement_distance: 0.01   # ... and offset (m, at the object) of a posed model plane agrees with it
 # confidence = sigmoid(bias + sum w_k feature_k), fitted on the validation split of
 # experiment=ycb's renders for its checkpoint:
 #   python benchmarks/calibrate_verification.py --ckpt <experiment=ycb run>/checkpoints/best.ckpt \
 #       data.models_root=../shared/ycb/models data.symmetries=../shared/ycb/symmetries.txt
 calibration:
-  bias: -3.780
-  fit: 1.119
-  violation: -1.978
-  informative: 0.915
-  onplane: 4.339
-  support: 3.476
-  ransac_score: 0.201
-  template_inliers: -0.032
-  template_violation: -0.058
-  is_ransac: 0.098
-  is_proposal: 0.203
-  is_principal: -0.475
-  is_pair: -0.732
-  is_template: 0.906
-  is_refined: -0.041
+  bias: -3.975
+  fit: 0.609
+  violation: -1.408
+  informative: 0.675
+  onplane: 3.493
+  support: 2.758
+  ransac_score: 0.130
+  template_inliers: -0.260
+  template_violation: -0.143
+  template_agreement: 2.231
+  is_ransac: 0.223
+  is_proposal: 0.373
+  is_principal: -0.224
+  is_pair: -0.350
+  is_template: -0.022
+  is_refined: -0.074
 merge_angle: 10.0            # deg and m: near-duplicates of a more confident plane are dropped
 merge_distance: 0.01
 orthogonal_tolerance: 10.0   # deg: kept planes are perpendicular within this
