@@ -4,8 +4,11 @@
         [model=small|densefusion] [trainer.max_epochs=N] [key=value ...]
 
 Writes, in the run folder (``outputs/<task>/runs/<time>``): TensorBoard logs, checkpoints
-(``checkpoints/last.ckpt`` and ``checkpoints/best.ckpt``), and ``metrics.json`` with the
-best checkpoint's validation metrics.
+(``checkpoints/last.ckpt``, rewritten after every validation and every 100 steps, and
+``checkpoints/best.ckpt``), and ``metrics.json`` with the best checkpoint's validation
+metrics. ``ckpt_path=RUN/checkpoints/last.ckpt`` resumes a run where it stopped, inside
+an epoch too (the same batches as uninterrupted); its checkpoints and TensorBoard logs
+go on in RUN, its ``metrics.json`` (with ``resumed_from``) in the new run folder.
 """
 
 from __future__ import annotations
@@ -112,7 +115,12 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
         else instantiate(c)
         for c in cfg.callbacks.values()
     ]
-    logger = instantiate(cfg.logger)
+    logger_dir = {}
+    run_logs = cfg.logger is not None and "save_dir" in cfg.logger
+    if resume_dir is not None and resume_dir.name == "checkpoints" and run_logs:
+        # The resumed run's curves go on in the run's own logs (its checkpoints' folder).
+        logger_dir = {"save_dir": str(resume_dir.parent)}
+    logger = instantiate(cfg.logger, **logger_dir)
     trainer: L.Trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=logger)
     trainer.fit(model, datamodule=datamodule, ckpt_path=cfg.ckpt_path)
 

@@ -210,12 +210,15 @@ def test_instance_index_is_cached_and_reused(ycb_root, tmp_path, monkeypatch):
 
 
 def test_frame_grouped_sampler_is_a_seeded_permutation_keeping_frames_together():
-    from symlit.data.dataset import FrameGroupedSampler, InstanceRef
+    from symlit.data.dataset import InstanceRef
+    from symlit.data.sampler import FrameGroupedSampler
 
     refs = [InstanceRef(f"data/{f:04d}/000001", i, i + 1, 100) for f in range(6) for i in range(3)]
-    orders = [list(FrameGroupedSampler(refs, torch.Generator().manual_seed(s))) for s in (0, 0, 1)]
+    keys = [list(FrameGroupedSampler(refs, torch.Generator().manual_seed(s))) for s in (0, 0, 1)]
+    orders = [[index for index, _ in run] for run in keys]
     assert sorted(orders[0]) == list(range(len(refs)))
-    assert orders[0] == orders[1] and orders[0] != orders[2]
+    assert keys[0] == keys[1] and orders[0] != orders[2]
+    assert len({seed for _, seed in keys[0]}) == len(refs)  # a seed per item
     frames = [refs[i].frame for i in orders[0]]
     runs = [frames[k] for k in range(len(frames)) if k == 0 or frames[k] != frames[k - 1]]
     assert len(runs) == 6  # each frame's instances come in one run

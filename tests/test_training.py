@@ -20,6 +20,7 @@ from symlit.callbacks import StageSwitch
 from symlit.data.objects import ObjectLibrary
 from symlit.model.schedule import warmup_cosine
 from symlit.paths import CONFIG_DIR
+from tests.conftest import REPO_ROOT
 from tests.test_verification import inference_config
 
 TINY = [
@@ -241,7 +242,8 @@ def test_a_few_real_training_steps_lower_the_loss(cache_dir):
 def run_train(
     cwd: Path, *overrides: str, flags: tuple[str, ...] = ()
 ) -> subprocess.CompletedProcess:
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    # The repository on the path: runs may add the callbacks of ``tests/callbacks.py``.
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", "PYTHONPATH": str(REPO_ROOT)}
     return subprocess.run(
         [sys.executable, "-m", "symlit.train", *flags, *TINY, *overrides],
         cwd=cwd,
@@ -252,19 +254,31 @@ def run_train(
     )
 
 
-def test_train_command_writes_checkpoints_logs_and_metrics(cache_dir, tmp_path):
-    result = run_train(
-        tmp_path,
+def killable_run(cache_dir: Path) -> tuple[str, ...]:
+    """Two epochs of 4 steps, last.ckpt every 2 steps, stage two from step 3."""
+    return (
         f"data.cache_dir={cache_dir}",
         "experiment=stage2",
+        "data.batch_size=2",
         "trainer.max_epochs=2",
-        "+trainer.limit_train_batches=3",
         "+trainer.limit_val_batches=2",
         "callbacks.stage_switch.mode=step",
         "callbacks.stage_switch.switch_step=3",
+        "callbacks.step_checkpoint.every_n_train_steps=2",
     )
+
+
+@pytest.fixture(scope="module")
+def trained(cache_dir, tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
+    """One uninterrupted :func:`killable_run` in the default run layout: (cwd, result)."""
+    cwd = tmp_path_factory.mktemp("train")
+    return cwd, run_train(cwd, *killable_run(cache_dir))
+
+
+def test_train_command_writes_checkpoints_logs_and_metrics(cache_dir, trained, tmp_path):
+    cwd, result = trained
     assert result.returncode == 0, result.stderr[-3000:]
-    runs = list((tmp_path / "outputs" / "stage2" / "runs").iterdir())
+    runs = list((cwd / "outputs" / "stage2" / "runs").iterdir())
     assert len(runs) == 1
     metrics = json.loads((runs[0] / "metrics.json").read_text())
     for key in (
@@ -293,7 +307,8 @@ def test_train_command_writes_checkpoints_logs_and_metrics(cache_dir, tmp_path):
         assert torch.equal(checkpoint["class_templates"][name], value), name
     assert "epoch 1" in result.stdout  # one progress line per epoch without a terminal
 
-    # Resuming the finished run is a clear message, not a crash ...
+    # Resuming the finished run is a clear message, not a crash (a run that stopped early
+    # trains on: test_a_run_killed_inside_an_epoch_resumes_to_the_same_metrics).
     last = runs[0] / "checkpoints" / "last.ckpt"
     resume = ("experiment=stage2", "+trainer.limit_train_batches=3", "+trainer.limit_val_batches=2")
     again = run_train(
@@ -307,21 +322,43 @@ def test_train_command_writes_checkpoints_logs_and_metrics(cache_dir, tmp_path):
     assert again.returncode == 1
     assert f"ckpt_path={last}: its run finished all 2 of trainer.max_epochs = 2" in again.stderr
     assert not (tmp_path / "resumed").exists() or not any((tmp_path / "resumed").rglob("*.ckpt"))
-    # ... and with a longer run it trains on, its checkpoints in the resumed run's folder.
-    longer = run_train(
-        tmp_path,
-        f"data.cache_dir={cache_dir}",
-        *resume,
-        f"ckpt_path={last}",
-        "trainer.max_epochs=3",
-        "hydra.run.dir=resumed",
-    )
-    assert longer.returncode == 0, longer.stderr[-3000:]
-    resumed = json.loads((tmp_path / "resumed" / "metrics.json").read_text())
-    assert resumed["resumed_from"] == str(last.resolve())
-    assert (tmp_path / "resumed" / resumed["best_ckpt"]).resolve().parent == last.parent.resolve()
-    assert resumed["global_step"] > metrics["global_step"]
-    assert "dirpath has changed" not in longer.stderr + longer.stdout
+
+
+@pytest.mark.slow
+def test_a_run_killed_inside_an_epoch_resumes_to_the_same_metrics(cache_dir, trained, tmp_path):
+    """kill -9 after step 3 of epoch 0 (last.ckpt from step 2), resumed from last.ckpt:
+    the same stage switch, steps and validation figures as the uninterrupted run."""
+    run = killable_run(cache_dir)
+    cwd, whole = trained
+    assert whole.returncode == 0, whole.stderr[-3000:]
+    (whole_dir,) = (cwd / "outputs" / "stage2" / "runs").iterdir()
+    kill = ("+callbacks.kill._target_=tests.callbacks.KillAtStep", "+callbacks.kill.step=3")
+    assert run_train(tmp_path, *run, *kill, "hydra.run.dir=killed").returncode == -9
+    killed = tmp_path / "killed"
+    assert not (killed / "metrics.json").exists()
+    last = killed / "checkpoints" / "last.ckpt"
+    state = torch.load(last, weights_only=False)
+    assert (state["epoch"], state["global_step"]) == (0, 2)
+    expected = json.loads((whole_dir / "metrics.json").read_text())
+    assert expected["global_step"] // 2 > 2  # step 2 was inside the first epoch
+    resumed = run_train(tmp_path, *run, f"ckpt_path={last}", "hydra.run.dir=resumed")
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    output = resumed.stderr + resumed.stdout
+    assert "not resumable" not in output and "dirpath has changed" not in output
+    metrics = json.loads((tmp_path / "resumed" / "metrics.json").read_text())
+    figures = {key for key, value in expected.items() if isinstance(value, float)}
+    assert figures and figures == {k for k, v in metrics.items() if isinstance(v, float)}
+    for key in figures:  # float32 on one machine: the same to the last bit
+        assert metrics[key] == expected[key], key
+    for key in ("global_step", "stage_switch_step"):
+        assert metrics[key] == expected[key], key
+    assert metrics["best_ckpt"] == "../killed/checkpoints/best.ckpt"
+    assert metrics["resumed_from"] == str(last.resolve())
+    # The resumed curves go on in the killed run's TensorBoard folder (event files are
+    # named ...tfevents.<time>.<host>.<pid>.<n>: one process, then the other).
+    writers = {path.name.split(".")[-2] for path in (killed / "tensorboard").glob("events.*")}
+    assert len(writers) == 2
+    assert not (tmp_path / "resumed" / "tensorboard").exists()
 
 
 def test_ycb_experiment_renders_the_shared_models_and_keeps_the_best_planes(cache_dir):

@@ -16,3 +16,14 @@ last_checkpoint:
   monitor: null
   save_top_k: 1
   enable_version_counter: false
+# last.ckpt also every so many training steps, so that a killed run loses at most these
+# (a resume inside an epoch sees the batches it would have seen: symlit.data.sampler).
+# A callback of its own: a step save must not stand in for the validation's save.
+step_checkpoint:
+  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+  dirpath: ${hydra:runtime.output_dir}/checkpoints
+  filename: last
+  monitor: null
+  save_top_k: 1
+  every_n_train_steps: 100
+  enable_version_counter: false

@@ -12,8 +12,9 @@ from torch.utils.data import DataLoader
 
 from symlit.data.augment import Augmentation
 from symlit.data.collate import collate_samples
-from symlit.data.dataset import FrameGroupedSampler, SymmetryDataset
+from symlit.data.dataset import SymmetryDataset
 from symlit.data.objects import ObjectLibrary
+from symlit.data.sampler import FrameGroupedSampler, ResumableLoader
 from symlit.data.samples import SampleConfig
 from symlit.data.ycb import MissingFileError, read_frame_list
 from symlit.errors import is_integer, require
@@ -33,34 +34,36 @@ def resolve_list(root: Path, list_file: str | Path) -> Path:
 class SymmetryDataModule(L.LightningDataModule):
     """Object-instance samples for training, validation and testing.
 
-    Batches come from :func:`symlit.data.collate.collate_samples`: crops zero-padded to
-    the batch's largest (or all resized to ``crop_size``), planes padded to K_max = 3 with
-    ``plane_mask``. Training batches follow a :class:`FrameGroupedSampler` (frames in random
-    order, each frame's instances together), so a frame is decoded once per epoch.
+        Batches come from :func:`symlit.data.collate.collate_samples`: crops zero-padded to
+        the batch's largest (or all resized to ``crop_size``), planes padded to K_max = 3 with
+        ``plane_mask``. Training batches follow a :class:`FrameGroupedSampler` (frames in random
+        order, each frame's instances together), so a frame is decoded once per epoch, through a
+    :class:`ResumableLoader`, so that a run resumed inside an epoch sees the batches it would
+    have seen.
 
-    Args:
-        root: dataset root in the YCB-Video layout.
-        train_list, val_list, test_list: frame lists (under ``root`` or paths); None skips
-            that split.
-        classes, symmetries, models_root: ``classes.txt``, ``symmetries.txt`` and the
-            ``models/`` folder.
-        num_points: points per sample.
-        min_valid_pixels: instances with fewer valid pixels are skipped.
-        visibility_tolerance: depth tolerance of a visible model point, metres.
-        circumference_band: near-plane band of a plane's cut, metres.
-        depth_window, depth_window_scale: the depth window of each sample (pixels, and
-            times the instance's box side) for verifying planes against free space.
-        crop_size: None keeps DenseFusion crops; an int resizes crops to that square size.
-        batch_size: samples per batch.
-        num_workers: DataLoader worker processes.
-        augmentation: training-time perturbations (see :class:`Augmentation`); None for none.
-        seed: seeds point choice, augmentation and shuffling.
-        skip_bad_frames: log and skip unreadable frames instead of raising.
-        cache_dir: where the instance index is cached (``index/`` inside), or None.
-        prepare_instances: cut the fixed part of every training and validation instance
-            once and keep it in ``cache_dir`` (``instances/`` inside; in memory without a
-            cache; see :class:`symlit.data.prepared.PreparedInstances`), so that an epoch
-            only draws the random part; False reads the frames for every sample.
+        Args:
+            root: dataset root in the YCB-Video layout.
+            train_list, val_list, test_list: frame lists (under ``root`` or paths); None skips
+                that split.
+            classes, symmetries, models_root: ``classes.txt``, ``symmetries.txt`` and the
+                ``models/`` folder.
+            num_points: points per sample.
+            min_valid_pixels: instances with fewer valid pixels are skipped.
+            visibility_tolerance: depth tolerance of a visible model point, metres.
+            circumference_band: near-plane band of a plane's cut, metres.
+            depth_window, depth_window_scale: the depth window of each sample (pixels, and
+                times the instance's box side) for verifying planes against free space.
+            crop_size: None keeps DenseFusion crops; an int resizes crops to that square size.
+            batch_size: samples per batch.
+            num_workers: DataLoader worker processes.
+            augmentation: training-time perturbations (see :class:`Augmentation`); None for none.
+            seed: seeds point choice, augmentation and shuffling.
+            skip_bad_frames: log and skip unreadable frames instead of raising.
+            cache_dir: where the instance index is cached (``index/`` inside), or None.
+            prepare_instances: cut the fixed part of every training and validation instance
+                once and keep it in ``cache_dir`` (``instances/`` inside; in memory without a
+                cache; see :class:`symlit.data.prepared.PreparedInstances`), so that an epoch
+                only draws the random part; False reads the frames for every sample.
     """
 
     def __init__(
@@ -129,6 +132,8 @@ class SymmetryDataModule(L.LightningDataModule):
         self.objects: ObjectLibrary | None = None
         self.datasets: dict[str, SymmetryDataset] = {}
         self._shuffle_generator = torch.Generator().manual_seed(seed)
+        self._train_loader: ResumableLoader | None = None
+        self._order_state: dict[str, Any] | None = None  # a checkpoint's, until the loader
 
     def _dataset(self, split: str) -> SymmetryDataset:
         if split not in self.datasets:
@@ -168,36 +173,61 @@ class SymmetryDataModule(L.LightningDataModule):
             if self.lists[split] is not None:
                 self._dataset(split)
 
-    def _loader(self, split: str, shuffle: bool) -> DataLoader:
-        dataset = self._dataset(split)
-        sampler = None
-        if shuffle:
-            sampler = FrameGroupedSampler(dataset.instances, self._shuffle_generator)
+    def _loader(self, split: str) -> DataLoader:
         return DataLoader(
-            dataset,
+            self._dataset(split),
             batch_size=self.batch_size,
-            sampler=sampler,
             num_workers=self.num_workers,
             collate_fn=collate_samples,
-            generator=self._shuffle_generator if shuffle else None,
             persistent_workers=self.num_workers > 0,
             drop_last=False,
         )
 
-    def train_dataloader(self) -> DataLoader:
-        return self._loader("fit", shuffle=True)
+    def train_dataloader(self) -> ResumableLoader:
+        """Shuffled by frame, each item's augmentation seeded by the order (resumable)."""
+        dataset = self._dataset("fit")
+        loader = ResumableLoader(
+            dataset,
+            sampler=FrameGroupedSampler(dataset.instances, self._shuffle_generator),
+            epoch_length=self._epoch_length,
+            batch_size=self.batch_size,
+            num_workers=self.num_workers,
+            collate_fn=collate_samples,
+            # Workers draw nothing (the order seeds each item); their base seed is fixed.
+            generator=torch.Generator().manual_seed(self.seed),
+            persistent_workers=self.num_workers > 0,
+            drop_last=False,
+        )
+        if self._order_state is not None:
+            loader.load_state_dict(self._order_state)
+            self._order_state = None
+        self._train_loader = loader
+        return loader
+
+    def _epoch_length(self) -> int | float | None:
+        return None if self.trainer is None else self.trainer.num_training_batches
 
     def val_dataloader(self) -> DataLoader | list:
-        return self._loader("validate", shuffle=False) if self.lists["validate"] else []
+        return self._loader("validate") if self.lists["validate"] else []
 
     def test_dataloader(self) -> DataLoader:
-        return self._loader("test", shuffle=False)
+        return self._loader("test")
 
     def predict_dataloader(self) -> DataLoader:
         return self.test_dataloader()
 
     def state_dict(self) -> dict[str, Any]:
-        return {"shuffle_generator": self._shuffle_generator.get_state()}
+        """The training order's place, saved with every checkpoint."""
+        return {} if self._train_loader is None else {"order": self._train_loader.state_dict()}
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
-        self._shuffle_generator.set_state(state_dict["shuffle_generator"])
+        # Lightning restores the loader's own state only when the loader is made after the
+        # checkpoint is read, not when configure_optimizers asked for the run's length first
+        # (the scheduler does); the datamodule's state is restored before either.
+        order = state_dict.get("order")
+        if not order:
+            return
+        if self._train_loader is None:
+            self._order_state = order
+        else:
+            self._train_loader.load_state_dict(order)

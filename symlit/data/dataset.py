@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from rich.progress import track
-from torch.utils.data import Dataset, Sampler
+from torch.utils.data import Dataset
 
 from symlit.data.augment import Augmentation
 from symlit.data.objects import ObjectLibrary
@@ -150,36 +150,6 @@ def build_index(
     return refs, skipped
 
 
-class FrameGroupedSampler(Sampler[int]):
-    """Random order that keeps each frame's instances together.
-
-    Frames are shuffled, and so are the instances within each frame; since a dataset item
-    re-uses the frame it read last, each frame's images are then decoded once per epoch
-    instead of once per instance.
-
-    Args:
-        instances: the dataset's index.
-        generator: seeds the order (a new order every epoch).
-    """
-
-    def __init__(self, instances: Sequence[InstanceRef], generator: torch.Generator) -> None:
-        self.groups: dict[str, list[int]] = {}
-        for index, ref in enumerate(instances):
-            self.groups.setdefault(ref.frame, []).append(index)
-        self.frames = list(self.groups)
-        self.generator = generator
-        self.size = len(instances)
-
-    def __len__(self) -> int:
-        return self.size
-
-    def __iter__(self) -> Iterator[int]:
-        for f in torch.randperm(len(self.frames), generator=self.generator).tolist():
-            members = self.groups[self.frames[f]]
-            for m in torch.randperm(len(members), generator=self.generator).tolist():
-                yield members[m]
-
-
 class SymmetryDataset(Dataset):
     """One item per object instance with at least ``min_valid_pixels`` valid pixels.
 
@@ -290,13 +260,17 @@ class SymmetryDataset(Dataset):
         for ref, _, annotation in self.observations():
             yield ref, annotation
 
-    def _rng(self, index: int) -> np.random.Generator:
+    def _rng(self, index: int, draw: int | None) -> np.random.Generator:
         if self.augmentation is None:
             return np.random.default_rng([self.seed, index])
-        # Training: a fresh draw from torch's generator, which DataLoader seeds per worker.
-        return np.random.default_rng([self.seed, index, int(torch.randint(2**62, ()))])
+        if draw is None:  # indexed without the sampler's seed: a draw of torch's generator
+            draw = int(torch.randint(2**62, ()))
+        return np.random.default_rng([self.seed, index, draw])
 
-    def __getitem__(self, index: int) -> Sample | None:
+    def __getitem__(self, key: int | tuple[int, int]) -> Sample | None:
+        """Item ``index`` or ``(index, draw)``: ``draw`` seeds a training sample's random
+        choices (:class:`symlit.data.sampler.FrameGroupedSampler` gives one per item)."""
+        index, draw = key if isinstance(key, tuple) else (key, None)
         ref = self.instances[index]
         if self.prepared is not None:
             prepared = self.prepared[index]
@@ -304,7 +278,7 @@ class SymmetryDataset(Dataset):
                 log.warning("skipping instance %d of frame %s", ref.instance, ref.frame)
                 return None
             return draw_sample(
-                prepared, self.config.num_points, self._rng(index), self.augmentation
+                prepared, self.config.num_points, self._rng(index, draw), self.augmentation
             )
         try:
             frame = self.frame(ref.frame)
@@ -320,7 +294,7 @@ class SymmetryDataset(Dataset):
                 ref.instance,
                 model,
                 self.config,
-                self._rng(index),
+                self._rng(index, draw),
                 self.augmentation,
                 annotation,
             )
