@@ -17,6 +17,8 @@ out: null              # default: the run folder outputs/evaluate/runs/<time>
 seed: 0
 per_class: false       # also P, R, PxR, AP and the median angle error per class (metrics.json per_class)
 figures: 6             # planes_<k>.png: points with predicted and GT planes of this many instances
+symmetrynet:           # SymmetryNet's protocol (symlit.plane_errors.ReflectionPR), metrics.json "symmetrynet"
+  error_angle: 15.0    # deg: a plane matches when its dense reflective error <= tan(error_angle)
 device: auto           # auto | cpu | cuda
 precision: 32-true     # of the network's forward pass (Lightning's: 32-true, bf16-mixed, ...)
 data:

@@ -65,7 +65,14 @@ class FusedPlanes:
 
 #: The ground truth a batch carries for scoring its detections (zero planes and NaN
 #: occlusion for frames without annotation).
-TARGET_KEYS = ("plane_normals", "plane_points", "plane_mask", "occlusion", "visible_circumference")
+TARGET_KEYS = (
+    "plane_normals",
+    "plane_points",
+    "plane_mask",
+    "occlusion",
+    "visible_circumference",
+    "points",
+)
 
 
 @dataclass

@@ -35,11 +35,11 @@ from symlit.data.datamodule import SymmetryDataModule
 from symlit.data.dataset import SymmetryDataset, skipped_report
 from symlit.data.samples import observed_points
 from symlit.data.ycb import DatasetError
-from symlit.detections import TARGET_KEYS, Detections
-from symlit.errors import exit_on_bad_input, instantiate
+from symlit.detections import Detections
+from symlit.errors import exit_on_bad_input, instantiate, is_number, require
 from symlit.metrics import BIN_KEYS, SymmetryPR
 from symlit.paths import CONFIG_DIR
-from symlit.plane_errors import ANGLE_LIMITS, PlaneErrors
+from symlit.plane_errors import ANGLE_LIMITS, PlaneErrors, ReflectionPR
 from symlit.predictions import check_rows_known, prediction_rows, read_predictions
 from symlit.predictors import (
     FilePredictor,
@@ -56,24 +56,34 @@ log = logging.getLogger(__name__)
 
 
 class Scoring:
-    """Table 1, the one-to-one F1 and the matched planes' errors of a split, overall and,
-    with ``per_class``, per class (bin ``all``, the first ``d_th``).
+    """Table 1, the one-to-one F1, the matched planes' errors and SymmetryNet's protocol of
+    a split, overall and, with ``per_class``, Table 1 and the errors per class (bin
+    ``all``, the first ``d_th``).
 
     Args:
         metric: Table 1's metric; the other figures take its settings.
+        reflection: SymmetryNet's protocol.
         per_class: also score each class on its own.
     """
 
-    def __init__(self, metric: SymmetryPR, per_class: bool) -> None:
+    def __init__(self, metric: SymmetryPR, reflection: ReflectionPR, per_class: bool) -> None:
         self.metric = metric
         self.errors = PlaneErrors.like(metric)
+        self.reflection = reflection
         self.per_class = per_class
         self.classes: dict[int, tuple[SymmetryPR, PlaneErrors]] = {}
 
     def _update(self, metrics: tuple[SymmetryPR, PlaneErrors], batch: Detections) -> None:
         pr, errors = metrics
         targets = batch.targets
-        pr.update(*(targets[key] for key in TARGET_KEYS), planes=batch.planes)
+        pr.update(
+            targets["plane_normals"],
+            targets["plane_points"],
+            targets["plane_mask"],
+            targets["occlusion"],
+            targets["visible_circumference"],
+            planes=batch.planes,
+        )
         errors.update(
             targets["plane_normals"],
             targets["plane_points"],
@@ -85,6 +95,15 @@ class Scoring:
     def update(self, batch: Detections) -> None:
         """Score a batch against the ground truth its own samples carry."""
         self._update((self.metric, self.errors), batch)
+        targets = batch.targets
+        self.reflection.update(
+            targets["points"],
+            targets["plane_normals"],
+            targets["plane_points"],
+            targets["plane_mask"],
+            targets["occlusion"],
+            planes=batch.planes,
+        )
         if not self.per_class:
             return
         for class_id in batch.class_id.unique().tolist():
@@ -99,6 +118,7 @@ class Scoring:
         result = self.metric.compute()
         metrics: dict[str, Any] = {key: result[key] for key in BIN_KEYS}
         metrics.update(self.errors.compute())
+        metrics["symmetrynet"] = self.reflection.compute()
         if self.per_class:
             first = f"{self.metric.distance_thresholds[0]:.2f}"
             metrics["per_class"] = {}
@@ -191,6 +211,22 @@ def print_errors(metrics: dict[str, Any], d_th: str, console) -> None:
     console.print(table)
 
 
+def print_symmetrynet(section: dict[str, Any], error_angle: float, console) -> None:
+    """SymmetryNet's protocol per occlusion bin."""
+    table = Table(
+        title=f"SymmetryNet's dense reflective error <= tan({error_angle:g} deg): "
+        "P, R at the best P x R; F1 at its best"
+    )
+    for column in ("occlusion", "P", "R", "PxR", "F1", "AP", "GT planes"):
+        table.add_column(column, justify="right")
+    labels = {"all": "all", "occ_lt60": "< 60 %", "occ_60_80": "60-80 %", "occ_ge80": ">= 80 %"}
+    for key, label in labels.items():
+        row = section[key]
+        figures = [f"{row[name]:.3f}" for name in ("precision", "recall", "pxr", "f1", "ap")]
+        table.add_row(label, *figures, str(row["num_gt"]))
+    console.print(table)
+
+
 def print_classes(per_class: dict[str, Any], d_th: str, console) -> None:
     """P, R, PxR, AP and the median angle error per class (all bins)."""
     table = Table(title=f"Per class at d_th = {d_th} m, 20 deg")
@@ -217,6 +253,10 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
         if cfg.method == "network" and not cfg.ckpt_path:
             raise ValueError("method=network needs ckpt_path=CKPT (or predictions=FILE)")
     accelerator(cfg.device)  # checked before any work
+    angle = cfg.symmetrynet.error_angle
+    require(
+        is_number(angle) and 0 < angle < 90, "symmetrynet.error_angle", angle, "degrees in (0, 90)"
+    )
     module, overrides = None, {}
     network = not cfg.predictions and cfg.method == "network"
     if network:
@@ -258,7 +298,10 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     # Made only once every input has been checked: a bad input leaves no run folder behind.
     out = Path(cfg.out) if cfg.out else Path(HydraConfig.get().runtime.output_dir)
     out.mkdir(parents=True, exist_ok=True)
-    scoring = Scoring(metric, cfg.per_class)
+    reflection = ReflectionPR(
+        cfg.symmetrynet.error_angle, metric.occlusion_edges, metric.num_thresholds
+    )
+    scoring = Scoring(metric, reflection, cfg.per_class)
     rows = score(predictor.detect(loader), scoring)
     written = []
     if cfg.predictions:
@@ -284,6 +327,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     console = Console(width=120)
     print_table(metrics, cfg.paper_table1, first, console)
     print_errors(metrics, first, console)
+    print_symmetrynet(metrics["symmetrynet"], cfg.symmetrynet.error_angle, console)
     if cfg.per_class:
         print_classes(metrics["per_class"], first, console)
     print(f"wrote {out / 'metrics.json'}")

@@ -12,11 +12,22 @@
   the angle (degrees, sign-free) and offset (metres, ``|n_gt . (c - c_gt)|``) of its most
   confident matching prediction: median, and the share within 5, 10 and 15 degrees.
 
-Both per occlusion bin (``all``, ``occ_lt60``, ``occ_60_80``, ``occ_ge80``).
+- **SymmetryNet's dense reflective error** (``symmetrynet``; Shi et al., SIGGRAPH Asia
+  2020, public code ``tools/evaluation/eval_ref_ycb.py``): the instance's observed points
+  are mirrored by the predicted and by the GT plane; the error is the mean distance
+  between the two mirror images over the largest distance a point moves under the GT
+  mirror, and a prediction matches a GT plane when it is at most ``tan(error_angle)``
+  (their 15 degrees). A GT plane's score is the best confidence among the predictions that
+  match it (their loop takes the first match in prediction order); a prediction that
+  matches none is a false positive. PR over the confidence grid, P x R and F1 at their
+  best thresholds, and AP.
+
+All per occlusion bin (``all``, ``occ_lt60``, ``occ_60_80``, ``occ_ge80``).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -27,7 +38,8 @@ from torch import Tensor
 from torchmetrics import Metric
 
 from symlit.detections import FusedPlanes
-from symlit.metrics import bin_membership, plane_match_errors, score_bins
+from symlit.geometry import plane_from_normal_point, reflect_points
+from symlit.metrics import bin_membership, plane_match_errors, pr_from_histograms, score_bins
 
 #: The bins of these figures: all instances, then the occlusion bins.
 OCCLUSION_KEYS = ("all", "occ_lt60", "occ_60_80", "occ_ge80")
@@ -206,3 +218,150 @@ def _cat(values: Tensor | list[Tensor]) -> Tensor:
     if isinstance(values, Tensor):
         return values
     return torch.cat(values) if values else torch.zeros(0)
+
+
+def reflection_errors(
+    points: Tensor,
+    pred_normals: Tensor,
+    pred_points: Tensor,
+    gt_normals: Tensor,
+    gt_points: Tensor,
+    eps: float = 1e-12,
+) -> Tensor:
+    """SymmetryNet's dense reflective error of every prediction against every GT plane.
+
+    ``e[b, p, g] = mean_i |M_p x_i - M_g x_i| / max_i |M_g x_i - x_i|`` over the instance's
+    observed points ``x_i``, with ``M`` the mirror about a plane.
+
+    Args:
+        points: (B, N, 3) observed points, metres.
+        pred_normals, pred_points: (B, P, 3) predicted planes (normals of any length).
+        gt_normals, gt_points: (B, G, 3) GT planes.
+
+    Returns:
+        (B, P, G) unitless errors (0: the same mirror on these points).
+    """
+    pred = plane_from_normal_point(pred_normals, pred_points, eps)  # (B, P, 4)
+    gt = plane_from_normal_point(gt_normals, gt_points, eps)
+    mirrored_pred = reflect_points(points[:, None], pred)  # (B, P, N, 3)
+    mirrored_gt = reflect_points(points[:, None], gt)  # (B, G, N, 3)
+    gap = (mirrored_pred[:, :, None] - mirrored_gt[:, None]).norm(dim=-1).mean(-1)
+    reach = (mirrored_gt - points[:, None]).norm(dim=-1).amax(-1)  # (B, G)
+    return gap / reach[:, None].clamp_min(eps)
+
+
+def best_f1_of_curve(precision: Tensor, recall: Tensor) -> dict[str, float]:
+    """F1 and its precision and recall at the threshold maximising F1 (the lowest on ties)
+    of a PR curve over the confidence grid (NaN where nothing is predicted)."""
+    f1 = torch.nan_to_num(2 * precision * recall / (precision + recall).clamp_min(1e-12))
+    best = int(f1.argmax())
+    if not bool(torch.isfinite(precision[best])):
+        return {"f1": 0.0, "precision": 0.0, "recall": 0.0}
+    return {
+        "f1": float(f1[best]),
+        "precision": float(precision[best]),
+        "recall": float(recall[best]),
+    }
+
+
+class ReflectionPR(Metric):
+    """SymmetryNet's protocol (see the module docstring) per occlusion bin. DDP-safe: two
+    histograms of scores over the confidence grid and GT counts, summed.
+
+    Args:
+        error_angle: a prediction matches when its error is at most ``tan(error_angle)``
+            (degrees; SymmetryNet's 15).
+        occlusion_edges: occlusion bin edges (0.6, 0.8).
+        num_thresholds: confidence grid size (1000: 0.001 ... 1.000).
+    """
+
+    is_differentiable = False
+    higher_is_better = True
+    full_state_update = False
+
+    def __init__(
+        self,
+        error_angle: float,
+        occlusion_edges: Sequence[float],
+        num_thresholds: int,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(**kwargs)
+        if not 0 < error_angle < 90:
+            raise ValueError(f"error_angle must be in (0, 90) degrees, got {error_angle}")
+        self.error_angle = float(error_angle)
+        self.occlusion_edges = [float(e) for e in occlusion_edges]
+        self.num_thresholds = num_thresholds
+        shape = (len(OCCLUSION_KEYS), num_thresholds + 1)
+        self.add_state("gt_hist", torch.zeros(shape, dtype=torch.long), dist_reduce_fx="sum")
+        self.add_state("fp_hist", torch.zeros(shape, dtype=torch.long), dist_reduce_fx="sum")
+        self.add_state(
+            "num_gt", torch.zeros(len(OCCLUSION_KEYS), dtype=torch.long), dist_reduce_fx="sum"
+        )
+
+    def update(
+        self,
+        points: Tensor,
+        gt_normals: Tensor,
+        gt_points: Tensor,
+        gt_mask: Tensor,
+        occlusion: Tensor,
+        planes: FusedPlanes,
+    ) -> None:
+        """Add a batch: observed points (B, N, 3), GT planes (B, G, 3) with ``gt_mask``
+        (B, G), occlusion (B,), and the instances' detections."""
+        errors = reflection_errors(
+            points,
+            planes.normals.to(points.dtype),
+            planes.points.to(points.dtype),
+            gt_normals.to(points.dtype),
+            gt_points.to(points.dtype),
+        )
+        matches = (
+            (errors <= math.tan(math.radians(self.error_angle)))
+            & planes.mask[:, :, None]
+            & gt_mask[:, None]
+        )  # (B, P, G)
+        evaluated = gt_mask.any(dim=1)  # instances without reflective planes do not count
+        confidence = torch.where(matches, planes.confidence[:, :, None].to(points.dtype), 0.0)
+        gt_score = (
+            confidence.amax(dim=1)
+            if confidence.shape[1]
+            else torch.zeros_like(gt_mask, dtype=points.dtype)
+        )
+        false_positive = planes.mask & ~matches.any(dim=2) & evaluated[:, None]
+        membership = torch.cat(
+            [
+                torch.ones_like(occlusion, dtype=torch.bool)[:, None],
+                bin_membership(occlusion.to(points.dtype), self.occlusion_edges),
+            ],
+            dim=1,
+        )  # (B, 4)
+        gt_bins = score_bins(gt_score, self.num_thresholds)
+        confidence_bins = score_bins(planes.confidence, self.num_thresholds)
+        size = self.num_thresholds + 1
+        for index in range(len(OCCLUSION_KEYS)):
+            members = gt_mask & membership[:, index : index + 1]
+            self.num_gt[index] += members.sum()
+            self.gt_hist[index] += torch.bincount(gt_bins[members], minlength=size)
+            chosen = false_positive & membership[:, index : index + 1]
+            self.fp_hist[index] += torch.bincount(confidence_bins[chosen], minlength=size)
+
+    def compute(self) -> dict[str, dict[str, float]]:
+        """Per bin: P, R and their product at the best P x R, F1 (with its P and R) at the
+        best F1, AP and the GT count."""
+        curves = pr_from_histograms(self.gt_hist, self.fp_hist, self.num_gt)
+        table = {}
+        for index, key in enumerate(OCCLUSION_KEYS):
+            f1 = best_f1_of_curve(curves["precision"][index], curves["recall"][index])
+            table[key] = {
+                "precision": float(curves["best_precision"][index]),
+                "recall": float(curves["best_recall"][index]),
+                "pxr": float(curves["pxr"][index]),
+                "f1": f1["f1"],
+                "f1_precision": f1["precision"],
+                "f1_recall": f1["recall"],
+                "ap": float(curves["ap"][index]),
+                "num_gt": int(self.num_gt[index]),
+            }
+        return table

@@ -10,7 +10,13 @@ import torch
 
 from symlit.detections import FusedPlanes
 from symlit.metrics import score_bins
-from symlit.plane_errors import PlaneErrors, best_f1, one_to_one_counts
+from symlit.plane_errors import (
+    PlaneErrors,
+    ReflectionPR,
+    best_f1,
+    one_to_one_counts,
+    reflection_errors,
+)
 
 
 def test_one_to_one_counts_by_threshold():
@@ -114,3 +120,78 @@ def test_updates_in_parts_add_up_to_one_update():
         parts.update(normals[rows], points[rows], mask[rows], occlusion[rows], planes=part)
     assert parts.compute() == whole.compute()
     assert whole.compute()["errors"]["all"]["matched"] > 0
+
+
+def test_reflection_error_of_a_shifted_mirror_is_the_shift_over_the_reach():
+    """One point at x = a, GT mirror x = 0 (it moves the point 2a), a predicted mirror
+    x = delta (its image is 2 delta from the GT's): the error is delta / a."""
+    a = 0.1
+    points = torch.tensor([[[a, 0.0, 0.0]]], dtype=torch.float64)
+    shifts = torch.tensor([0.0, 0.02, 0.03], dtype=torch.float64)
+    pred_points = torch.zeros(1, 3, 3, dtype=torch.float64)
+    pred_points[0, :, 0] = shifts
+    pred_normals = torch.tensor([[[2.0, 0.0, 0.0]] * 3], dtype=torch.float64)  # any length
+    gt = torch.tensor([[[1.0, 0.0, 0.0]]], dtype=torch.float64), torch.zeros(1, 1, 3)
+    errors = reflection_errors(points, pred_normals, pred_points, gt[0], gt[1].double())
+    torch.testing.assert_close(errors[0, :, 0], shifts / a)
+
+
+def symmetrynet_numpy(points, pred, gt):
+    """A direct transcription of SymmetryNet's rule (eval_ref_ycb.py): mirror about a
+    plane through ``c`` with normal ``n``, mean gap over the largest GT displacement."""
+
+    def reflect(x, centre, normal):
+        normal = normal / np.linalg.norm(normal)
+        return x - 2 * ((x - centre) @ normal)[:, None] * normal
+
+    errors = np.zeros((len(pred), len(gt)))
+    for i, (pred_normal, pred_centre) in enumerate(pred):
+        for j, (gt_normal, gt_centre) in enumerate(gt):
+            target = reflect(points, gt_centre, gt_normal)
+            max_len = np.max(np.linalg.norm(target - points, axis=1))
+            dense = np.linalg.norm(reflect(points, pred_centre, pred_normal) - target, axis=1)
+            errors[i, j] = np.mean(dense) / max_len
+    return errors
+
+
+def test_reflection_errors_agree_with_a_numpy_transcription_of_symmetrynet():
+    rng = np.random.default_rng(4)
+    points = rng.normal(size=(200, 3)) * 0.05 + [0.0, 0.0, 0.8]
+    pred = [(rng.normal(size=3), rng.normal(size=3) * 0.02 + [0, 0, 0.8]) for _ in range(4)]
+    gt = [(rng.normal(size=3), rng.normal(size=3) * 0.02 + [0, 0, 0.8]) for _ in range(2)]
+    ours = reflection_errors(
+        torch.tensor(points)[None],
+        torch.tensor(np.array([n for n, _ in pred]))[None],
+        torch.tensor(np.array([c for _, c in pred]))[None],
+        torch.tensor(np.array([n for n, _ in gt]))[None],
+        torch.tensor(np.array([c for _, c in gt]))[None],
+    )[0]
+    np.testing.assert_allclose(ours.numpy(), symmetrynet_numpy(points, pred, gt), rtol=1e-9)
+
+
+def test_symmetrynet_pr_of_one_true_and_one_false_prediction():
+    """GT mirror x = 0 of a point at x = 0.1; predictions x = 0.03 (error 0.3 > tan 15 deg:
+    a false positive at 0.9) and x = 0.02 (0.2: the true one, at 0.6). Below 0.6: P 0.5,
+    R 1; above: nothing right. So P x R 0.5, F1 2/3, AP 0.5, in bins all and 60-80 %."""
+    metric = ReflectionPR(15.0, [0.6, 0.8], 1000)
+    planes = FusedPlanes(
+        normals=torch.tensor([[[1.0, 0, 0], [1.0, 0, 0], [1.0, 0, 0]]]),
+        points=torch.tensor([[[0.03, 0, 0], [0.02, 0, 0], [0.5, 0, 0]]]),
+        confidence=torch.tensor([[0.9, 0.6, 0.0]]),
+        mask=torch.tensor([[True, True, False]]),
+    )
+    metric.update(
+        torch.tensor([[[0.1, 0.0, 0.0]]]),
+        torch.tensor([[[1.0, 0, 0], [0, 0, 0]]]),
+        torch.zeros(1, 2, 3),
+        torch.tensor([[True, False]]),
+        torch.tensor([0.7]),
+        planes=planes,
+    )
+    table = metric.compute()
+    row = table["occ_60_80"]
+    assert (row["precision"], row["recall"], row["num_gt"]) == (0.5, 1.0, 1)
+    assert row["pxr"] == pytest.approx(0.5) and row["ap"] == pytest.approx(0.5)
+    assert row["f1"] == pytest.approx(2 / 3)
+    assert table["all"] == row
+    assert table["occ_lt60"]["num_gt"] == 0 and table["occ_lt60"]["pxr"] == 0.0

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -18,6 +19,8 @@ from symlit.data.sampler import FrameGroupedSampler, ResumableLoader
 from symlit.data.samples import SampleConfig
 from symlit.data.ycb import MissingFileError, read_frame_list
 from symlit.errors import is_integer, require
+
+log = logging.getLogger(__name__)
 
 
 def resolve_list(root: Path, list_file: str | Path) -> Path:
@@ -226,6 +229,13 @@ class SymmetryDataModule(L.LightningDataModule):
         # (the scheduler does); the datamodule's state is restored before either.
         order = state_dict.get("order")
         if not order:
+            return
+        if self.trainer is not None and self.trainer.world_size > 1:
+            # Lightning shards the order with a sampler of its own under DDP.
+            log.warning(
+                "resuming under DDP: the epoch's training order is drawn anew (a resume "
+                "inside an epoch is exact in a single process only)"
+            )
             return
         if self._train_loader is None:
             self._order_state = order

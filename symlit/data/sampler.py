@@ -11,7 +11,6 @@ checkpoint and gives it back on resume (its loops restore a loader that has
 
 from __future__ import annotations
 
-import logging
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
@@ -19,8 +18,6 @@ import torch
 from torch.utils.data import DataLoader, Sampler
 
 from symlit.data.dataset import InstanceRef
-
-log = logging.getLogger(__name__)
 
 #: An item key: the dataset index and the seed of its augmentation.
 ItemKey = tuple[int, int]
@@ -121,14 +118,7 @@ class ResumableLoader(DataLoader):
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         """Continue the order of :meth:`state_dict`'s epoch after its delivered batches."""
         order = self.order
-        if order is None:
-            if state_dict:
-                log.warning(
-                    "the training order is not resumable under this sampler (DDP): the "
-                    "resumed epoch draws a new order"
-                )
-            return
-        if not state_dict:
+        if order is None or not state_dict:
             return
         order.generator.set_state(state_dict["generator"])
         batches = int(state_dict["batches"])
