@@ -19,6 +19,9 @@ per_class: false       # also P, R, PxR, AP and the median angle error per class
 figures: 6             # planes_<k>.png: points with predicted and GT planes of this many instances
 symmetrynet:           # SymmetryNet's protocol (symlit.plane_errors.ReflectionPR), metrics.json "symmetrynet"
   error_angle: 15.0    # deg: a plane matches when its dense reflective error <= tan(error_angle)
+shrec:                 # SHREC 2023 / Symmetria MAP and PHC (symlit.plane_errors.ShrecScores), metrics.json "shrec"
+  theta: 0.0603        # normals match when 1 - |n . n_gt| <= theta (0.0603: 20 deg, Table 1's angle)
+  epsilon: 0.05        # offsets within epsilon x the object's bounding-box diagonal (about 1 cm at 20 cm)
 device: auto           # auto | cpu | cuda
 precision: 32-true     # of the network's forward pass (Lightning's: 32-true, bf16-mixed, ...)
 data:

@@ -28,6 +28,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 from rich.console import Console
 from rich.table import Table
+from torch import Tensor
 
 from symlit.baselines.geometric import GeometricConfig
 from symlit.checkpoints import load_module
@@ -39,7 +40,7 @@ from symlit.detections import Detections
 from symlit.errors import exit_on_bad_input, instantiate, is_number, require
 from symlit.metrics import BIN_KEYS, SymmetryPR
 from symlit.paths import CONFIG_DIR
-from symlit.plane_errors import ANGLE_LIMITS, PlaneErrors, ReflectionPR
+from symlit.plane_errors import ANGLE_LIMITS, PlaneErrors, ReflectionPR, ShrecScores
 from symlit.predictions import check_rows_known, prediction_rows, read_predictions
 from symlit.predictors import (
     FilePredictor,
@@ -56,20 +57,32 @@ log = logging.getLogger(__name__)
 
 
 class Scoring:
-    """Table 1, the one-to-one F1, the matched planes' errors and SymmetryNet's protocol of
-    a split, overall and, with ``per_class``, Table 1 and the errors per class (bin
-    ``all``, the first ``d_th``).
+    """Table 1, the one-to-one F1, the matched planes' errors, SymmetryNet's protocol and
+    SHREC's MAP and PHC of a split, overall and, with ``per_class``, Table 1 and the errors
+    per class (bin ``all``, the first ``d_th``).
 
     Args:
         metric: Table 1's metric; the other figures take its settings.
         reflection: SymmetryNet's protocol.
+        shrec: the SHREC / Symmetria scores.
+        diagonals: (num_classes + 1,) each class's bounding-box diagonal, metres
+            (:meth:`symlit.data.objects.ObjectLibrary.diagonals`).
         per_class: also score each class on its own.
     """
 
-    def __init__(self, metric: SymmetryPR, reflection: ReflectionPR, per_class: bool) -> None:
+    def __init__(
+        self,
+        metric: SymmetryPR,
+        reflection: ReflectionPR,
+        shrec: ShrecScores,
+        diagonals: Tensor,
+        per_class: bool,
+    ) -> None:
         self.metric = metric
         self.errors = PlaneErrors.like(metric)
         self.reflection = reflection
+        self.shrec = shrec
+        self.diagonals = diagonals
         self.per_class = per_class
         self.classes: dict[int, tuple[SymmetryPR, PlaneErrors]] = {}
 
@@ -104,6 +117,14 @@ class Scoring:
             targets["occlusion"],
             planes=batch.planes,
         )
+        self.shrec.update(
+            targets["plane_normals"],
+            targets["plane_points"],
+            targets["plane_mask"],
+            targets["occlusion"],
+            self.diagonals[batch.class_id],
+            planes=batch.planes,
+        )
         if not self.per_class:
             return
         for class_id in batch.class_id.unique().tolist():
@@ -119,6 +140,7 @@ class Scoring:
         metrics: dict[str, Any] = {key: result[key] for key in BIN_KEYS}
         metrics.update(self.errors.compute())
         metrics["symmetrynet"] = self.reflection.compute()
+        metrics["shrec"] = self.shrec.compute()
         if self.per_class:
             first = f"{self.metric.distance_thresholds[0]:.2f}"
             metrics["per_class"] = {}
@@ -227,6 +249,22 @@ def print_symmetrynet(section: dict[str, Any], error_angle: float, console) -> N
     console.print(table)
 
 
+def print_shrec(section: dict[str, Any], settings: DictConfig, console) -> None:
+    """SHREC / Symmetria MAP and PHC per occlusion bin."""
+    table = Table(
+        title=f"SHREC / Symmetria: 1 - |n . n_gt| <= {settings.theta:g}, offset <= "
+        f"{settings.epsilon:g} x the bounding-box diagonal"
+    )
+    for column in ("occlusion", "MAP", "PHC", "instances"):
+        table.add_column(column, justify="right")
+    labels = {"all": "all", "occ_lt60": "< 60 %", "occ_60_80": "60-80 %", "occ_ge80": ">= 80 %"}
+    for key, label in labels.items():
+        row = section[key]
+        cells = ["-" if row[name] is None else f"{row[name]:.3f}" for name in ("map", "phc")]
+        table.add_row(label, *cells, str(row["instances"]))
+    console.print(table)
+
+
 def print_classes(per_class: dict[str, Any], d_th: str, console) -> None:
     """P, R, PxR, AP and the median angle error per class (all bins)."""
     table = Table(title=f"Per class at d_th = {d_th} m, 20 deg")
@@ -254,6 +292,9 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
             raise ValueError("method=network needs ckpt_path=CKPT (or predictions=FILE)")
     accelerator(cfg.device)  # checked before any work
     angle = cfg.symmetrynet.error_angle
+    theta, epsilon = cfg.shrec.theta, cfg.shrec.epsilon
+    require(is_number(theta) and 0 < theta < 1, "shrec.theta", theta, "a number in (0, 1)")
+    require(is_number(epsilon) and epsilon > 0, "shrec.epsilon", epsilon, "a fraction > 0")
     require(
         is_number(angle) and 0 < angle < 90, "symmetrynet.error_angle", angle, "degrees in (0, 90)"
     )
@@ -301,7 +342,8 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     reflection = ReflectionPR(
         cfg.symmetrynet.error_angle, metric.occlusion_edges, metric.num_thresholds
     )
-    scoring = Scoring(metric, reflection, cfg.per_class)
+    shrec = ShrecScores(cfg.shrec.theta, cfg.shrec.epsilon, metric.occlusion_edges)
+    scoring = Scoring(metric, reflection, shrec, dataset.objects.diagonals(), cfg.per_class)
     rows = score(predictor.detect(loader), scoring)
     written = []
     if cfg.predictions:
@@ -328,6 +370,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     print_table(metrics, cfg.paper_table1, first, console)
     print_errors(metrics, first, console)
     print_symmetrynet(metrics["symmetrynet"], cfg.symmetrynet.error_angle, console)
+    print_shrec(metrics["shrec"], cfg.shrec, console)
     if cfg.per_class:
         print_classes(metrics["per_class"], first, console)
     print(f"wrote {out / 'metrics.json'}")

@@ -22,6 +22,14 @@
   matches none is a false positive. PR over the confidence grid, P x R and F1 at their
   best thresholds, and AP.
 
+- **SHREC / Symmetria** (``shrec``; the SHREC 2023 symmetry-detection track and the
+  Symmetria benchmark): a prediction is correct when ``1 - |n . n_gt| <= theta`` and its
+  point is within ``epsilon`` times the object's bounding-box diagonal of the GT plane
+  (``|n_gt . (c - c_gt)|``). Per instance, predictions ranked by confidence claim GT planes
+  greedily (a second one of a claimed plane is wrong); AP is the mean of the precisions at
+  the correct ones over the GT count; MAP is its mean over instances, PHC the share of
+  instances whose most confident prediction is correct.
+
 All per occlusion bin (``all``, ``occ_lt60``, ``occ_60_80``, ``occ_ge80``).
 """
 
@@ -363,5 +371,113 @@ class ReflectionPR(Metric):
                 "f1_recall": f1["recall"],
                 "ap": float(curves["ap"][index]),
                 "num_gt": int(self.num_gt[index]),
+            }
+        return table
+
+
+def ranked_precision(correct: np.ndarray, num_gt: int) -> tuple[float, bool]:
+    """AP and the top hit of one instance's predictions in confidence order.
+
+    Args:
+        correct: (P, G) bool, whether each prediction (most confident first) matches each
+            GT plane.
+        num_gt: the instance's GT planes (>= 1).
+
+    Returns:
+        AP (the precisions at each prediction that claims a GT plane not yet claimed,
+        summed, over ``num_gt``) and whether the first prediction claims one.
+    """
+    claimed = np.zeros(correct.shape[1], dtype=bool)
+    hits, total = 0, 0.0
+    first = False
+    for rank, row in enumerate(correct):
+        free = row & ~claimed
+        if free.any():
+            claimed[np.argmax(free)] = True
+            hits += 1
+            total += hits / (rank + 1)
+            first = first or rank == 0
+    return total / num_gt, first
+
+
+class ShrecScores(Metric):
+    """MAP and PHC of the SHREC / Symmetria rule (see the module docstring) per occlusion
+    bin. DDP-safe: each instance's AP and top hit, concatenated.
+
+    Args:
+        theta: the normals match when ``1 - |n . n_gt| <= theta``.
+        epsilon: the offset limit as a fraction of the object's bounding-box diagonal.
+        occlusion_edges: occlusion bin edges (0.6, 0.8).
+    """
+
+    is_differentiable = False
+    higher_is_better = True
+    full_state_update = False
+
+    def __init__(
+        self, theta: float, epsilon: float, occlusion_edges: Sequence[float], **kwargs: Any
+    ) -> None:
+        super().__init__(**kwargs)
+        self.theta = float(theta)
+        self.epsilon = float(epsilon)
+        self.occlusion_edges = [float(e) for e in occlusion_edges]
+        self.add_state("ap", [], dist_reduce_fx="cat")
+        self.add_state("top_hit", [], dist_reduce_fx="cat")
+        self.add_state("bins", [], dist_reduce_fx="cat")
+
+    def update(
+        self,
+        gt_normals: Tensor,
+        gt_points: Tensor,
+        gt_mask: Tensor,
+        occlusion: Tensor,
+        diagonal: Tensor,
+        planes: FusedPlanes,
+    ) -> None:
+        """Add a batch: GT planes (B, G, 3) with ``gt_mask`` (B, G), occlusion (B,), each
+        object's bounding-box diagonal (B,) in metres, and the instances' detections."""
+        normals = torch.nn.functional.normalize(planes.normals.to(gt_points.dtype), dim=-1)
+        cosine = (normals[:, :, None] * gt_normals[:, None]).sum(-1).abs()
+        offsets = plane_match_errors(
+            normals, planes.points.to(gt_points.dtype), gt_normals, gt_points
+        )[1]
+        limit = self.epsilon * diagonal.to(gt_points.dtype)[:, None, None]
+        correct = (1 - cosine <= self.theta) & (offsets <= limit)
+        correct = correct & planes.mask[:, :, None] & gt_mask[:, None]
+        membership = torch.cat(
+            [
+                torch.ones_like(occlusion, dtype=torch.bool)[:, None],
+                bin_membership(occlusion.to(gt_points.dtype), self.occlusion_edges),
+            ],
+            dim=1,
+        )  # (B, 4)
+        confidence = torch.where(planes.mask, planes.confidence, -1.0)
+        order = torch.argsort(confidence, dim=1, descending=True, stable=True)
+        aps, hits, kept = [], [], []
+        for b in range(gt_mask.shape[0]):
+            num_gt = int(gt_mask[b].sum())
+            if num_gt == 0:  # instances without reflective planes do not count
+                continue
+            ranked = order[b][planes.mask[b][order[b]]]
+            ap, hit = ranked_precision(correct[b][ranked].cpu().numpy(), num_gt)
+            aps.append(ap)
+            hits.append(float(hit))
+            kept.append(b)
+        self.ap.append(torch.tensor(aps, dtype=torch.float64))
+        self.top_hit.append(torch.tensor(hits, dtype=torch.float64))
+        self.bins.append(membership[kept].reshape(-1, len(OCCLUSION_KEYS)))
+
+    def compute(self) -> dict[str, dict[str, float | int | None]]:
+        """Per bin: ``map``, ``phc`` (None where the bin has no instance) and ``instances``."""
+        ap, hit = _cat(self.ap), _cat(self.top_hit)
+        bins = _cat(self.bins).reshape(-1, len(OCCLUSION_KEYS)).bool()
+        table: dict[str, dict[str, float | int | None]] = {}
+        for index, key in enumerate(OCCLUSION_KEYS):
+            members = bins[:, index]
+            count = int(members.sum())
+            table[key] = {
+                "map": float(ap[members].mean()) if count else None,
+                "phc": float(hit[members].mean()) if count else None,
+                "instances": count,
             }
         return table

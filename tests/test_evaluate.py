@@ -109,13 +109,18 @@ def test_scoring_a_predictions_file_of_the_gt_itself(ycb_root, tmp_path):
         found = entry is not entries[-1]
         assert row["recall"] == (1.0 if found else 0.0)
         assert row["median_angle_deg"] == (pytest.approx(0.0, abs=1e-3) if found else None)
-    assert set(metrics) == {*BIN_KEYS, "fscore", "errors", "symmetrynet", "skipped"}
+    assert set(metrics) == {*BIN_KEYS, "fscore", "errors", "symmetrynet", "shrec", "skipped"}
     assert metrics["skipped"] == []
     total = sum(len(e["planes"]) for e in entries)
     # SymmetryNet's protocol: the GT's own planes mirror the points exactly like the GT.
     symmetrynet = metrics["symmetrynet"]["all"]
     assert symmetrynet["num_gt"] == total and symmetrynet["precision"] == 1.0
     assert symmetrynet["recall"] == pytest.approx((total - 1) / total)
+    # SHREC: every instance but the left-out one has its planes first: AP 1, top hit.
+    shrec = metrics["shrec"]["all"]
+    count = len(entries)
+    assert shrec["instances"] == count
+    assert shrec["map"] == pytest.approx((count - 1) / count) and shrec["phc"] == shrec["map"]
     for d_th in ("0.01", "0.02", "0.03", "0.04", "0.05"):
         row = metrics["all"][d_th]
         assert set(row) >= {"precision", "recall", "pxr", "ap", "num_gt"}
@@ -155,7 +160,7 @@ def test_geometric_baseline_evaluation_of_the_real_sample(ycb_root, tmp_path):
         assert confidences == sorted(confidences, reverse=True)
         assert all(0 < c <= 1 for c in confidences)
     metrics = json.loads((out / "metrics.json").read_text())
-    assert set(metrics) == {*BIN_KEYS, "fscore", "errors", "symmetrynet", "skipped"}
+    assert set(metrics) == {*BIN_KEYS, "fscore", "errors", "symmetrynet", "shrec", "skipped"}
     assert metrics["skipped"] == []
     total = sum(len(e["planes"]) for e in entries)
     assert metrics["all"]["0.05"]["num_gt"] == total

@@ -13,8 +13,10 @@ from symlit.metrics import score_bins
 from symlit.plane_errors import (
     PlaneErrors,
     ReflectionPR,
+    ShrecScores,
     best_f1,
     one_to_one_counts,
+    ranked_precision,
     reflection_errors,
 )
 
@@ -195,3 +197,49 @@ def test_symmetrynet_pr_of_one_true_and_one_false_prediction():
     assert row["f1"] == pytest.approx(2 / 3)
     assert table["all"] == row
     assert table["occ_lt60"]["num_gt"] == 0 and table["occ_lt60"]["pxr"] == 0.0
+
+
+def test_ranked_precision_claims_each_gt_plane_once():
+    # Most confident first: wrong, GT 0, GT 0 again (wrong now), GT 1.
+    correct = np.array([[False, False], [True, False], [True, False], [False, True]])
+    ap, top = ranked_precision(correct, 2)
+    assert ap == pytest.approx((1 / 2 + 2 / 4) / 2) and not top
+    assert ranked_precision(correct[1:], 2) == (pytest.approx((1 + 2 / 3) / 2), True)
+    assert ranked_precision(np.zeros((0, 1), dtype=bool), 1) == (0.0, False)
+
+
+def test_shrec_map_and_phc_of_two_instances():
+    """Instance 0 (occlusion 0.3, 2 GT planes x = 0 and y = 0, diagonal 0.2 m, so 1 cm at
+    epsilon 0.05): predictions tilted 30 deg (wrong, 0.9), x = 0.005 (right, 0.8), y = 0.02
+    (2 cm: wrong, 0.7), y = 0 (right, 0.6): AP (1/2 + 2/4) / 2 = 0.5, top wrong. Instance
+    1 (occlusion 0.9, x = 0): its one prediction right: AP 1, top right."""
+    tilted = [math.cos(math.radians(30)), math.sin(math.radians(30)), 0.0]
+    planes = FusedPlanes(
+        normals=torch.tensor(
+            [[tilted, [1.0, 0, 0], [0, 1.0, 0], [0, -1.0, 0]], [[-1.0, 0, 0]] + [[1.0, 0, 0]] * 3]
+        ),
+        points=torch.tensor(
+            [
+                [[0, 0, 0], [0.005, 0, 0], [0, 0.02, 0], [0, 0, 0.5]],
+                [[0, 0, 0]] * 4,
+            ]
+        ).float(),
+        confidence=torch.tensor([[0.9, 0.8, 0.7, 0.6], [0.5, 0.0, 0.0, 0.0]]),
+        mask=torch.tensor([[True] * 4, [True, False, False, False]]),
+    )
+    metric = ShrecScores(
+        theta=1 - math.cos(math.radians(20)), epsilon=0.05, occlusion_edges=[0.6, 0.8]
+    )
+    metric.update(
+        torch.tensor([[[1.0, 0, 0], [0, 1.0, 0]], [[1.0, 0, 0], [0, 0, 0]]]),
+        torch.zeros(2, 2, 3),
+        torch.tensor([[True, True], [True, False]]),
+        torch.tensor([0.3, 0.9]),
+        torch.tensor([0.2, 0.2]),
+        planes=planes,
+    )
+    table = metric.compute()
+    assert table["occ_lt60"] == {"map": pytest.approx(0.5), "phc": 0.0, "instances": 1}
+    assert table["occ_ge80"] == {"map": 1.0, "phc": 1.0, "instances": 1}
+    assert table["all"] == {"map": pytest.approx(0.75), "phc": 0.5, "instances": 2}
+    assert table["occ_60_80"] == {"map": None, "phc": None, "instances": 0}

@@ -140,6 +140,12 @@ def test_the_class_library_builds_one_template_row_per_class(ycb_root):
     picked = templates.rows(torch.tensor([3, 0, 3]))
     assert torch.equal(picked.points[0], templates.points[3]) and picked.points.shape[0] == 3
     assert torch.equal(Templates(**templates.state()).plane_points, templates.plane_points)
+    # The bounding-box diagonals of SHREC's offset rule, row 0 empty too.
+    diagonals = objects.diagonals()
+    assert diagonals.shape == (rows,) and float(diagonals[0]) == 0.0
+    model = objects[2].points
+    assert float(diagonals[2]) == pytest.approx(float((model.amax(0) - model.amin(0)).norm()))
+    assert bool((diagonals[1:] > 0.05).all()) and bool((diagonals[1:] < 0.6).all())  # YCB sizes
 
 
 def matched_gt_planes(detected, planes) -> int:

@@ -152,6 +152,15 @@ class ObjectLibrary:
         name = self.names[class_id - 1]
         return torch.from_numpy(read_model_points(self.models_dir / name / "points.xyz"))
 
+    def diagonals(self) -> Tensor:
+        """(num_classes + 1,) each class's bounding-box diagonal in its model frame,
+        metres; row ``c`` is class id ``c`` (row 0, the unknown class, is 0)."""
+        sizes = torch.zeros(self.num_classes + 1)
+        for class_id in range(1, self.num_classes + 1):
+            points = self._model_points(class_id)
+            sizes[class_id] = (points.amax(0) - points.amin(0)).norm().float()
+        return sizes
+
     def templates(self, count: int, neighbours: int) -> Templates:
         """Every class's model as a registration template: row ``c`` is class id ``c``
         (row 0, the unknown class, has no planes).
