@@ -12,7 +12,7 @@ defaults:
 method: network        # network (needs ckpt_path) | geometric (conf/baseline/geometric.yaml)
 ckpt_path: null
 predictions: null      # score this predictions.jsonl instead of running a model
-split: test            # test | validate
+split: test            # test | validate | seen | holdout (the test frames' instances of the classes kept / left out by data.holdout_classes)
 out: null              # default: the run folder outputs/evaluate/runs/<time>
 seed: 0
 per_class: false       # also P, R, PxR, AP and the median angle error per class (metrics.json per_class)
@@ -22,6 +22,8 @@ symmetrynet:           # SymmetryNet's protocol (symlit.plane_errors.ReflectionP
 shrec:                 # SHREC 2023 / Symmetria MAP and PHC (symlit.plane_errors.ShrecScores), metrics.json "shrec"
   theta: 0.0603        # normals match when 1 - |n . n_gt| <= theta (0.0603: 20 deg, Table 1's angle)
   epsilon: 0.05        # offsets within epsilon x the object's bounding-box diagonal (about 1 cm at 20 cm)
+sde:                   # symmetry distance error on the posed class model (symlit.plane_errors.SymmetryDistance), metrics.json "sde"
+  model_points: 500    # model points per class, mirrored and matched
 device: auto           # auto | cpu | cuda
 precision: 32-true     # of the network's forward pass (Lightning's: 32-true, bf16-mixed, ...)
 data:

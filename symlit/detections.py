@@ -72,6 +72,7 @@ TARGET_KEYS = (
     "occlusion",
     "visible_circumference",
     "points",
+    "model_pose",
 )
 
 

@@ -37,10 +37,16 @@ from symlit.data.dataset import SymmetryDataset, skipped_report
 from symlit.data.samples import observed_points
 from symlit.data.ycb import DatasetError
 from symlit.detections import Detections
-from symlit.errors import exit_on_bad_input, instantiate, is_number, require
+from symlit.errors import exit_on_bad_input, instantiate, is_integer, is_number, require
 from symlit.metrics import BIN_KEYS, SymmetryPR
 from symlit.paths import CONFIG_DIR
-from symlit.plane_errors import ANGLE_LIMITS, PlaneErrors, ReflectionPR, ShrecScores
+from symlit.plane_errors import (
+    ANGLE_LIMITS,
+    PlaneErrors,
+    ReflectionPR,
+    ShrecScores,
+    SymmetryDistance,
+)
 from symlit.predictions import check_rows_known, prediction_rows, read_predictions
 from symlit.predictors import (
     FilePredictor,
@@ -65,8 +71,11 @@ class Scoring:
         metric: Table 1's metric; the other figures take its settings.
         reflection: SymmetryNet's protocol.
         shrec: the SHREC / Symmetria scores.
+        sde: the symmetry distance errors.
         diagonals: (num_classes + 1,) each class's bounding-box diagonal, metres
             (:meth:`symlit.data.objects.ObjectLibrary.diagonals`).
+        models: (num_classes + 1, M, 3) each class's model points, model frame
+            (:meth:`symlit.data.objects.ObjectLibrary.sampled_points`).
         per_class: also score each class on its own.
     """
 
@@ -75,14 +84,18 @@ class Scoring:
         metric: SymmetryPR,
         reflection: ReflectionPR,
         shrec: ShrecScores,
+        sde: SymmetryDistance,
         diagonals: Tensor,
+        models: Tensor,
         per_class: bool,
     ) -> None:
         self.metric = metric
         self.errors = PlaneErrors.like(metric)
         self.reflection = reflection
         self.shrec = shrec
+        self.sde = sde
         self.diagonals = diagonals
+        self.models = models
         self.per_class = per_class
         self.classes: dict[int, tuple[SymmetryPR, PlaneErrors]] = {}
 
@@ -125,6 +138,15 @@ class Scoring:
             self.diagonals[batch.class_id],
             planes=batch.planes,
         )
+        self.sde.update(
+            self.models[batch.class_id],
+            targets["model_pose"],
+            targets["plane_normals"],
+            targets["plane_points"],
+            targets["plane_mask"],
+            targets["occlusion"],
+            planes=batch.planes,
+        )
         if not self.per_class:
             return
         for class_id in batch.class_id.unique().tolist():
@@ -141,6 +163,7 @@ class Scoring:
         metrics.update(self.errors.compute())
         metrics["symmetrynet"] = self.reflection.compute()
         metrics["shrec"] = self.shrec.compute()
+        metrics["sde"] = self.sde.compute()
         if self.per_class:
             first = f"{self.metric.distance_thresholds[0]:.2f}"
             metrics["per_class"] = {}
@@ -265,6 +288,32 @@ def print_shrec(section: dict[str, Any], settings: DictConfig, console) -> None:
     console.print(table)
 
 
+def print_sde(section: dict[str, Any], d_th: str, console) -> None:
+    """The symmetry distance error of matched predictions and of the GT planes."""
+    table = Table(
+        title=f"Symmetry distance error on the posed model (mm): matched predictions "
+        f"(d_th = {d_th} m, 20 deg) and the GT planes"
+    )
+    for column in ("occlusion", "matched", "median", "mean", "GT median", "GT mean"):
+        table.add_column(column, justify="right")
+    labels = {"all": "all", "occ_lt60": "< 60 %", "occ_60_80": "60-80 %", "occ_ge80": ">= 80 %"}
+
+    def mm(value: float | None) -> str:
+        return "-" if value is None else f"{value:.1f}"
+
+    for key, label in labels.items():
+        predicted, truth = section[key]["predicted"], section[key]["gt"]
+        table.add_row(
+            label,
+            str(predicted["count"]),
+            mm(predicted["median_mm"]),
+            mm(predicted["mean_mm"]),
+            mm(truth["median_mm"]),
+            mm(truth["mean_mm"]),
+        )
+    console.print(table)
+
+
 def print_classes(per_class: dict[str, Any], d_th: str, console) -> None:
     """P, R, PxR, AP and the median angle error per class (all bins)."""
     table = Table(title=f"Per class at d_th = {d_th} m, 20 deg")
@@ -293,20 +342,29 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     accelerator(cfg.device)  # checked before any work
     angle = cfg.symmetrynet.error_angle
     theta, epsilon = cfg.shrec.theta, cfg.shrec.epsilon
+    count = cfg.sde.model_points
+    require(is_integer(count) and count >= 1, "sde.model_points", count, "an integer >= 1")
     require(is_number(theta) and 0 < theta < 1, "shrec.theta", theta, "a number in (0, 1)")
     require(is_number(epsilon) and epsilon > 0, "shrec.epsilon", epsilon, "a fraction > 0")
     require(
         is_number(angle) and 0 < angle < 90, "symmetrynet.error_angle", angle, "degrees in (0, 90)"
     )
+    splits = {"test": "all", "validate": "all", "seen": "seen", "holdout": "holdout"}
+    require(cfg.split in splits, "split", cfg.split, "test, validate, seen or holdout")
     module, overrides = None, {}
     network = not cfg.predictions and cfg.method == "network"
     if network:
         module, overrides = load_module(cfg.ckpt_path)
         # Feed the network samples like those it was trained on.
         log.info("sample settings from the checkpoint: %s", overrides)
+    # seen / holdout: the test frames' instances of the classes kept / held out in training
+    # (data.holdout_classes, else the checkpoint's).
+    overrides["test_classes"] = splits[cfg.split]
+    if module is not None and module.holdout_classes and not cfg.data.get("holdout_classes"):
+        overrides["holdout_classes"] = module.holdout_classes
     datamodule: SymmetryDataModule = instantiate(cfg.data, **overrides)
     datamodule.prepare_data()
-    split = "test" if cfg.split == "test" else "validate"
+    split = "validate" if cfg.split == "validate" else "test"
     datamodule.setup(split)
     dataset = datamodule.datasets[split]
     if len(dataset) == 0:
@@ -343,7 +401,19 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
         cfg.symmetrynet.error_angle, metric.occlusion_edges, metric.num_thresholds
     )
     shrec = ShrecScores(cfg.shrec.theta, cfg.shrec.epsilon, metric.occlusion_edges)
-    scoring = Scoring(metric, reflection, shrec, dataset.objects.diagonals(), cfg.per_class)
+    sde = SymmetryDistance(
+        metric.distance_thresholds[0], metric.angle_threshold, metric.occlusion_edges
+    )
+    objects = dataset.objects
+    scoring = Scoring(
+        metric,
+        reflection,
+        shrec,
+        sde,
+        objects.diagonals(),
+        objects.sampled_points(cfg.sde.model_points),
+        cfg.per_class,
+    )
     rows = score(predictor.detect(loader), scoring)
     written = []
     if cfg.predictions:
@@ -371,6 +441,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     print_errors(metrics, first, console)
     print_symmetrynet(metrics["symmetrynet"], cfg.symmetrynet.error_angle, console)
     print_shrec(metrics["shrec"], cfg.shrec, console)
+    print_sde(metrics["sde"], first, console)
     if cfg.per_class:
         print_classes(metrics["per_class"], first, console)
     print(f"wrote {out / 'metrics.json'}")

@@ -30,6 +30,13 @@
   the correct ones over the GT count; MAP is its mean over instances, PHC the share of
   instances whose most confident prediction is correct.
 
+- **Symmetry distance error** (``sde``; PRS-Net, Gao et al. 2020, and E3Sym): the
+  instance's full class model, posed by its GT pose, is mirrored by a plane; the SDE is
+  the mean distance from the mirrored points to the nearest model point (metres). For
+  every GT plane matched by the paper's rule, the SDE of its most confident matching
+  prediction; and, as the floor a real model allows (no model is exactly symmetric), the
+  SDE of the GT planes themselves. Median and mean.
+
 All per occlusion bin (``all``, ``occ_lt60``, ``occ_60_80``, ``occ_ge80``).
 """
 
@@ -46,7 +53,7 @@ from torch import Tensor
 from torchmetrics import Metric
 
 from symlit.detections import FusedPlanes
-from symlit.geometry import plane_from_normal_point, reflect_points
+from symlit.geometry import plane_from_normal_point, reflect_points, transform_points
 from symlit.metrics import bin_membership, plane_match_errors, pr_from_histograms, score_bins
 
 #: The bins of these figures: all instances, then the occlusion bins.
@@ -481,3 +488,126 @@ class ShrecScores(Metric):
                 "instances": count,
             }
         return table
+
+
+def symmetry_distance(model_points: Tensor, planes: Tensor) -> Tensor:
+    """PRS-Net's symmetry distance error of planes on full models.
+
+    Args:
+        model_points: (B, M, 3) each instance's model points, posed (camera frame), metres.
+        planes: (B, K, 4) planes with unit normals, same frame.
+
+    Returns:
+        (B, K) the mean distance from the mirrored model points to the nearest model
+        point, metres.
+    """
+    errors = []
+    for points, item_planes in zip(model_points, planes, strict=True):  # one (K M, M) at a time
+        mirrored = reflect_points(points[None], item_planes)  # (K, M, 3)
+        nearest = torch.cdist(mirrored.flatten(0, 1), points).amin(-1)
+        errors.append(nearest.view(len(item_planes), -1).mean(-1))
+    return torch.stack(errors) if errors else planes.new_zeros(planes.shape[:2])
+
+
+def distance_summary(values: Tensor) -> dict[str, float | int | None]:
+    """Count, median and mean of SDE values (millimetres; None where there are none)."""
+    empty = values.numel() == 0
+    return {
+        "count": int(values.numel()),
+        "median_mm": None if empty else float(values.median() * 1000),
+        "mean_mm": None if empty else float(values.mean() * 1000),
+    }
+
+
+class SymmetryDistance(Metric):
+    """The SDE of matched predictions and of the GT planes (see the module docstring) per
+    occlusion bin. DDP-safe: the values and their bins, concatenated.
+
+    Args:
+        distance_threshold: d_th of the paper's match rule, metres (Table 1's first, 0.01).
+        angle_threshold: degrees (20).
+        occlusion_edges: occlusion bin edges (0.6, 0.8).
+    """
+
+    is_differentiable = False
+    higher_is_better = False
+    full_state_update = False
+
+    def __init__(
+        self,
+        distance_threshold: float,
+        angle_threshold: float,
+        occlusion_edges: Sequence[float],
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(**kwargs)
+        self.distance_threshold = float(distance_threshold)
+        self.angle_threshold = float(angle_threshold)
+        self.occlusion_edges = [float(e) for e in occlusion_edges]
+        for name in ("predicted", "predicted_bins", "truth", "truth_bins"):
+            self.add_state(name, [], dist_reduce_fx="cat")
+
+    def update(
+        self,
+        model_points: Tensor,
+        model_pose: Tensor,
+        gt_normals: Tensor,
+        gt_points: Tensor,
+        gt_mask: Tensor,
+        occlusion: Tensor,
+        planes: FusedPlanes,
+    ) -> None:
+        """Add a batch: each instance's model points in its model frame (B, M, 3) and GT
+        pose (B, 3, 4) ``[R | t]`` (instances with a NaN pose are left out), GT planes
+        (B, G, 3) with ``gt_mask`` (B, G), occlusion (B,), and the detections."""
+        known = torch.isfinite(model_pose).flatten(1).all(1) & gt_mask.any(1)
+        if not bool(known.any()):
+            return
+        pose = model_pose[known].to(gt_points.dtype)
+        posed = transform_points(model_points[known].to(pose.dtype), pose[..., :3], pose[..., 3])
+        gt_mask, occlusion = gt_mask[known], occlusion[known]
+        gt_normals, gt_points = gt_normals[known], gt_points[known]
+        normals = planes.normals[known].to(pose.dtype)
+        points = planes.points[known].to(pose.dtype)
+        angles, offsets = plane_match_errors(normals, points, gt_normals, gt_points)
+        admissible = (
+            (angles <= self.angle_threshold)
+            & (offsets <= self.distance_threshold)
+            & planes.mask[known][:, :, None]
+            & gt_mask[:, None]
+        )
+        membership = torch.cat(
+            [
+                torch.ones_like(occlusion, dtype=torch.bool)[:, None],
+                bin_membership(occlusion.to(pose.dtype), self.occlusion_edges),
+            ],
+            dim=1,
+        )[:, None].expand(-1, gt_mask.shape[1], -1)  # (B, G, 4)
+        confidence = torch.where(admissible, planes.confidence[known][:, :, None], -1.0)
+        best = confidence.argmax(dim=1)  # (B, G) each GT plane's most confident match
+        matched = admissible.any(dim=1)
+        chosen = plane_from_normal_point(
+            normals.gather(1, best[..., None].expand(-1, -1, 3)),
+            points.gather(1, best[..., None].expand(-1, -1, 3)),
+        )
+        truth = plane_from_normal_point(
+            gt_normals + (~gt_mask[..., None]).to(pose.dtype), gt_points
+        )
+        self.predicted.append(symmetry_distance(posed, chosen)[matched])
+        self.predicted_bins.append(membership[matched])
+        self.truth.append(symmetry_distance(posed, truth)[gt_mask])
+        self.truth_bins.append(membership[gt_mask])
+
+    def compute(self) -> dict[str, dict[str, dict[str, float | int | None]]]:
+        """Per bin: ``predicted`` and ``gt`` SDE summaries (count, median and mean, mm)."""
+        keys = len(OCCLUSION_KEYS)
+        predicted, truth = _cat(self.predicted), _cat(self.truth)
+        predicted_bins = _cat(self.predicted_bins).reshape(-1, keys).bool()
+        truth_bins = _cat(self.truth_bins).reshape(-1, keys).bool()
+        return {
+            key: {
+                "predicted": distance_summary(predicted[predicted_bins[:, index]]),
+                "gt": distance_summary(truth[truth_bins[:, index]]),
+            }
+            for index, key in enumerate(OCCLUSION_KEYS)
+        }

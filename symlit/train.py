@@ -106,6 +106,7 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     )
     model.model_config = OmegaConf.to_container(cfg.model, resolve=True)
     model.input_config = {"num_points": cfg.data.num_points, "crop_size": cfg.data.crop_size}
+    model.holdout_classes = list(cfg.data.get("holdout_classes") or [])
     if init_state is not None:
         model.load_state_dict(init_state["state_dict"])
         log.info("initialised weights from %s", cfg.init_from)

@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from symlit.data import DatasetError, SymmetryDataModule
+from symlit.errors import ConfigError, instantiate
 
 from .conftest import compose_data_config
 
@@ -291,3 +292,31 @@ def test_a_frame_unreadable_when_preparing_is_reported_and_its_instances_skipped
     strict = make_datamodule(ycb_copy, *overrides, "data.skip_bad_frames=false")
     with pytest.raises(DatasetError, match=r"000002-color\.png"):
         strict.setup("fit")
+
+
+def test_held_out_classes_leave_training_and_make_their_own_test_split(ycb_root):
+    everything = make_datamodule(ycb_root, "data.num_workers=0", "data.prepare_instances=false")
+    everything.setup()
+    classes = [ref.class_id for ref in everything.datasets["test"].instances]
+    held = everything.objects.names[classes[0] - 1]
+    overrides = (
+        "data.num_workers=0",
+        "data.prepare_instances=false",
+        f"data.holdout_classes=[{held}]",
+    )
+    kept = {c for c in classes if c != classes[0]}
+    for test_classes, expected in (
+        ("all", set(classes)),
+        ("seen", kept),
+        ("holdout", {classes[0]}),
+    ):
+        datamodule = make_datamodule(ycb_root, *overrides, f"data.test_classes={test_classes}")
+        datamodule.setup()
+        for split in ("fit", "validate"):
+            assert {ref.class_id for ref in datamodule.datasets[split].instances} == kept
+        assert {ref.class_id for ref in datamodule.datasets["test"].instances} == expected
+    wrong = make_datamodule(ycb_root, "data.num_workers=0", "data.holdout_classes=[no_such]")
+    with pytest.raises(ConfigError, match=r"data\.holdout_classes: 'no_such' is not a class of"):
+        wrong.setup("fit")
+    with pytest.raises(ConfigError, match=r"data\.holdout_classes: expected a list of classes"):
+        instantiate(compose_data_config(ycb_root, "data.test_classes=holdout"))

@@ -42,16 +42,18 @@ def flat(tree: dict, prefix: str = "") -> dict[str, float]:
 
 def assert_same_figures(rescored: dict, original: dict) -> None:
     """A predictions file scores to its run's figures: the counts exactly, the matched
-    planes' errors to the file's 6 digits."""
-    counted = {k: v for k, v in rescored.items() if k != "errors"}
+    planes' errors and symmetry distances to the file's 6 digits."""
+    measured = ("errors", "sde")  # distances: the rest are counts and their ratios
+    counted = {k: v for k, v in rescored.items() if k not in measured}
     assert flat(counted) == pytest.approx(
-        flat({k: v for k, v in original.items() if k != "errors"}), nan_ok=True, abs=1e-6
+        flat({k: v for k, v in original.items() if k not in measured}), nan_ok=True, abs=1e-6
     )
-    errors = flat(rescored["errors"])
-    for key, value in flat(original["errors"]).items():
-        # The file holds points to 6 decimals of a metre: offsets agree to about 1e-3 mm.
-        expected = value if value is None else pytest.approx(value, rel=1e-3, abs=2e-3)
-        assert errors[key] == expected, key
+    for section in measured:
+        values = flat(rescored[section])
+        for key, value in flat(original[section]).items():
+            # The file holds points to 6 decimals of a metre: distances agree to ~1e-3 mm.
+            expected = value if value is None else pytest.approx(value, rel=1e-3, abs=2e-3)
+            assert values[key] == expected, f"{section}/{key}"
 
 
 def evaluate(*overrides: str, cwd: Path = REPO_ROOT) -> subprocess.CompletedProcess:
@@ -109,7 +111,7 @@ def test_scoring_a_predictions_file_of_the_gt_itself(ycb_root, tmp_path):
         found = entry is not entries[-1]
         assert row["recall"] == (1.0 if found else 0.0)
         assert row["median_angle_deg"] == (pytest.approx(0.0, abs=1e-3) if found else None)
-    assert set(metrics) == {*BIN_KEYS, "fscore", "errors", "symmetrynet", "shrec", "skipped"}
+    assert set(metrics) == {*BIN_KEYS, "fscore", "errors", "symmetrynet", "shrec", "sde", "skipped"}
     assert metrics["skipped"] == []
     total = sum(len(e["planes"]) for e in entries)
     # SymmetryNet's protocol: the GT's own planes mirror the points exactly like the GT.
@@ -121,6 +123,10 @@ def test_scoring_a_predictions_file_of_the_gt_itself(ycb_root, tmp_path):
     count = len(entries)
     assert shrec["instances"] == count
     assert shrec["map"] == pytest.approx((count - 1) / count) and shrec["phc"] == shrec["map"]
+    # SDE: the matched predictions are the GT planes (up to the file's 6 decimals).
+    sde = metrics["sde"]["all"]
+    assert sde["predicted"]["count"] == total - 1 and sde["gt"]["count"] == total
+    assert sde["predicted"]["median_mm"] == pytest.approx(sde["gt"]["median_mm"], abs=0.05)
     for d_th in ("0.01", "0.02", "0.03", "0.04", "0.05"):
         row = metrics["all"][d_th]
         assert set(row) >= {"precision", "recall", "pxr", "ap", "num_gt"}
@@ -160,7 +166,7 @@ def test_geometric_baseline_evaluation_of_the_real_sample(ycb_root, tmp_path):
         assert confidences == sorted(confidences, reverse=True)
         assert all(0 < c <= 1 for c in confidences)
     metrics = json.loads((out / "metrics.json").read_text())
-    assert set(metrics) == {*BIN_KEYS, "fscore", "errors", "symmetrynet", "shrec", "skipped"}
+    assert set(metrics) == {*BIN_KEYS, "fscore", "errors", "symmetrynet", "shrec", "sde", "skipped"}
     assert metrics["skipped"] == []
     total = sum(len(e["planes"]) for e in entries)
     assert metrics["all"]["0.05"]["num_gt"] == total

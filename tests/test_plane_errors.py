@@ -14,6 +14,7 @@ from symlit.plane_errors import (
     PlaneErrors,
     ReflectionPR,
     ShrecScores,
+    SymmetryDistance,
     best_f1,
     one_to_one_counts,
     ranked_precision,
@@ -243,3 +244,40 @@ def test_shrec_map_and_phc_of_two_instances():
     assert table["occ_ge80"] == {"map": 1.0, "phc": 1.0, "instances": 1}
     assert table["all"] == {"map": pytest.approx(0.75), "phc": 0.5, "instances": 2}
     assert table["occ_60_80"] == {"map": None, "phc": None, "instances": 0}
+
+
+def test_symmetry_distance_of_a_shifted_mirror_is_twice_the_shift():
+    """A model symmetric about x = 0 (pairs (+-a, y, z), far apart in y and z), posed by a
+    random rotation and translation: its GT plane mirrors it onto itself (SDE 0); the
+    plane x = delta moves every mirrored point 2 delta from its partner (SDE 2 delta)."""
+    from scipy.spatial.transform import Rotation
+
+    a, delta = 0.05, 0.002
+    grid = torch.tensor([[y, z] for y in (-0.1, 0.0, 0.1) for z in (-0.1, 0.1)])
+    half = torch.cat([torch.full((len(grid), 1), a), grid], dim=1)
+    model = torch.cat([half, half * torch.tensor([-1.0, 1.0, 1.0])])[None].double()
+    rotation = torch.from_numpy(Rotation.random(random_state=3).as_matrix())
+    translation = torch.tensor([0.1, -0.05, 0.8], dtype=torch.float64)
+    pose = torch.cat([rotation, translation[:, None]], dim=1)[None]
+    gt_normal = (rotation @ torch.tensor([1.0, 0, 0], dtype=torch.float64))[None, None]
+    gt_point = translation[None, None]
+    planes = FusedPlanes(
+        normals=gt_normal.expand(1, 2, 3),
+        points=torch.cat([gt_point + delta * gt_normal, gt_point], dim=1),
+        confidence=torch.tensor([[0.9, 0.5]]),
+        mask=torch.tensor([[True, True]]),
+    )
+    metric = SymmetryDistance(0.01, 20.0, [0.6, 0.8])
+    metric.update(
+        model, pose, gt_normal, gt_point, torch.tensor([[True]]), torch.tensor([0.5]), planes=planes
+    )
+    row = metric.compute()["all"]
+    # The most confident matching prediction (the shifted one) is the one measured.
+    assert row["predicted"]["count"] == 1
+    assert row["predicted"]["median_mm"] == pytest.approx(2 * delta * 1000)
+    assert row["gt"]["median_mm"] == pytest.approx(0.0, abs=1e-9)
+    assert metric.compute()["occ_ge80"]["predicted"] == {
+        "count": 0,
+        "median_mm": None,
+        "mean_mm": None,
+    }

@@ -14,6 +14,8 @@ seed: ${oc.select:seed,0}    # the run's seed when there is one
 skip_bad_frames: true        # log and skip unreadable frames instead of stopping the run
 prepare_instances: true      # cut the fixed part of each training and validation instance once (into cache_dir)
 cache_dir: ${oc.env:SYMLIT_CACHE_DIR,'~/.cache/symlit'}   # index (and rendered data) cache
+holdout_classes: null        # classes (names or ids) left out of training and validation (experiment=holdout)
+test_classes: all            # the test split's classes: all | seen | holdout (symlit.evaluate split=seen|holdout sets it)
 augmentation:                # training split only
   brightness: 0.2
   contrast: 0.2

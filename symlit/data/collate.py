@@ -34,6 +34,7 @@ _STACKED = (
     "window_intrinsics",
     "axis",
     "has_axis",
+    "model_pose",
     "occlusion",
     "valid_points",
 )

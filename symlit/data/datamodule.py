@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +18,7 @@ from symlit.data.objects import ObjectLibrary
 from symlit.data.sampler import FrameGroupedSampler, ResumableLoader
 from symlit.data.samples import SampleConfig
 from symlit.data.ycb import MissingFileError, read_frame_list
-from symlit.errors import is_integer, require
+from symlit.errors import ConfigError, is_integer, require
 
 log = logging.getLogger(__name__)
 
@@ -37,36 +37,40 @@ def resolve_list(root: Path, list_file: str | Path) -> Path:
 class SymmetryDataModule(L.LightningDataModule):
     """Object-instance samples for training, validation and testing.
 
-        Batches come from :func:`symlit.data.collate.collate_samples`: crops zero-padded to
-        the batch's largest (or all resized to ``crop_size``), planes padded to K_max = 3 with
-        ``plane_mask``. Training batches follow a :class:`FrameGroupedSampler` (frames in random
-        order, each frame's instances together), so a frame is decoded once per epoch, through a
+    Batches come from :func:`symlit.data.collate.collate_samples`: crops zero-padded to
+    the batch's largest (or all resized to ``crop_size``), planes padded to K_max = 3 with
+    ``plane_mask``. Training batches follow a :class:`FrameGroupedSampler` (frames in random
+    order, each frame's instances together), so a frame is decoded once per epoch, through a
     :class:`ResumableLoader`, so that a run resumed inside an epoch sees the batches it would
     have seen.
 
-        Args:
-            root: dataset root in the YCB-Video layout.
-            train_list, val_list, test_list: frame lists (under ``root`` or paths); None skips
-                that split.
-            classes, symmetries, models_root: ``classes.txt``, ``symmetries.txt`` and the
-                ``models/`` folder.
-            num_points: points per sample.
-            min_valid_pixels: instances with fewer valid pixels are skipped.
-            visibility_tolerance: depth tolerance of a visible model point, metres.
-            circumference_band: near-plane band of a plane's cut, metres.
-            depth_window, depth_window_scale: the depth window of each sample (pixels, and
-                times the instance's box side) for verifying planes against free space.
-            crop_size: None keeps DenseFusion crops; an int resizes crops to that square size.
-            batch_size: samples per batch.
-            num_workers: DataLoader worker processes.
-            augmentation: training-time perturbations (see :class:`Augmentation`); None for none.
-            seed: seeds point choice, augmentation and shuffling.
-            skip_bad_frames: log and skip unreadable frames instead of raising.
-            cache_dir: where the instance index is cached (``index/`` inside), or None.
-            prepare_instances: cut the fixed part of every training and validation instance
-                once and keep it in ``cache_dir`` (``instances/`` inside; in memory without a
-                cache; see :class:`symlit.data.prepared.PreparedInstances`), so that an epoch
-                only draws the random part; False reads the frames for every sample.
+    Args:
+        root: dataset root in the YCB-Video layout.
+        train_list, val_list, test_list: frame lists (under ``root`` or paths); None skips
+            that split.
+        classes, symmetries, models_root: ``classes.txt``, ``symmetries.txt`` and the
+            ``models/`` folder.
+        num_points: points per sample.
+        min_valid_pixels: instances with fewer valid pixels are skipped.
+        visibility_tolerance: depth tolerance of a visible model point, metres.
+        circumference_band: near-plane band of a plane's cut, metres.
+        depth_window, depth_window_scale: the depth window of each sample (pixels, and
+            times the instance's box side) for verifying planes against free space.
+        crop_size: None keeps DenseFusion crops; an int resizes crops to that square size.
+        batch_size: samples per batch.
+        num_workers: DataLoader worker processes.
+        augmentation: training-time perturbations (see :class:`Augmentation`); None for none.
+        seed: seeds point choice, augmentation and shuffling.
+        skip_bad_frames: log and skip unreadable frames instead of raising.
+        cache_dir: where the instance index is cached (``index/`` inside), or None.
+        prepare_instances: cut the fixed part of every training and validation instance
+            once and keep it in ``cache_dir`` (``instances/`` inside; in memory without a
+            cache; see :class:`symlit.data.prepared.PreparedInstances`), so that an epoch
+            only draws the random part; False reads the frames for every sample.
+        holdout_classes: classes (names of ``classes.txt`` or ids) left out of the
+            training and validation splits; None or empty: none.
+        test_classes: the test split's classes: ``all``, ``seen`` (those not held out) or
+            ``holdout`` (exactly the held-out ones).
     """
 
     def __init__(
@@ -93,6 +97,8 @@ class SymmetryDataModule(L.LightningDataModule):
         cache_dir: str | Path | None = None,
         *,
         prepare_instances: bool,
+        holdout_classes: Sequence[str | int] | None = None,
+        test_classes: str = "all",
     ) -> None:
         super().__init__()
         self.root = Path(root).expanduser()
@@ -123,6 +129,20 @@ class SymmetryDataModule(L.LightningDataModule):
         )
         if isinstance(augmentation, Mapping):
             augmentation = Augmentation(**augmentation)
+        require(
+            test_classes in ("all", "seen", "holdout"),
+            "data.test_classes",
+            test_classes,
+            "all, seen or holdout",
+        )
+        require(
+            test_classes == "all" or bool(holdout_classes),
+            "data.holdout_classes",
+            holdout_classes,
+            f"a list of classes for test_classes={test_classes}",
+        )
+        self.holdout_classes = list(holdout_classes or [])
+        self.test_classes = test_classes
         self.augmentation = augmentation
         self.batch_size = batch_size
         self.num_workers = num_workers
@@ -153,6 +173,7 @@ class SymmetryDataModule(L.LightningDataModule):
                 frames,
                 self.objects,
                 self.sample_config,
+                classes=self._split_classes(split),
                 augmentation=self.augmentation if split == "fit" else None,
                 seed=self.seed,
                 skip_bad_frames=self.skip_bad_frames,
@@ -162,6 +183,32 @@ class SymmetryDataModule(L.LightningDataModule):
                 prepare_workers=self.num_workers,
             )
         return self.datasets[split]
+
+    def held_out(self) -> set[int]:
+        """The ids of ``holdout_classes`` (names resolved through ``classes.txt``)."""
+        assert self.objects is not None
+        names, ids = self.objects.names, set()
+        for entry in self.holdout_classes:
+            if is_integer(entry) and 1 <= entry <= len(names):
+                ids.add(int(entry))
+            elif isinstance(entry, str) and entry in names:
+                ids.add(names.index(entry) + 1)
+            else:
+                raise ConfigError(
+                    f"data.holdout_classes: {entry!r} is not a class of {self.classes} "
+                    f"(expected one of its names or ids 1..{len(names)})"
+                )
+        return ids
+
+    def _split_classes(self, split: str) -> set[int] | None:
+        """The classes a split keeps (None: all)."""
+        held = self.held_out()
+        if not held:
+            return None
+        everything = set(range(1, len(self.objects.names) + 1))
+        if split in ("fit", "validate"):
+            return everything - held
+        return {"all": None, "seen": everything - held, "holdout": held}[self.test_classes]
 
     def setup(self, stage: str | None = None) -> None:
         """Build the splits a stage needs (all configured ones when ``stage`` is None)."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Collection, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -169,6 +169,7 @@ class SymmetryDataset(Dataset):
         prepared_dir: where the prepared instances are cached (built when missing), or
             None to keep them in memory only.
         prepare_workers: processes that build the prepared instances.
+        classes: keep only the instances of these class ids (None: all).
     """
 
     def __init__(
@@ -184,6 +185,7 @@ class SymmetryDataset(Dataset):
         prepare: bool = False,
         prepared_dir: str | Path | None = None,
         prepare_workers: int = 0,
+        classes: Collection[int] | None = None,
     ) -> None:
         self.root = Path(root)
         self.objects = objects
@@ -201,6 +203,8 @@ class SymmetryDataset(Dataset):
             skip_bad_frames,
             None if cache_dir is None else Path(cache_dir),
         )
+        if classes is not None:
+            self.instances = [ref for ref in self.instances if ref.class_id in classes]
         self.prepared: PreparedInstances | None = None
         if prepare:
             self.prepared = PreparedInstances.cached(

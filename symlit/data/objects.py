@@ -152,6 +152,18 @@ class ObjectLibrary:
         name = self.names[class_id - 1]
         return torch.from_numpy(read_model_points(self.models_dir / name / "points.xyz"))
 
+    def sampled_points(self, count: int) -> Tensor:
+        """(num_classes + 1, count, 3) ``count`` of each class's model points, model frame,
+        metres: the same ones on every call (drawn with the class id as seed; repeated
+        where a model has fewer). Row 0, the unknown class, is zeros."""
+        points = torch.zeros(self.num_classes + 1, count, 3)
+        for class_id in range(1, self.num_classes + 1):
+            model_points = self._model_points(class_id)
+            generator = torch.Generator().manual_seed(class_id)
+            draw = torch.randperm(len(model_points), generator=generator)
+            points[class_id] = model_points[draw[torch.arange(count) % len(draw)]]
+        return points
+
     def diagonals(self) -> Tensor:
         """(num_classes + 1,) each class's bounding-box diagonal in its model frame,
         metres; row ``c`` is class id ``c`` (row 0, the unknown class, is 0)."""
@@ -165,20 +177,16 @@ class ObjectLibrary:
         """Every class's model as a registration template: row ``c`` is class id ``c``
         (row 0, the unknown class, has no planes).
 
-        Each class keeps ``count`` of its model points (the same ones on every call:
-        drawn with the class id as seed), with normals by PCA of ``neighbours``
-        neighbours, oriented away from the model's centroid.
+        Each class keeps ``count`` of its model points (:meth:`sampled_points`), with
+        normals by PCA of ``neighbours`` neighbours, oriented away from the model's
+        centroid.
         """
         rows = self.num_classes + 1
-        points = torch.zeros(rows, count, 3)
+        points = self.sampled_points(count)
         plane_normals = torch.zeros(rows, MAX_PLANES, 3)
         plane_points = torch.zeros(rows, MAX_PLANES, 3)
         plane_mask = torch.zeros(rows, MAX_PLANES, dtype=torch.bool)
         for class_id in range(1, rows):
-            model_points = self._model_points(class_id)
-            generator = torch.Generator().manual_seed(class_id)
-            draw = torch.randperm(len(model_points), generator=generator)
-            points[class_id] = model_points[draw[torch.arange(count) % len(draw)]]
             annotation = self.symmetries[class_id - 1]
             normals = torch.as_tensor(annotation.normals, dtype=torch.float32).reshape(-1, 3)
             planes = len(normals)

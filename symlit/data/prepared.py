@@ -33,7 +33,7 @@ from symlit.data.ycb import MAX_PLANES, DatasetError, frame_path, read_frame
 log = logging.getLogger(__name__)
 
 #: Bump when the arrays' layout or their meaning changes.
-PREPARED_VERSION = 1
+PREPARED_VERSION = 2
 _FRAME_FILES = ("color.png", "depth.png", "label.png", "meta.mat")
 
 
@@ -146,6 +146,7 @@ class PreparedInstances:
                 np.array(a["visible_circumference"][index, :count])
             ),
             axis=torch.from_numpy(np.array(a["axis"][index])) if a["has_axis"][index] else None,
+            pose=torch.from_numpy(np.array(a["pose"][index])),
         )
         return PreparedInstance(
             frame=str(a["frames"][index]),
@@ -316,4 +317,5 @@ def _pack(prepared: Sequence[PreparedInstance | None], window: int) -> dict[str,
             np.float32,
             lambda item: np.zeros(3) if item.annotation.axis is None else item.annotation.axis,
         ),
+        "pose": per_instance((3, 4), np.float32, lambda item: item.annotation.pose),
     }

@@ -92,6 +92,9 @@ class Sample(TypedDict):
     window_intrinsics: Tensor  # (3, 3) float32 camera matrix of depth_window
     axis: Tensor  # (3,) float32 unit rotation axis, zeros if none
     has_axis: Tensor  # () bool
+    model_pose: (
+        Tensor  # (3, 4) float32 [R | t] model to camera (t shifted like the points), NaN if unknown
+    )
     occlusion: Tensor  # () float32 in [0, 1]
     valid_points: Tensor  # () int64 number of valid pixels of the instance
     frame: str  # root-relative frame id
@@ -111,6 +114,7 @@ class InstanceAnnotation:
         circumference: (K,) full cut of each plane through the model, metres.
         visible_circumference: (K,) the seen part of that cut, metres.
         axis: (3,) rotation axis ``R a``, or None.
+        pose: (3, 4) ``[R | t]``, model frame to camera frame, metres; NaN where unknown.
     """
 
     class_id: int
@@ -121,6 +125,7 @@ class InstanceAnnotation:
     circumference: Tensor
     visible_circumference: Tensor
     axis: Tensor | None
+    pose: Tensor
 
 
 def instance_mask(frame: Frame, instance: int) -> np.ndarray:
@@ -170,6 +175,7 @@ def annotate_instance(
             model.circumference, model.near_plane, visible.expand_as(model.near_plane)
         ),
         axis=None if model.axis is None else rotation @ model.axis,
+        pose=pose,
     )
 
 
@@ -186,6 +192,7 @@ def unannotated_instance(frame: Frame, instance: int) -> InstanceAnnotation:
         circumference=torch.zeros(0),
         visible_circumference=torch.zeros(0),
         axis=None,
+        pose=torch.full((3, 4), float("nan")),
     )
 
 
@@ -435,6 +442,13 @@ def draw_sample(
         window_intrinsics=torch.from_numpy(np.array(prepared.window_intrinsics, np.float32)),
         axis=annotation.axis.to(torch.float32) if has_axis else torch.zeros(3),
         has_axis=torch.tensor(has_axis),
+        model_pose=torch.cat(
+            [
+                annotation.pose[:, :3],
+                annotation.pose[:, 3:] + torch.from_numpy(translation)[:, None],
+            ],
+            dim=1,
+        ).to(torch.float32),
         occlusion=torch.tensor(annotation.occlusion, dtype=torch.float32),
         valid_points=torch.tensor(annotation.valid_pixels, dtype=torch.int64),
         frame=prepared.frame,

@@ -143,6 +143,8 @@ class SymmetryModule(L.LightningModule):
         self.model_config: dict[str, Any] | None = None
         #: The sample settings the network was trained on (num_points, crop_size).
         self.input_config: dict[str, Any] | None = None
+        #: The classes left out of its training data (``data.holdout_classes``; set by train).
+        self.holdout_classes: list[str | int] = []
         #: The class priors of the verification, from the class library of the training
         #: data when fitting starts (:meth:`use_classes`), stored in checkpoints: the class
         #: names, the annotated reflective planes per class (index 0: class 1) and the
@@ -395,6 +397,7 @@ class SymmetryModule(L.LightningModule):
         checkpoint["stage"] = self.stage
         checkpoint["model_config"] = self.model_config
         checkpoint["input_config"] = self.input_config
+        checkpoint["holdout_classes"] = self.holdout_classes
         checkpoint["class_names"] = self.class_names
         checkpoint["planes_per_class"] = self.planes_per_class
         if self.class_templates is not None:
@@ -406,6 +409,7 @@ class SymmetryModule(L.LightningModule):
         self.stage = checkpoint.get("stage", 1)
         self.model_config = checkpoint.get("model_config", self.model_config)
         self.input_config = checkpoint.get("input_config", self.input_config)
+        self.holdout_classes = list(checkpoint.get("holdout_classes") or [])
         self.class_names = checkpoint.get("class_names")
         self.planes_per_class = checkpoint.get("planes_per_class")
         templates = checkpoint.get("class_templates")
