@@ -17,7 +17,7 @@ from __future__ import annotations
 import json
 import logging
 import sys
-from collections.abc import Iterable, Iterator
+from collections.abc import Collection, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -62,12 +62,19 @@ from symlit.visualize import draw_instance_planes
 log = logging.getLogger(__name__)
 
 
+#: The sections of ``metrics.json`` that ``metrics=[...]`` chooses from (Table 1, the
+#: bin keys, is always there).
+SECTIONS = ("fscore", "errors", "symmetrynet", "shrec", "sde")
+
+
 class Scoring:
-    """Table 1, the one-to-one F1, the matched planes' errors, SymmetryNet's protocol and
-    SHREC's MAP and PHC of a split, overall and, with ``per_class``, Table 1 and the errors
-    per class (bin ``all``, the first ``d_th``).
+    """Table 1 and the chosen :data:`SECTIONS` of a split (the one-to-one F1, the matched
+    planes' errors, SymmetryNet's protocol, SHREC's MAP and PHC, the symmetry distance
+    error), overall and, with ``per_class``, Table 1 and the median angle error per class
+    (bin ``all``, the first ``d_th``).
 
     Args:
+        sections: which of :data:`SECTIONS` to score.
         metric: Table 1's metric; the other figures take its settings.
         reflection: SymmetryNet's protocol.
         shrec: the SHREC / Symmetria scores.
@@ -81,6 +88,7 @@ class Scoring:
 
     def __init__(
         self,
+        sections: Collection[str],
         metric: SymmetryPR,
         reflection: ReflectionPR,
         shrec: ShrecScores,
@@ -89,6 +97,7 @@ class Scoring:
         models: Tensor,
         per_class: bool,
     ) -> None:
+        self.sections = set(sections)
         self.metric = metric
         self.errors = PlaneErrors.like(metric)
         self.reflection = reflection
@@ -121,6 +130,21 @@ class Scoring:
     def update(self, batch: Detections) -> None:
         """Score a batch against the ground truth its own samples carry."""
         self._update((self.metric, self.errors), batch)
+        if "symmetrynet" in self.sections:
+            self._update_reflection(batch)
+        if "shrec" in self.sections:
+            self._update_shrec(batch)
+        if "sde" in self.sections:
+            self._update_sde(batch)
+        if not self.per_class:
+            return
+        for class_id in batch.class_id.unique().tolist():
+            if class_id not in self.classes:
+                self.classes[class_id] = (self.metric.clone(), PlaneErrors.like(self.metric))
+                self.classes[class_id][0].reset()
+            self._update(self.classes[class_id], batch.select(batch.class_id == class_id))
+
+    def _update_reflection(self, batch: Detections) -> None:
         targets = batch.targets
         self.reflection.update(
             targets["points"],
@@ -130,6 +154,9 @@ class Scoring:
             targets["occlusion"],
             planes=batch.planes,
         )
+
+    def _update_shrec(self, batch: Detections) -> None:
+        targets = batch.targets
         self.shrec.update(
             targets["plane_normals"],
             targets["plane_points"],
@@ -138,6 +165,9 @@ class Scoring:
             self.diagonals[batch.class_id],
             planes=batch.planes,
         )
+
+    def _update_sde(self, batch: Detections) -> None:
+        targets = batch.targets
         self.sde.update(
             self.models[batch.class_id],
             targets["model_pose"],
@@ -147,23 +177,21 @@ class Scoring:
             targets["occlusion"],
             planes=batch.planes,
         )
-        if not self.per_class:
-            return
-        for class_id in batch.class_id.unique().tolist():
-            if class_id not in self.classes:
-                self.classes[class_id] = (self.metric.clone(), PlaneErrors.like(self.metric))
-                self.classes[class_id][0].reset()
-            self._update(self.classes[class_id], batch.select(batch.class_id == class_id))
 
     def compute(self, names: list[str]) -> tuple[dict[str, Any], dict[str, Any]]:
         """The sections of ``metrics.json`` (``per_class`` keyed by class id, with
         ``names[id - 1]``), and Table 1's full result with its curves (for the plots)."""
         result = self.metric.compute()
         metrics: dict[str, Any] = {key: result[key] for key in BIN_KEYS}
-        metrics.update(self.errors.compute())
-        metrics["symmetrynet"] = self.reflection.compute()
-        metrics["shrec"] = self.shrec.compute()
-        metrics["sde"] = self.sde.compute()
+        errors = self.errors.compute()
+        sections = {
+            "fscore": lambda: errors["fscore"],
+            "errors": lambda: errors["errors"],
+            "symmetrynet": self.reflection.compute,
+            "shrec": self.shrec.compute,
+            "sde": self.sde.compute,
+        }
+        metrics.update({name: sections[name]() for name in SECTIONS if name in self.sections})
         if self.per_class:
             first = f"{self.metric.distance_thresholds[0]:.2f}"
             metrics["per_class"] = {}
@@ -349,6 +377,9 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     require(
         is_number(angle) and 0 < angle < 90, "symmetrynet.error_angle", angle, "degrees in (0, 90)"
     )
+    chosen = list(cfg.metrics)
+    unknown = [name for name in chosen if name not in SECTIONS]
+    require(not unknown, "metrics", unknown, f"names among {list(SECTIONS)}")
     splits = {"test": "all", "validate": "all", "seen": "seen", "holdout": "holdout"}
     require(cfg.split in splits, "split", cfg.split, "test, validate, seen or holdout")
     module, overrides = None, {}
@@ -406,6 +437,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     )
     objects = dataset.objects
     scoring = Scoring(
+        cfg.metrics,
         metric,
         reflection,
         shrec,
@@ -438,10 +470,14 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     first = f"{metric.distance_thresholds[0]:.2f}"
     console = Console(width=120)
     print_table(metrics, cfg.paper_table1, first, console)
-    print_errors(metrics, first, console)
-    print_symmetrynet(metrics["symmetrynet"], cfg.symmetrynet.error_angle, console)
-    print_shrec(metrics["shrec"], cfg.shrec, console)
-    print_sde(metrics["sde"], first, console)
+    if "fscore" in metrics and "errors" in metrics:
+        print_errors(metrics, first, console)
+    if "symmetrynet" in metrics:
+        print_symmetrynet(metrics["symmetrynet"], cfg.symmetrynet.error_angle, console)
+    if "shrec" in metrics:
+        print_shrec(metrics["shrec"], cfg.shrec, console)
+    if "sde" in metrics:
+        print_sde(metrics["sde"], first, console)
     if cfg.per_class:
         print_classes(metrics["per_class"], first, console)
     print(f"wrote {out / 'metrics.json'}")

@@ -17,6 +17,7 @@ from symlit.data.samples import SampleConfig
 from symlit.data.ycb import DatasetError, read_frame
 from symlit.errors import ConfigError
 from symlit.evaluate import evaluate
+from symlit.metrics import BIN_KEYS
 from symlit.paths import CONFIG_DIR
 from symlit.train import check_finite, train
 
@@ -272,3 +273,34 @@ def test_non_finite_validation_figures_are_an_error_not_a_metrics_file():
     check_finite({"val/loss_op": 0.5, "val/quality": 0.7}, "best.ckpt")
     with pytest.raises(ConfigError, match=r"best\.ckpt: val/loss_pl = nan .* not written"):
         check_finite({"val/loss_op": 0.5, "val/loss_pl": float("nan")}, "best.ckpt")
+
+
+@pytest.mark.parametrize(
+    ("override", "expected"),
+    [
+        ("metrics=[shrec,magic]", r"metrics: expected names among \[.*'sde'\], got \['magic'\]"),
+        ("split=unseen", r"split: expected test, validate, seen or holdout, got 'unseen'"),
+        ("symmetrynet.error_angle=90", r"symmetrynet\.error_angle: expected degrees in \(0, 90\)"),
+        ("shrec.theta=0", r"shrec\.theta: expected a number in \(0, 1\), got 0"),
+        ("sde.model_points=0", r"sde\.model_points: expected an integer >= 1, got 0"),
+    ],
+)
+def test_an_evaluation_setting_out_of_range_is_named_before_any_work(
+    ycb_root, tmp_path, override, expected
+):
+    out = tmp_path / "out"
+    with pytest.raises(ConfigError, match=expected):
+        evaluate(compose_evaluate(ycb_root, "method=geometric", f"out={out}", override))
+    assert not out.exists()
+
+
+def test_the_chosen_metrics_are_the_sections_written(ycb_root, tmp_path):
+    rows = [{"frame": "sample/000002", "class_id": 1, "planes": [GOOD_PLANE]}]
+    source = tmp_path / "predictions.jsonl"
+    source.write_text("".join(json.dumps(row) + "\n" for row in rows))
+    out = tmp_path / "out"
+    metrics = evaluate(
+        compose_evaluate(ycb_root, f"predictions={source}", f"out={out}", "metrics=[shrec]")
+    )
+    assert set(metrics) == {*BIN_KEYS, "shrec", "skipped"}
+    assert set(json.loads((out / "metrics.json").read_text())) == set(metrics)

@@ -255,7 +255,8 @@ def run_train(
 
 
 def killable_run(cache_dir: Path) -> tuple[str, ...]:
-    """Two epochs of 4 steps, last.ckpt every 2 steps, stage two from step 3."""
+    """Two epochs of 4 steps, last.ckpt every 2 steps, stage two from step 3, the mug
+    class held out."""
     return (
         f"data.cache_dir={cache_dir}",
         "experiment=stage2",
@@ -265,6 +266,7 @@ def killable_run(cache_dir: Path) -> tuple[str, ...]:
         "callbacks.stage_switch.mode=step",
         "callbacks.stage_switch.switch_step=3",
         "callbacks.step_checkpoint.every_n_train_steps=2",
+        "data.holdout_classes=[mug]",
     )
 
 
@@ -300,6 +302,7 @@ def test_train_command_writes_checkpoints_logs_and_metrics(cache_dir, trained, t
     objects = ObjectLibrary(root / "classes.txt", root / "symmetries.txt", root / "models", 0.004)
     assert checkpoint["planes_per_class"] == objects.planes_per_class()
     assert checkpoint["class_names"] == objects.names
+    assert checkpoint["holdout_classes"] == ["mug"]  # split=holdout of symlit.evaluate reads it
     # ... and the class models as registration templates, the same as built from the data.
     neighbours = inference_config("default").verification.neighbours
     templates = objects.templates(checkpoint["class_templates"]["points"].shape[1], neighbours)
