@@ -156,7 +156,7 @@ class SymmetryDataModule(L.LightningDataModule):
         self.datasets: dict[str, SymmetryDataset] = {}
         self._shuffle_generator = torch.Generator().manual_seed(seed)
         self._train_loader: ResumableLoader | None = None
-        self._order_state: dict[str, Any] | None = None  # a checkpoint's, until the loader
+        self._order_state: dict[str, Any] | None = None  # a checkpoint's, for the next loader
 
     def _dataset(self, split: str) -> SymmetryDataset:
         if split not in self.datasets:

@@ -92,9 +92,7 @@ class Sample(TypedDict):
     window_intrinsics: Tensor  # (3, 3) float32 camera matrix of depth_window
     axis: Tensor  # (3,) float32 unit rotation axis, zeros if none
     has_axis: Tensor  # () bool
-    model_pose: (
-        Tensor  # (3, 4) float32 [R | t] model to camera (t shifted like the points), NaN if unknown
-    )
+    model_pose: Tensor  # (3, 4) float32 [R | t] model to camera (t moved with the points)
     occlusion: Tensor  # () float32 in [0, 1]
     valid_points: Tensor  # () int64 number of valid pixels of the instance
     frame: str  # root-relative frame id
