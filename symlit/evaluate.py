@@ -42,6 +42,7 @@ from symlit.metrics import BIN_KEYS, SymmetryPR
 from symlit.paths import CONFIG_DIR
 from symlit.plane_errors import (
     ANGLE_LIMITS,
+    OCCLUSION_KEYS,
     PlaneErrors,
     ReflectionPR,
     ShrecScores,
@@ -61,6 +62,9 @@ from symlit.visualize import draw_instance_planes
 
 log = logging.getLogger(__name__)
 
+
+#: The printed names of the occlusion bins.
+BIN_LABELS = {"all": "all", "occ_lt60": "< 60 %", "occ_60_80": "60-80 %", "occ_ge80": ">= 80 %"}
 
 #: The sections of ``metrics.json`` that ``metrics=[...]`` chooses from (Table 1, the
 #: bin keys, is always there).
@@ -242,7 +246,8 @@ def print_table(metrics: dict[str, Any], reference: DictConfig, d_th: str, conso
     )
     for column in ("occlusion", "P", "R", "PxR", "AP", "GT planes"):
         table.add_column(column, justify="right")
-    labels = {"occ_lt60": "< 60 %", "occ_60_80": "60-80 %", "occ_ge80": ">= 80 %", "all": "all"}
+    # Table 1's order: the occlusion bins, then all.
+    labels = {key: BIN_LABELS[key] for key in (*OCCLUSION_KEYS[1:], "all")}
     for key, label in labels.items():
         row, paper = metrics[key][d_th], reference.get(key)
         cells = []
@@ -262,8 +267,7 @@ def print_errors(metrics: dict[str, Any], d_th: str, console) -> None:
     )
     for column in ("occlusion", "F1", "P", "R", "matched", "angle", "offset", "<= 5/10/15 deg"):
         table.add_column(column, justify="right")
-    labels = {"all": "all", "occ_lt60": "< 60 %", "occ_60_80": "60-80 %", "occ_ge80": ">= 80 %"}
-    for key, label in labels.items():
+    for key, label in BIN_LABELS.items():
         f1, error = metrics["fscore"][key], metrics["errors"][key]
         if error["matched"]:
             shares = "/".join(f"{error[f'within_{k:g}_deg']:.2f}" for k in ANGLE_LIMITS)
@@ -292,8 +296,7 @@ def print_symmetrynet(section: dict[str, Any], error_angle: float, console) -> N
     )
     for column in ("occlusion", "P", "R", "PxR", "F1", "AP", "GT planes"):
         table.add_column(column, justify="right")
-    labels = {"all": "all", "occ_lt60": "< 60 %", "occ_60_80": "60-80 %", "occ_ge80": ">= 80 %"}
-    for key, label in labels.items():
+    for key, label in BIN_LABELS.items():
         row = section[key]
         figures = [f"{row[name]:.3f}" for name in ("precision", "recall", "pxr", "f1", "ap")]
         table.add_row(label, *figures, str(row["num_gt"]))
@@ -308,8 +311,7 @@ def print_shrec(section: dict[str, Any], settings: DictConfig, console) -> None:
     )
     for column in ("occlusion", "MAP", "PHC", "instances"):
         table.add_column(column, justify="right")
-    labels = {"all": "all", "occ_lt60": "< 60 %", "occ_60_80": "60-80 %", "occ_ge80": ">= 80 %"}
-    for key, label in labels.items():
+    for key, label in BIN_LABELS.items():
         row = section[key]
         cells = ["-" if row[name] is None else f"{row[name]:.3f}" for name in ("map", "phc")]
         table.add_row(label, *cells, str(row["instances"]))
@@ -324,12 +326,11 @@ def print_sde(section: dict[str, Any], d_th: str, console) -> None:
     )
     for column in ("occlusion", "matched", "median", "mean", "GT median", "GT mean"):
         table.add_column(column, justify="right")
-    labels = {"all": "all", "occ_lt60": "< 60 %", "occ_60_80": "60-80 %", "occ_ge80": ">= 80 %"}
 
     def mm(value: float | None) -> str:
         return "-" if value is None else f"{value:.1f}"
 
-    for key, label in labels.items():
+    for key, label in BIN_LABELS.items():
         predicted, truth = section[key]["predicted"], section[key]["gt"]
         table.add_row(
             label,

@@ -62,6 +62,12 @@ OCCLUSION_KEYS = ("all", "occ_lt60", "occ_60_80", "occ_ge80")
 ANGLE_LIMITS = (5.0, 10.0, 15.0)
 
 
+def occlusion_membership(occlusion: Tensor, edges: Sequence[float]) -> Tensor:
+    """(B, 4) bool: which of :data:`OCCLUSION_KEYS` each instance is in (``all`` always)."""
+    everything = torch.ones_like(occlusion, dtype=torch.bool)[:, None]
+    return torch.cat([everything, bin_membership(occlusion, edges)], dim=1)
+
+
 def one_to_one_counts(
     admissible: np.ndarray, confidence_bins: np.ndarray, num_gt: int, num_thresholds: int
 ) -> np.ndarray:
@@ -188,13 +194,7 @@ class PlaneErrors(Metric):
             & planes.mask[:, :, None]
             & gt_mask[:, None]
         )
-        membership = torch.cat(
-            [
-                torch.ones_like(occlusion, dtype=torch.bool)[:, None],
-                bin_membership(occlusion, self.occlusion_edges),
-            ],
-            dim=1,
-        )  # (B, 4)
+        membership = occlusion_membership(occlusion, self.occlusion_edges)  # (B, 4)
         confidence_bins = score_bins(planes.confidence, self.num_thresholds)
         confidence_bins = torch.where(planes.mask, confidence_bins, 0)
         for b in range(gt_mask.shape[0]):
@@ -345,12 +345,8 @@ class ReflectionPR(Metric):
             else torch.zeros_like(gt_mask, dtype=points.dtype)
         )
         false_positive = planes.mask & ~matches.any(dim=2) & evaluated[:, None]
-        membership = torch.cat(
-            [
-                torch.ones_like(occlusion, dtype=torch.bool)[:, None],
-                bin_membership(occlusion.to(points.dtype), self.occlusion_edges),
-            ],
-            dim=1,
+        membership = occlusion_membership(
+            occlusion.to(points.dtype), self.occlusion_edges
         )  # (B, 4)
         gt_bins = score_bins(gt_score, self.num_thresholds)
         confidence_bins = score_bins(planes.confidence, self.num_thresholds)
@@ -451,12 +447,8 @@ class ShrecScores(Metric):
         limit = self.epsilon * diagonal.to(gt_points.dtype)[:, None, None]
         correct = (1 - cosine <= self.theta) & (offsets <= limit)
         correct = correct & planes.mask[:, :, None] & gt_mask[:, None]
-        membership = torch.cat(
-            [
-                torch.ones_like(occlusion, dtype=torch.bool)[:, None],
-                bin_membership(occlusion.to(gt_points.dtype), self.occlusion_edges),
-            ],
-            dim=1,
+        membership = occlusion_membership(
+            occlusion.to(gt_points.dtype), self.occlusion_edges
         )  # (B, 4)
         confidence = torch.where(planes.mask, planes.confidence, -1.0)
         order = torch.argsort(confidence, dim=1, descending=True, stable=True)
@@ -576,13 +568,9 @@ class SymmetryDistance(Metric):
             & planes.mask[known][:, :, None]
             & gt_mask[:, None]
         )
-        membership = torch.cat(
-            [
-                torch.ones_like(occlusion, dtype=torch.bool)[:, None],
-                bin_membership(occlusion.to(pose.dtype), self.occlusion_edges),
-            ],
-            dim=1,
-        )[:, None].expand(-1, gt_mask.shape[1], -1)  # (B, G, 4)
+        membership = occlusion_membership(occlusion.to(pose.dtype), self.occlusion_edges)[
+            :, None
+        ].expand(-1, gt_mask.shape[1], -1)  # (B, G, 4)
         confidence = torch.where(admissible, planes.confidence[known][:, :, None], -1.0)
         best = confidence.argmax(dim=1)  # (B, G) each GT plane's most confident match
         matched = admissible.any(dim=1)
