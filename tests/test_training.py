@@ -372,19 +372,18 @@ def test_ycb_experiment_renders_the_shared_models_and_keeps_the_best_planes(cach
 
 
 def test_stage_one_experiment_never_switches(cache_dir, tmp_path):
-    result = run_train(
-        tmp_path,
-        f"data.cache_dir={cache_dir}",
+    """The composed experiment's callback, driven by a trainer: even a step trigger at
+    step 1 leaves every epoch in stage one."""
+    cfg = compose_train(
+        cache_dir,
         "experiment=stage1",
-        "trainer.max_epochs=1",
-        "+trainer.limit_train_batches=2",
-        "+trainer.limit_val_batches=1",
         "callbacks.stage_switch.mode=step",
         "callbacks.stage_switch.switch_step=1",
     )
-    assert result.returncode == 0, result.stderr[-3000:]
-    (run,) = (tmp_path / "outputs" / "stage1" / "runs").iterdir()
-    assert json.loads((run / "metrics.json").read_text())["stage_switch_step"] is None
+    switch = hydra.utils.instantiate(cfg.callbacks.stage_switch)
+    module = SignalModule([0.5])
+    signal_trainer(tmp_path, switch, epochs=3).fit(module, loader(), loader())
+    assert module.stages_seen == [1, 1, 1] and switch.switched_at_step is None
 
 
 def test_paper_experiment_trains_the_paper_size_on_densefusion_crops(cache_dir, tmp_path):
