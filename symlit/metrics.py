@@ -26,30 +26,10 @@ from torchmetrics import Metric
 from torchmetrics.classification import BinaryAUROC
 
 from symlit.detections import FusedPlanes
-from symlit.geometry import normal_angle_deg
+from symlit.geometry import plane_match_errors
 
 #: Bin keys of the metrics file (DESIGN.md section 5), in order.
 BIN_KEYS = ("all", "occ_lt60", "occ_60_80", "occ_ge80", "circ_lt10", "circ_10_15", "circ_ge15")
-
-
-def plane_match_errors(
-    pred_normals: Tensor,
-    pred_points: Tensor,
-    gt_normals: Tensor,
-    gt_points: Tensor,
-) -> tuple[Tensor, Tensor]:
-    """Angle and offset of every prediction to every GT plane of its instance.
-
-    Args:
-        pred_normals, pred_points: (B, P, 3); gt_normals, gt_points: (B, G, 3).
-
-    Returns:
-        angles (B, P, G), degrees in [0, 90]; offsets (B, P, G), metres,
-        ``|n_gt . (c_pred - c_gt)|``.
-    """
-    angles = normal_angle_deg(pred_normals[:, :, None], gt_normals[:, None])
-    offsets = ((pred_points[:, :, None] - gt_points[:, None]) * gt_normals[:, None]).sum(-1)
-    return angles, offsets.abs()
 
 
 def match_planes(

@@ -53,8 +53,13 @@ from torch import Tensor
 from torchmetrics import Metric
 
 from symlit.detections import FusedPlanes
-from symlit.geometry import plane_from_normal_point, reflect_points, transform_points
-from symlit.metrics import bin_membership, plane_match_errors, pr_from_histograms, score_bins
+from symlit.geometry import (
+    plane_from_normal_point,
+    plane_match_errors,
+    reflect_points,
+    transform_points,
+)
+from symlit.metrics import bin_membership, pr_from_histograms, score_bins
 
 #: The bins of these figures: all instances, then the occlusion bins.
 OCCLUSION_KEYS = ("all", "occ_lt60", "occ_60_80", "occ_ge80")

@@ -16,6 +16,7 @@ from symlit.geometry import (
     occlusion_degree,
     plane_circumference,
     plane_from_normal_point,
+    plane_match_errors,
     plane_normal_point,
     pose_planes,
     project,
@@ -263,3 +264,17 @@ def test_nearest_neighbours_match_the_dense_distances_batched():
     assert torch.allclose(distance[expected], dense[expected])
     assert torch.equal(index[expected], dense_index[expected])
     assert int(expected.sum()) > 100
+
+
+def test_plane_match_errors_of_a_tilted_and_shifted_plane():
+    """GT plane x = 0 through the origin; a prediction tilted 30 deg about z (normal given
+    negated: the angle is sign-free) through (0.02, 0.5, 0): 30 deg and 2 cm off."""
+    tilt = math.radians(30)
+    pred_normals = torch.tensor([[[-math.cos(tilt), -math.sin(tilt), 0.0]]], dtype=torch.float64)
+    pred_points = torch.tensor([[[0.02, 0.5, 0.0]]], dtype=torch.float64)
+    gt_normals = torch.tensor([[[1.0, 0, 0], [0, 0, 1.0]]], dtype=torch.float64)
+    gt_points = torch.zeros(1, 2, 3, dtype=torch.float64)
+    angles, offsets = plane_match_errors(pred_normals, pred_points, gt_normals, gt_points)
+    assert angles.shape == offsets.shape == (1, 1, 2)
+    torch.testing.assert_close(angles[0, 0], torch.tensor([30.0, 90.0], dtype=torch.float64))
+    torch.testing.assert_close(offsets[0, 0], torch.tensor([0.02, 0.0], dtype=torch.float64))

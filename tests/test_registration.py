@@ -14,10 +14,10 @@ from symlit.geometry import (
     Templates,
     fit_template,
     normal_angle_deg,
+    plane_match_errors,
     uniform_rotations,
     weighted_kabsch,
 )
-from symlit.metrics import plane_match_errors
 from symlit.paths import CONFIG_DIR
 from symlit.verification import (
     TEMPLATE,

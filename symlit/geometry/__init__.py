@@ -5,6 +5,7 @@ from symlit.geometry.neighbours import knn_indices, nearest_neighbours
 from symlit.geometry.planes import (
     normal_angle_deg,
     plane_from_normal_point,
+    plane_match_errors,
     plane_normal_point,
     pose_planes,
     principal_frame,
@@ -67,6 +68,7 @@ __all__ = [
     "plane_basis",
     "plane_circumference",
     "plane_from_normal_point",
+    "plane_match_errors",
     "plane_modes",
     "plane_normal_point",
     "pose_planes",

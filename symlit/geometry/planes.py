@@ -130,6 +130,27 @@ def normal_angle_deg(normals_a: Tensor, normals_b: Tensor, eps: float = 1e-12) -
     return torch.rad2deg(torch.arccos(cosine.clamp(max=1.0)))
 
 
+def plane_match_errors(
+    pred_normals: Tensor,
+    pred_points: Tensor,
+    gt_normals: Tensor,
+    gt_points: Tensor,
+) -> tuple[Tensor, Tensor]:
+    """Angle and offset of every prediction to every GT plane of its instance (the
+    quantities of Table 1's match rule, DESIGN.md section 4).
+
+    Args:
+        pred_normals, pred_points: (B, P, 3); gt_normals, gt_points: (B, G, 3).
+
+    Returns:
+        angles (B, P, G), degrees in [0, 90]; offsets (B, P, G), metres,
+        ``|n_gt . (c_pred - c_gt)|``.
+    """
+    angles = normal_angle_deg(pred_normals[:, :, None], gt_normals[:, None])
+    offsets = ((pred_points[:, :, None] - gt_points[:, None]) * gt_normals[:, None]).sum(-1)
+    return angles, offsets.abs()
+
+
 def pose_planes(
     normals: Tensor, points: Tensor, rotations: Tensor, translations: Tensor
 ) -> tuple[Tensor, Tensor]:
