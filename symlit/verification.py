@@ -679,10 +679,11 @@ def detect_network_planes(
 
 def class_plane_limits(planes_per_class: Sequence[int] | None, class_ids: Tensor) -> Tensor | None:
     """(B,) the annotated plane count of each object's class (``planes_per_class[c - 1]``;
-    no limit for class 0, unknown), or None where no table is known (e.g. checkpoints
-    written before it was stored)."""
+    no limit for class 0, unknown, nor for an id the table does not cover), or None where
+    no table is known (e.g. checkpoints written before it was stored)."""
     if planes_per_class is None:
         return None
     unlimited = torch.iinfo(torch.int64).max
     table = torch.tensor([unlimited, *planes_per_class], device=class_ids.device)
-    return table[class_ids.clamp(0, len(planes_per_class))]
+    known = (class_ids >= 0) & (class_ids < len(table))
+    return table[torch.where(known, class_ids, 0)]

@@ -249,3 +249,4 @@ def test_a_module_adopts_the_class_priors_of_the_data_it_is_scored_on(ycb_root):
     assert restored.class_names == objects.names
     assert torch.equal(restored.class_templates.normals, module.class_templates.normals)
     assert restored.templates_of(torch.tensor([5])).plane_mask.sum() == 2  # mustard: 2 planes
+    assert not bool(restored.templates_of(torch.tensor([0, 99])).plane_mask.any())  # unknown

@@ -249,6 +249,9 @@ def test_the_class_prior_keeps_at_most_the_annotated_planes():
     assert planes.mask.sum(1).tolist()[0] == 1 and planes.mask.sum(1).tolist()[2] == 0
     assert int(planes.mask[1].sum()) >= 2
     assert class_plane_limits(None, torch.tensor([1])) is None
+    # Unknown (0) and ids beyond the table: no limit, not the last class's.
+    unlimited = torch.iinfo(torch.int64).max
+    assert class_plane_limits([1, 3], torch.tensor([0, 5])).tolist() == [unlimited] * 2
 
 
 def test_an_inference_config_without_its_keys_is_refused():

@@ -355,10 +355,12 @@ class SymmetryModule(L.LightningModule):
         return Detections.of_batch(batch, planes)
 
     def templates_of(self, class_ids: Tensor) -> Templates | None:
-        """Each object's class template (:attr:`class_templates` rows), if there are any."""
+        """Each object's class template (:attr:`class_templates` rows), if there are any; a
+        class id the templates do not cover gets row 0 (unknown: no planes)."""
         if self.class_templates is None:
             return None
-        return self.class_templates.rows(class_ids.clamp(0, len(self.class_templates.points) - 1))
+        known = (class_ids >= 0) & (class_ids < len(self.class_templates.points))
+        return self.class_templates.rows(torch.where(known, class_ids, 0))
 
     def use_classes(self, objects: Any, verification: VerificationConfig | None) -> None:
         """Take the class priors from a class library
