@@ -53,7 +53,18 @@ def test_batches_of_documented_shapes_with_two_workers(ycb_root):
         assert batch["visible_circumference"].shape == (batch_size, 3)
         assert batch["class_id"].shape == (batch_size,)
         assert batch["occlusion"].shape == (batch_size,)
-        assert batch["axis"].shape == (batch_size, 3)
+        assert batch["axis"].shape == batch["axis_point"].shape == (batch_size, 3)
+        assert batch["model_pose"].shape == (batch_size, 3, 4)
+        # The pose's rotation is proper; the axis (where there is one) passes through the
+        # planes' point, the annotation's centre, the augmentation's shift included.
+        rotations = batch["model_pose"][..., :3]
+        torch.testing.assert_close(
+            torch.linalg.det(rotations), torch.ones(batch_size), atol=1e-4, rtol=0
+        )
+        has_axis = batch["has_axis"]
+        torch.testing.assert_close(
+            batch["axis_point"][has_axis], batch["plane_points"][has_axis][:, 0], atol=1e-5, rtol=0
+        )
         assert len(batch["frame"]) == batch_size
         # Real planes are unit, padded ones zero.
         norms = batch["plane_normals"].norm(dim=-1)

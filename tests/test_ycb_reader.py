@@ -264,6 +264,15 @@ def test_inspect_command_prints_the_ground_truth(ycb_root):
             assert np.linalg.norm(plane["normal"]) == pytest.approx(1.0, abs=1e-5)
             assert 0.5 < plane["point"][2] < 1.5  # metres in front of the camera
     assert [len(e["planes"]) for e in entries] == [1, 3, 3, 1]
+    # The can's rotation axis: through the annotation's centre (its plane's point) and
+    # along the normal of its one plane, the cross-section; the others have none.
+    can = entries[0]
+    assert [e["axis"] is None for e in entries] == [False, True, True, True]
+    assert np.linalg.norm(can["axis"]["direction"]) == pytest.approx(1.0, abs=1e-5)
+    assert can["axis"]["point"] == pytest.approx(can["planes"][0]["point"], abs=1e-5)
+    assert abs(np.dot(can["axis"]["direction"], can["planes"][0]["normal"])) == pytest.approx(
+        1.0, abs=1e-4
+    )
 
 
 def test_inspect_command_reports_a_missing_list(ycb_root):

@@ -33,6 +33,7 @@ _STACKED = (
     "depth_window",
     "window_intrinsics",
     "axis",
+    "axis_point",
     "has_axis",
     "model_pose",
     "occlusion",

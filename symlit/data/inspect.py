@@ -3,9 +3,10 @@
     python -m symlit.data.inspect root=DIR frames=LISTFILE
 
 One entry per instance with at least `data.min_valid_pixels` valid pixels: `frame`,
-`class_id`, `class_name`, `instance`, `valid_points`, `occlusion` and `planes`, each with
+`class_id`, `class_name`, `instance`, `valid_points`, `occlusion`, `planes`, each with
 `normal`, `point` (camera frame, metres), `circumference` and `visible_circumference`
-(metres).
+(metres), and `axis`, the rotation axis's `direction` and a `point` on it (camera frame),
+or null.
 """
 
 from __future__ import annotations
@@ -70,6 +71,9 @@ def inspect_frames(cfg: DictConfig) -> tuple[list[dict[str, Any]], list[Skipped]
                 "valid_points": gt.valid_pixels,
                 "occlusion": round(gt.occlusion, 6),
                 "planes": planes,
+                "axis": None
+                if gt.axis is None
+                else {"direction": _round(gt.axis), "point": _round(gt.axis_point)},
             }
         )
     return entries, dataset.skipped

@@ -40,7 +40,8 @@ class ObjectModel:
         points: (M, 3) float32 surface points, metres.
         plane_normals: (K, 3) unit normals of the K reflective planes (K may be 0).
         plane_points: (K, 3) a point on each plane, metres.
-        axis: (3,) unit rotation axis through the plane point, or None.
+        center: (3,) the annotation's centre ``c``: on every plane and on the axis, metres.
+        axis: (3,) unit rotation axis through ``center``, or None.
         circumference: (K,) length of each plane's cut through the surface, metres.
         near_plane: (K, M) bool, the model points within the circumference band of each plane.
     """
@@ -50,6 +51,7 @@ class ObjectModel:
     points: Tensor
     plane_normals: Tensor
     plane_points: Tensor
+    center: Tensor
     axis: Tensor | None
     circumference: Tensor
     near_plane: Tensor
@@ -86,6 +88,7 @@ def build_object_model(
         points=points,
         plane_normals=normals,
         plane_points=plane_points,
+        center=center,
         axis=None if symmetry.axis is None else torch.as_tensor(symmetry.axis),
         circumference=plane_circumference(expanded, planes, circumference_band),
         near_plane=near_plane_mask(expanded, planes, circumference_band),

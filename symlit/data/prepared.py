@@ -33,7 +33,7 @@ from symlit.data.ycb import MAX_PLANES, DatasetError, frame_path, read_frame
 log = logging.getLogger(__name__)
 
 #: Bump when the arrays' layout or their meaning changes.
-PREPARED_VERSION = 2
+PREPARED_VERSION = 3
 _FRAME_FILES = ("color.png", "depth.png", "label.png", "meta.mat")
 
 
@@ -146,6 +146,9 @@ class PreparedInstances:
                 np.array(a["visible_circumference"][index, :count])
             ),
             axis=torch.from_numpy(np.array(a["axis"][index])) if a["has_axis"][index] else None,
+            axis_point=(
+                torch.from_numpy(np.array(a["axis_point"][index])) if a["has_axis"][index] else None
+            ),
             pose=torch.from_numpy(np.array(a["pose"][index])),
         )
         return PreparedInstance(
@@ -316,6 +319,13 @@ def _pack(prepared: Sequence[PreparedInstance | None], window: int) -> dict[str,
             (3,),
             np.float32,
             lambda item: np.zeros(3) if item.annotation.axis is None else item.annotation.axis,
+        ),
+        "axis_point": per_instance(
+            (3,),
+            np.float32,
+            lambda item: (
+                np.zeros(3) if item.annotation.axis_point is None else item.annotation.axis_point
+            ),
         ),
         "pose": per_instance((3, 4), np.float32, lambda item: item.annotation.pose),
     }

@@ -90,7 +90,8 @@ class Sample(TypedDict):
     visible_circumference: Tensor  # (K_max,) float32 metres
     depth_window: Tensor  # (S, S) float32 metres around the instance, 0 = no reading
     window_intrinsics: Tensor  # (3, 3) float32 camera matrix of depth_window
-    axis: Tensor  # (3,) float32 unit rotation axis, zeros if none
+    axis: Tensor  # (3,) float32 unit rotation axis, zeros if none ...
+    axis_point: Tensor  # (3,) float32 ... through this point, zeros if none
     has_axis: Tensor  # () bool
     model_pose: Tensor  # (3, 4) float32 [R | t] model to camera (t moved with the points)
     occlusion: Tensor  # () float32 in [0, 1]
@@ -111,7 +112,8 @@ class InstanceAnnotation:
         plane_points: (K, 3) points ``R c + t``, metres.
         circumference: (K,) full cut of each plane through the model, metres.
         visible_circumference: (K,) the seen part of that cut, metres.
-        axis: (3,) rotation axis ``R a``, or None.
+        axis: (3,) rotation axis ``R a``, or None ...
+        axis_point: (3,) ... through ``R c + t``, metres, or None.
         pose: (3, 4) ``[R | t]``, model frame to camera frame, metres; NaN where unknown.
     """
 
@@ -123,6 +125,7 @@ class InstanceAnnotation:
     circumference: Tensor
     visible_circumference: Tensor
     axis: Tensor | None
+    axis_point: Tensor | None
     pose: Tensor
 
 
@@ -173,6 +176,7 @@ def annotate_instance(
             model.circumference, model.near_plane, visible.expand_as(model.near_plane)
         ),
         axis=None if model.axis is None else rotation @ model.axis,
+        axis_point=None if model.axis is None else rotation @ model.center + translation,
         pose=pose,
     )
 
@@ -190,6 +194,7 @@ def unannotated_instance(frame: Frame, instance: int) -> InstanceAnnotation:
         circumference=torch.zeros(0),
         visible_circumference=torch.zeros(0),
         axis=None,
+        axis_point=None,
         pose=torch.full((3, 4), float("nan")),
     )
 
@@ -439,6 +444,11 @@ def draw_sample(
         depth_window=torch.from_numpy(np.array(prepared.depth_window, dtype=np.float32)),
         window_intrinsics=torch.from_numpy(np.array(prepared.window_intrinsics, np.float32)),
         axis=annotation.axis.to(torch.float32) if has_axis else torch.zeros(3),
+        axis_point=(
+            annotation.axis_point.to(torch.float32) + torch.from_numpy(translation)
+            if has_axis
+            else torch.zeros(3)
+        ),
         has_axis=torch.tensor(has_axis),
         model_pose=torch.cat(
             [
