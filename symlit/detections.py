@@ -73,6 +73,9 @@ TARGET_KEYS = (
     "visible_circumference",
     "points",
     "model_pose",
+    "axis",
+    "axis_point",
+    "has_axis",
 )
 
 

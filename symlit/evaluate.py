@@ -68,7 +68,7 @@ BIN_LABELS = {"all": "all", "occ_lt60": "< 60 %", "occ_60_80": "60-80 %", "occ_g
 
 #: The sections of ``metrics.json`` that ``metrics=[...]`` chooses from (Table 1, the
 #: bin keys, is always there).
-SECTIONS = ("fscore", "errors", "symmetrynet", "shrec", "sde")
+SECTIONS = ("fscore", "errors", "symmetrynet", "shrec", "sde", "axis_planes")
 
 
 class Scoring:
@@ -79,7 +79,8 @@ class Scoring:
 
     Args:
         sections: which of :data:`SECTIONS` to score.
-        metric: Table 1's metric; the other figures take its settings.
+        metric: Table 1's metric; the other figures take its settings (``axis_planes``:
+            a copy of it that counts planes through a GT rotation axis as correct).
         reflection: SymmetryNet's protocol.
         shrec: the SHREC / Symmetria scores.
         sde: the symmetry distance errors.
@@ -103,6 +104,8 @@ class Scoring:
     ) -> None:
         self.sections = set(sections)
         self.metric = metric
+        self.axis_metric = metric.clone()
+        self.axis_metric.axis_planes = True
         self.errors = PlaneErrors.like(metric)
         self.reflection = reflection
         self.shrec = shrec
@@ -140,6 +143,17 @@ class Scoring:
             self._update_shrec(batch)
         if "sde" in self.sections:
             self._update_sde(batch)
+        if "axis_planes" in self.sections:
+            targets = batch.targets
+            self.axis_metric.update(
+                targets["plane_normals"],
+                targets["plane_points"],
+                targets["plane_mask"],
+                targets["occlusion"],
+                targets["visible_circumference"],
+                planes=batch.planes,
+                axis=(targets["axis"], targets["axis_point"], targets["has_axis"]),
+            )
         if not self.per_class:
             return
         for class_id in batch.class_id.unique().tolist():
@@ -194,6 +208,9 @@ class Scoring:
             "symmetrynet": self.reflection.compute,
             "shrec": self.shrec.compute,
             "sde": self.sde.compute,
+            "axis_planes": lambda: {
+                key: value for key, value in self.axis_metric.compute().items() if key in BIN_KEYS
+            },
         }
         metrics.update({name: sections[name]() for name in SECTIONS if name in self.sections})
         if self.per_class:
@@ -238,11 +255,13 @@ def draw_examples(
         plt.close(figure)
 
 
-def print_table(metrics: dict[str, Any], reference: DictConfig, d_th: str, console) -> None:
+def print_table(
+    metrics: dict[str, Any], reference: DictConfig, d_th: str, console, variant: str = ""
+) -> None:
     """Table 1: P, R, PxR (and AP) per occlusion bin at ``d_th``, the paper's in brackets."""
     table = Table(
         title=f"Table 1 at d_th = {d_th} m, 20 deg (P, R at the threshold "
-        "maximising P x R); the paper's on YCB-Video in brackets"
+        f"maximising P x R); {variant}the paper's on YCB-Video in brackets"
     )
     for column in ("occlusion", "P", "R", "PxR", "AP", "GT planes"):
         table.add_column(column, justify="right")
@@ -479,6 +498,9 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
         print_shrec(metrics["shrec"], cfg.shrec, console)
     if "sde" in metrics:
         print_sde(metrics["sde"], first, console)
+    if "axis_planes" in metrics:
+        variant = "with planes through a GT rotation axis counted correct; "
+        print_table(metrics["axis_planes"], cfg.paper_table1, first, console, variant)
     if cfg.per_class:
         print_classes(metrics["per_class"], first, console)
     print(f"wrote {out / 'metrics.json'}")

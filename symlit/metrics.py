@@ -17,6 +17,7 @@ ranks whatever the number of instances each holds.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -63,6 +64,25 @@ def match_planes(
     )
     usable = pred_mask & gt_mask.any(dim=1, keepdim=True)
     return compared, matched & usable[..., None]
+
+
+def planes_through_axis(
+    planes: FusedPlanes,
+    axis_directions: Tensor,
+    axis_points: Tensor,
+    has_axis: Tensor,
+    angle_threshold: float,
+    distance_thresholds: Tensor,
+) -> Tensor:
+    """(B, P, D) whether each predicted plane contains its instance's rotation axis: the
+    normal within ``angle_threshold`` degrees of perpendicular to the axis direction, and
+    the axis's point within ``d_th`` metres of the plane."""
+    normals = torch.nn.functional.normalize(planes.normals.to(axis_points.dtype), dim=-1)
+    along = (normals * axis_directions[:, None]).sum(-1).abs()  # (B, P)
+    parallel = along <= math.sin(math.radians(angle_threshold))
+    gap = (normals * (axis_points[:, None] - planes.points.to(axis_points.dtype))).sum(-1).abs()
+    near = gap[..., None] <= distance_thresholds
+    return (parallel & has_axis[:, None] & planes.mask)[..., None] & near
 
 
 def score_bins(scores: Tensor, num_thresholds: int) -> Tensor:
@@ -191,6 +211,10 @@ class SymmetryPR(Metric):
         occlusion_edges: occlusion bin edges (0.6, 0.8).
         circumference_edges: visible-circumference bin edges, metres (0.10, 0.15).
         num_thresholds: confidence grid size (1000: 0.001 ... 1.000).
+        axis_planes: the variant for objects with a rotation axis: a prediction whose plane
+            contains the GT axis (its normal within ``angle_threshold`` of perpendicular to
+            the axis, the axis's point within ``d_th`` of it) is no false positive, since
+            every plane through the axis of a can mirrors it; GT planes are unchanged.
     """
 
     is_differentiable = False
@@ -204,6 +228,7 @@ class SymmetryPR(Metric):
         occlusion_edges: Sequence[float],
         circumference_edges: Sequence[float],
         num_thresholds: int = 1000,
+        axis_planes: bool = False,
         **kwargs: Any,
     ) -> None:
         super().__init__(**kwargs)
@@ -214,6 +239,7 @@ class SymmetryPR(Metric):
         self.occlusion_edges = [float(e) for e in occlusion_edges]
         self.circumference_edges = [float(e) for e in circumference_edges]
         self.num_thresholds = num_thresholds
+        self.axis_planes = axis_planes
         shape = (len(BIN_KEYS), len(self.distance_thresholds), num_thresholds + 1)
         self.add_state("gt_hist", torch.zeros(shape, dtype=torch.long), dist_reduce_fx="sum")
         self.add_state("fp_hist", torch.zeros(shape, dtype=torch.long), dist_reduce_fx="sum")
@@ -227,6 +253,7 @@ class SymmetryPR(Metric):
         occlusion: Tensor,
         visible_circumference: Tensor,
         planes: FusedPlanes,
+        axis: tuple[Tensor, Tensor, Tensor] | None = None,
     ) -> None:
         """Add a batch of instances.
 
@@ -235,7 +262,11 @@ class SymmetryPR(Metric):
             occlusion: (B,) occlusion degree of each instance.
             visible_circumference: (B, G) metres.
             planes: the detections of the B instances.
+            axis: with ``axis_planes``, each instance's GT rotation axis: direction (B, 3),
+                point (B, 3) and whether it has one (B,).
         """
+        if self.axis_planes and axis is None:
+            raise ValueError("SymmetryPR(axis_planes=True) needs the GT axes")
         distance = torch.tensor(
             self.distance_thresholds, device=gt_points.device, dtype=gt_points.dtype
         )
@@ -267,6 +298,8 @@ class SymmetryPR(Metric):
         )  # (B, G, D)
         gt_bins = score_bins(gt_score, self.num_thresholds)
         false_positive = planes.mask[..., None] & ~matched & evaluated[:, None, None]
+        if self.axis_planes:
+            false_positive &= ~planes_through_axis(planes, *axis, self.angle_threshold, distance)
 
         occlusion_bins = bin_membership(occlusion.to(gt_points.dtype), self.occlusion_edges)
         circumference_bins = bin_membership(

@@ -278,7 +278,10 @@ def test_non_finite_validation_figures_are_an_error_not_a_metrics_file():
 @pytest.mark.parametrize(
     ("override", "expected"),
     [
-        ("metrics=[shrec,magic]", r"metrics: expected names among \[.*'sde'\], got \['magic'\]"),
+        (
+            "metrics=[shrec,magic]",
+            r"metrics: expected names among \[.*'axis_planes'\], got \['magic'\]",
+        ),
         ("split=unseen", r"split: expected test, validate, seen or holdout, got 'unseen'"),
         ("symmetrynet.error_angle=90", r"symmetrynet\.error_angle: expected degrees in \(0, 90\)"),
         ("shrec.theta=0", r"shrec\.theta: expected a number in \(0, 1\), got 0"),

@@ -111,7 +111,16 @@ def test_scoring_a_predictions_file_of_the_gt_itself(ycb_root, tmp_path):
         found = entry is not entries[-1]
         assert row["recall"] == (1.0 if found else 0.0)
         assert row["median_angle_deg"] == (pytest.approx(0.0, abs=1e-3) if found else None)
-    assert set(metrics) == {*BIN_KEYS, "fscore", "errors", "symmetrynet", "shrec", "sde", "skipped"}
+    assert set(metrics) == {
+        *BIN_KEYS,
+        "fscore",
+        "errors",
+        "symmetrynet",
+        "shrec",
+        "sde",
+        "axis_planes",
+        "skipped",
+    }
     assert metrics["skipped"] == []
     total = sum(len(e["planes"]) for e in entries)
     # SymmetryNet's protocol: the GT's own planes mirror the points exactly like the GT.
@@ -123,6 +132,8 @@ def test_scoring_a_predictions_file_of_the_gt_itself(ycb_root, tmp_path):
     count = len(entries)
     assert shrec["instances"] == count
     assert shrec["map"] == pytest.approx((count - 1) / count) and shrec["phc"] == shrec["map"]
+    # The axis variant: the GT's own planes are no false positives either way.
+    assert metrics["axis_planes"]["all"]["0.01"] == metrics["all"]["0.01"]
     # SDE: the matched predictions are the GT planes (up to the file's 6 decimals).
     sde = metrics["sde"]["all"]
     assert sde["predicted"]["count"] == total - 1 and sde["gt"]["count"] == total
@@ -166,7 +177,16 @@ def test_geometric_baseline_evaluation_of_the_real_sample(ycb_root, tmp_path):
         assert confidences == sorted(confidences, reverse=True)
         assert all(0 < c <= 1 for c in confidences)
     metrics = json.loads((out / "metrics.json").read_text())
-    assert set(metrics) == {*BIN_KEYS, "fscore", "errors", "symmetrynet", "shrec", "sde", "skipped"}
+    assert set(metrics) == {
+        *BIN_KEYS,
+        "fscore",
+        "errors",
+        "symmetrynet",
+        "shrec",
+        "sde",
+        "axis_planes",
+        "skipped",
+    }
     assert metrics["skipped"] == []
     total = sum(len(e["planes"]) for e in entries)
     assert metrics["all"]["0.05"]["num_gt"] == total

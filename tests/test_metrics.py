@@ -201,3 +201,29 @@ def test_binned_auroc_equals_torchmetrics_binned_auroc() -> None:
 def test_binned_auroc_rejects_logits() -> None:
     with pytest.raises(ValueError, match="probabilities"):
         BinnedAUROC().update(torch.tensor([-2.0, 3.0]), torch.tensor([0, 1]))
+
+
+def test_planes_through_a_gt_axis_are_no_false_positives_in_the_axis_variant():
+    """A can: one GT plane, the cross-section z = 0, and its axis z through the origin.
+    Predictions: a plane through the axis (x = 0, 0.8), the cross-section (0.5), and a
+    plane parallel to the axis but 5 cm from it (y = 0.05, 0.3). Table 1: P 1/3 or 1/2 at
+    best, PxR 0.5; the variant drops the first from the false positives: P 1 at 0.5."""
+    predictions = [[(X, (0, 0, 0), 0.8), (Z, (0, 0, 0), 0.5), (Y, (0, 0.05, 0), 0.3)]]
+    gt = [[(Z, (0, 0, 0), 0.2)]]
+    normals, points, mask, circumference = ground_truth(gt)
+    axis = (Z[None], torch.zeros(1, 3), torch.tensor([True]))
+    results = {}
+    for variant in (False, True):
+        metric = make_metric()
+        metric.axis_planes = variant
+        metric.update(
+            normals, points, mask, torch.tensor([0.3]), circumference,
+            planes=planes(predictions), axis=axis,
+        )  # fmt: skip
+        results[variant] = metric.compute()["all"]["0.01"]
+    assert results[False]["pxr"] == pytest.approx(0.5) and results[False]["precision"] == 0.5
+    assert results[True]["pxr"] == pytest.approx(1.0) and results[True]["precision"] == 1.0
+    with pytest.raises(ValueError, match="needs the GT axes"):
+        SymmetryPR([0.01], 20.0, [0.6, 0.8], [0.1, 0.15], axis_planes=True).update(
+            normals, points, mask, torch.tensor([0.3]), circumference, planes=planes(predictions)
+        )
