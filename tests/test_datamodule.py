@@ -331,3 +331,27 @@ def test_held_out_classes_leave_training_and_make_their_own_test_split(ycb_root)
         wrong.setup("fit")
     with pytest.raises(ConfigError, match=r"data\.holdout_classes: expected a list of classes"):
         instantiate(compose_data_config(ycb_root, "data.test_classes=holdout"))
+
+
+def test_prepared_instances_from_workers_keep_no_shared_tensor(ycb_root):
+    """Each tensor a worker shares holds a file descriptor while it lives; a split's
+    thousands of prepared instances are kept until packed (5080 of them ran out of
+    descriptors), so each is copied out on arrival."""
+    from symlit.data.objects import ObjectLibrary
+    from symlit.data.prepared import _owned
+    from symlit.data.samples import SampleConfig, prepare_instance
+    from symlit.data.ycb import read_frame
+
+    objects = ObjectLibrary(
+        ycb_root / "classes.txt", ycb_root / "symmetries.txt", ycb_root / "models", 0.004
+    )
+    frame = read_frame(ycb_root, "data/sample/000002", objects.num_classes)
+    config = SampleConfig(1000, 50, 0.01, 64, 2.5, 64)
+    item = prepare_instance(frame, 0, objects[int(frame.meta.class_ids[0])], config)
+    for value in vars(item.annotation).values():
+        if isinstance(value, torch.Tensor):
+            value.share_memory_()
+    owned = _owned(item)
+    tensors = [v for v in vars(owned.annotation).values() if isinstance(v, torch.Tensor)]
+    assert len(tensors) >= 6 and not any(t.is_shared() for t in tensors)
+    assert torch.equal(owned.annotation.pose, item.annotation.pose)

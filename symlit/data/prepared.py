@@ -13,6 +13,7 @@ changed dataset or setting builds a new cache.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import logging
@@ -93,6 +94,19 @@ class _FramePreparer(Dataset):
         except DatasetError as error:
             return frame_id, [], str(error)
         return frame_id, prepared, ""
+
+
+def _owned(item: PreparedInstance) -> PreparedInstance:
+    """``item`` with its annotation's tensors copied out of the worker's shared memory:
+    each shared tensor holds a file descriptor while it lives, and a split's thousands of
+    instances are all kept until they are packed."""
+    annotation = item.annotation
+    copies = {
+        field.name: value.clone()
+        for field in dataclasses.fields(annotation)
+        if isinstance(value := getattr(annotation, field.name), torch.Tensor)
+    }
+    return dataclasses.replace(item, annotation=dataclasses.replace(annotation, **copies))
 
 
 def _unbatched(item: tuple) -> tuple:
@@ -199,7 +213,7 @@ class PreparedInstances:
                 bad += 1
                 log.warning("skipping frame %s: %s", frame_id, error)
             for index, item in members:
-                prepared[index] = item
+                prepared[index] = _owned(item)
         if bad:
             log.warning(
                 "%d of %d frames under %s could not be read: their instances are skipped",
