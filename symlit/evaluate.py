@@ -457,7 +457,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     )
     objects = dataset.objects
     scoring = Scoring(
-        cfg.metrics,
+        chosen,
         metric,
         reflection,
         shrec,

@@ -73,6 +73,38 @@ def occlusion_membership(occlusion: Tensor, edges: Sequence[float]) -> Tensor:
     return torch.cat([everything, bin_membership(occlusion, edges)], dim=1)
 
 
+def paper_matches(
+    planes: FusedPlanes,
+    gt_normals: Tensor,
+    gt_points: Tensor,
+    gt_mask: Tensor,
+    angle_threshold: float,
+    distance_threshold: float,
+) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """The pairs that match by the paper's rule, and each GT plane's best match.
+
+    Args:
+        planes: B instances' detections; gt_normals, gt_points (B, G, 3), gt_mask (B, G).
+        angle_threshold: degrees; distance_threshold: d_th, metres.
+
+    Returns:
+        angles and offsets (B, P, G) of :func:`plane_match_errors`; admissible (B, P, G)
+        bool, real pairs within both thresholds; best (B, G) int64, each GT plane's most
+        confident admissible prediction (meaningful where ``admissible.any(1)``).
+    """
+    angles, offsets = plane_match_errors(
+        planes.normals.to(gt_points.dtype), planes.points.to(gt_points.dtype), gt_normals, gt_points
+    )
+    admissible = (
+        (angles <= angle_threshold)
+        & (offsets <= distance_threshold)
+        & planes.mask[:, :, None]
+        & gt_mask[:, None]
+    )
+    confidence = torch.where(admissible, planes.confidence[:, :, None].to(angles.dtype), -1.0)
+    return angles, offsets, admissible, confidence.argmax(dim=1)
+
+
 def one_to_one_counts(
     admissible: np.ndarray, confidence_bins: np.ndarray, num_gt: int, num_thresholds: int
 ) -> np.ndarray:
@@ -187,17 +219,8 @@ class PlaneErrors(Metric):
     ) -> None:
         """Add a batch: GT planes (B, G, 3) with ``gt_mask`` (B, G), occlusion (B,), and the
         instances' detections."""
-        angles, offsets = plane_match_errors(
-            planes.normals.to(gt_points.dtype),
-            planes.points.to(gt_points.dtype),
-            gt_normals,
-            gt_points,
-        )
-        admissible = (
-            (angles <= self.angle_threshold)
-            & (offsets <= self.distance_threshold)
-            & planes.mask[:, :, None]
-            & gt_mask[:, None]
+        angles, offsets, admissible, best = paper_matches(
+            planes, gt_normals, gt_points, gt_mask, self.angle_threshold, self.distance_threshold
         )
         membership = occlusion_membership(occlusion, self.occlusion_edges)  # (B, 4)
         confidence_bins = score_bins(planes.confidence, self.num_thresholds)
@@ -214,11 +237,9 @@ class PlaneErrors(Metric):
             )
             self.counts[membership[b]] += torch.from_numpy(counts).to(self.counts.device)
         # Each matched GT plane's most confident matching prediction.
-        confidence = torch.where(admissible, planes.confidence[:, :, None], -1.0)
-        best = confidence.argmax(dim=1, keepdim=True)  # (B, 1, G)
         matched = admissible.any(dim=1)  # (B, G)
-        self.angles.append(angles.gather(1, best)[:, 0][matched])
-        self.offsets.append(offsets.gather(1, best)[:, 0][matched])
+        self.angles.append(angles.gather(1, best[:, None])[:, 0][matched])
+        self.offsets.append(offsets.gather(1, best[:, None])[:, 0][matched])
         self.bins.append(membership[:, None].expand(-1, gt_mask.shape[1], -1)[matched])
 
     def compute(self) -> dict[str, dict[str, dict[str, float]]]:
@@ -563,21 +584,15 @@ class SymmetryDistance(Metric):
         pose = model_pose[known].to(gt_points.dtype)
         posed = transform_points(model_points[known].to(pose.dtype), pose[..., :3], pose[..., 3])
         gt_mask, occlusion = gt_mask[known], occlusion[known]
-        gt_normals, gt_points = gt_normals[known], gt_points[known]
-        normals = planes.normals[known].to(pose.dtype)
-        points = planes.points[known].to(pose.dtype)
-        angles, offsets = plane_match_errors(normals, points, gt_normals, gt_points)
-        admissible = (
-            (angles <= self.angle_threshold)
-            & (offsets <= self.distance_threshold)
-            & planes.mask[known][:, :, None]
-            & gt_mask[:, None]
+        gt_normals, gt_points = gt_normals[known].to(pose.dtype), gt_points[known].to(pose.dtype)
+        planes = planes.select(known)
+        _, _, admissible, best = paper_matches(
+            planes, gt_normals, gt_points, gt_mask, self.angle_threshold, self.distance_threshold
         )
+        normals, points = planes.normals.to(pose.dtype), planes.points.to(pose.dtype)
         membership = occlusion_membership(occlusion.to(pose.dtype), self.occlusion_edges)[
             :, None
         ].expand(-1, gt_mask.shape[1], -1)  # (B, G, 4)
-        confidence = torch.where(admissible, planes.confidence[known][:, :, None], -1.0)
-        best = confidence.argmax(dim=1)  # (B, G) each GT plane's most confident match
         matched = admissible.any(dim=1)
         chosen = plane_from_normal_point(
             normals.gather(1, best[..., None].expand(-1, -1, 3)),

@@ -40,6 +40,19 @@ def flat(tree: dict, prefix: str = "") -> dict[str, float]:
     return items
 
 
+#: The sections of a default evaluation's metrics.json.
+WRITTEN_KEYS = {
+    *BIN_KEYS,
+    "fscore",
+    "errors",
+    "symmetrynet",
+    "shrec",
+    "sde",
+    "axis_planes",
+    "skipped",
+}
+
+
 def assert_same_figures(rescored: dict, original: dict) -> None:
     """A predictions file scores to its run's figures: the counts exactly, the matched
     planes' errors and symmetry distances to the file's 6 digits."""
@@ -111,16 +124,7 @@ def test_scoring_a_predictions_file_of_the_gt_itself(ycb_root, tmp_path):
         found = entry is not entries[-1]
         assert row["recall"] == (1.0 if found else 0.0)
         assert row["median_angle_deg"] == (pytest.approx(0.0, abs=1e-3) if found else None)
-    assert set(metrics) == {
-        *BIN_KEYS,
-        "fscore",
-        "errors",
-        "symmetrynet",
-        "shrec",
-        "sde",
-        "axis_planes",
-        "skipped",
-    }
+    assert set(metrics) == WRITTEN_KEYS
     assert metrics["skipped"] == []
     total = sum(len(e["planes"]) for e in entries)
     # SymmetryNet's protocol: the GT's own planes mirror the points exactly like the GT.
@@ -177,16 +181,7 @@ def test_geometric_baseline_evaluation_of_the_real_sample(ycb_root, tmp_path):
         assert confidences == sorted(confidences, reverse=True)
         assert all(0 < c <= 1 for c in confidences)
     metrics = json.loads((out / "metrics.json").read_text())
-    assert set(metrics) == {
-        *BIN_KEYS,
-        "fscore",
-        "errors",
-        "symmetrynet",
-        "shrec",
-        "sde",
-        "axis_planes",
-        "skipped",
-    }
+    assert set(metrics) == WRITTEN_KEYS
     assert metrics["skipped"] == []
     total = sum(len(e["planes"]) for e in entries)
     assert metrics["all"]["0.05"]["num_gt"] == total

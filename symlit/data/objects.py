@@ -120,6 +120,7 @@ class ObjectLibrary:
         self.names = read_classes(self.classes_file)
         self.symmetries = read_symmetries(self.symmetries_file, num_classes=len(self.names))
         self._models: dict[int, ObjectModel] = {}
+        self._points: dict[int, Tensor] = {}
 
     @property
     def num_classes(self) -> int:
@@ -141,19 +142,21 @@ class ObjectLibrary:
     def __getitem__(self, class_id: int) -> ObjectModel:
         if class_id not in self._models:
             self.check_class_id(class_id, self.classes_file)
-            name = self.names[class_id - 1]
-            points = torch.from_numpy(read_model_points(self.models_dir / name / "points.xyz"))
             self._models[class_id] = build_object_model(
-                class_id, name, points, self.symmetries[class_id - 1], self.circumference_band
+                class_id,
+                self.names[class_id - 1],
+                self._model_points(class_id),
+                self.symmetries[class_id - 1],
+                self.circumference_band,
             )
         return self._models[class_id]
 
     def _model_points(self, class_id: int) -> Tensor:
-        """(M, 3) the class's model points (read without deriving its model if need be)."""
-        if class_id in self._models:
-            return self._models[class_id].points
-        name = self.names[class_id - 1]
-        return torch.from_numpy(read_model_points(self.models_dir / name / "points.xyz"))
+        """(M, 3) the class's model points, read once (without deriving its model)."""
+        if class_id not in self._points:
+            path = self.models_dir / self.names[class_id - 1] / "points.xyz"
+            self._points[class_id] = torch.from_numpy(read_model_points(path))
+        return self._points[class_id]
 
     def sampled_points(self, count: int) -> Tensor:
         """(num_classes + 1, count, 3) ``count`` of each class's model points, model frame,
