@@ -17,7 +17,7 @@ out: null              # default: the run folder outputs/evaluate/runs/<time>
 seed: 0
 per_class: false       # also P, R, PxR, AP and the median angle error per class (metrics.json per_class)
 figures: 6             # planes_<k>.png: points with predicted and GT planes of this many instances
-metrics: [fscore, errors, symmetrynet, shrec, sde, axis_planes]   # sections of metrics.json beside Table 1 (always there)
+metrics: [fscore, errors, symmetrynet, shrec, sde, axis_planes, axes]   # sections of metrics.json beside Table 1 (always there; axes: where the method detects them)
 symmetrynet:           # SymmetryNet's protocol (symlit.plane_errors.ReflectionPR), metrics.json "symmetrynet"
   error_angle: 15.0    # deg: a plane matches when its dense reflective error <= tan(error_angle)
 shrec:                 # SHREC 2023 / Symmetria MAP and PHC (symlit.plane_errors.ShrecScores), metrics.json "shrec"

@@ -1,22 +1,54 @@
-"""The typed containers of detected planes: what every method yields and every metric reads.
+"""The typed containers of detections: what every method yields and every metric reads.
 
 :class:`FusedPlanes` holds planes per object (the RANSAC's, the verification's, the
-geometric baseline's, a predictions file's); :class:`Detections` adds which instances of
-which frames they belong to and the ground truth the batch carries for scoring.
+geometric baseline's, a predictions file's), :class:`FusedAxes` rotation axes;
+:class:`Detections` adds which instances of which frames they belong to and the ground
+truth the batch carries for scoring.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, fields
+from typing import Any, Self
 
 import torch
 from torch import Tensor
 
 
+class _Slots:
+    """Per-object tensors padded to a number of slots (dim 1): the shared operations of
+    :class:`FusedPlanes` and :class:`FusedAxes`."""
+
+    def _tensors(self) -> tuple[Tensor, ...]:
+        return tuple(getattr(self, field.name) for field in fields(self))  # type: ignore[arg-type]
+
+    @classmethod
+    def cat(cls, parts: Sequence[Self]) -> Self:
+        """The objects of ``parts`` (at least one) as one batch, padded to the most slots."""
+        slots = max(part.mask.shape[1] for part in parts)
+
+        def pad(tensor: Tensor) -> Tensor:
+            missing = slots - tensor.shape[1]
+            if missing == 0:
+                return tensor
+            filler = tensor.new_zeros((tensor.shape[0], missing, *tensor.shape[2:]))
+            return torch.cat([tensor, filler], dim=1)
+
+        columns = zip(*(part._tensors() for part in parts), strict=True)
+        return cls(*(torch.cat([pad(t) for t in column]) for column in columns))
+
+    def select(self, rows: Tensor) -> Self:
+        """The objects at ``rows`` ((B,) bool or indices)."""
+        return type(self)(*(t[rows] for t in self._tensors()))
+
+    def to(self, device: torch.device | str) -> Self:
+        """The same objects on ``device``."""
+        return type(self)(*(t.to(device) for t in self._tensors()))
+
+
 @dataclass
-class FusedPlanes:
+class FusedPlanes(_Slots):
     """Planes per object, padded to ``max_planes`` and sorted by confidence.
 
     Attributes:
@@ -31,35 +63,32 @@ class FusedPlanes:
     confidence: Tensor
     mask: Tensor
 
+
+@dataclass
+class FusedAxes(_Slots):
+    """Rotation axes per object (lines), padded to ``A`` slots (one in symlit's detectors).
+
+    Attributes:
+        directions: (B, A, 3) unit directions (the sign means nothing).
+        points: (B, A, 3) a point on each axis, metres.
+        confidence: (B, A) in [0, 1]; 0 where padded.
+        mask: (B, A) bool, real axes.
+    """
+
+    directions: Tensor
+    points: Tensor
+    confidence: Tensor
+    mask: Tensor
+
     @classmethod
-    def cat(cls, parts: Sequence[FusedPlanes]) -> FusedPlanes:
-        """The objects of ``parts`` (at least one) as one batch, padded to the most slots."""
-        slots = max(part.mask.shape[1] for part in parts)
-
-        def pad(tensor: Tensor) -> Tensor:
-            missing = slots - tensor.shape[1]
-            if missing == 0:
-                return tensor
-            filler = tensor.new_zeros((tensor.shape[0], missing, *tensor.shape[2:]))
-            return torch.cat([tensor, filler], dim=1)
-
+    def empty(cls, batch: int, slots: int, device: torch.device | str = "cpu") -> FusedAxes:
+        """No axes for ``batch`` objects: zeros, float32."""
+        zeros = torch.zeros(batch, slots, 3, device=device)
         return cls(
-            *(
-                torch.cat([pad(getattr(part, name)) for part in parts])
-                for name in ("normals", "points", "confidence", "mask")
-            )
-        )
-
-    def select(self, rows: Tensor) -> FusedPlanes:
-        """The planes of the objects at ``rows`` ((B,) bool or indices)."""
-        return FusedPlanes(
-            self.normals[rows], self.points[rows], self.confidence[rows], self.mask[rows]
-        )
-
-    def to(self, device: torch.device | str) -> FusedPlanes:
-        """The same planes on ``device``."""
-        return FusedPlanes(
-            *(t.to(device) for t in (self.normals, self.points, self.confidence, self.mask))
+            zeros,
+            zeros.clone(),
+            torch.zeros(batch, slots, device=device),
+            torch.zeros(batch, slots, dtype=torch.bool, device=device),
         )
 
 
@@ -88,6 +117,7 @@ class Detections:
         class_id: (B,) int64, 0 where unknown.
         planes: the planes of each instance.
         targets: the batch's :data:`TARGET_KEYS`, for scoring.
+        axes: the rotation axes of each instance, where the method looks for them.
     """
 
     frame: list[str]
@@ -95,6 +125,7 @@ class Detections:
     class_id: Tensor
     planes: FusedPlanes
     targets: dict[str, Tensor]
+    axes: FusedAxes | None = None
 
     def select(self, rows: Tensor) -> Detections:
         """The detections of the instances at ``rows`` ((B,) bool)."""
@@ -105,10 +136,13 @@ class Detections:
             class_id=self.class_id[rows],
             planes=self.planes.select(rows),
             targets={key: value[rows] for key, value in self.targets.items()},
+            axes=None if self.axes is None else self.axes.select(rows),
         )
 
     @classmethod
-    def of_batch(cls, batch: Mapping[str, Any], planes: FusedPlanes) -> Detections:
+    def of_batch(
+        cls, batch: Mapping[str, Any], planes: FusedPlanes, axes: FusedAxes | None = None
+    ) -> Detections:
         """The detections of a collated batch, on the CPU."""
         return cls(
             frame=list(batch["frame"]),
@@ -116,4 +150,5 @@ class Detections:
             class_id=batch["class_id"].cpu(),
             planes=planes.to("cpu"),
             targets={key: batch[key].cpu() for key in TARGET_KEYS},
+            axes=None if axes is None else axes.to("cpu"),
         )

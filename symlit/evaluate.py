@@ -38,7 +38,7 @@ from symlit.data.samples import observed_points
 from symlit.data.ycb import DatasetError
 from symlit.detections import Detections
 from symlit.errors import exit_on_bad_input, instantiate, is_integer, is_number, require
-from symlit.metrics import BIN_KEYS, SymmetryPR
+from symlit.metrics import BIN_KEYS, AxisPR, SymmetryPR
 from symlit.paths import CONFIG_DIR
 from symlit.plane_errors import (
     ANGLE_LIMITS,
@@ -68,7 +68,7 @@ BIN_LABELS = {"all": "all", "occ_lt60": "< 60 %", "occ_60_80": "60-80 %", "occ_g
 
 #: The sections of ``metrics.json`` that ``metrics=[...]`` chooses from (Table 1, the
 #: bin keys, is always there).
-SECTIONS = ("fscore", "errors", "symmetrynet", "shrec", "sde", "axis_planes")
+SECTIONS = ("fscore", "errors", "symmetrynet", "shrec", "sde", "axis_planes", "axes")
 
 
 class Scoring:
@@ -80,7 +80,9 @@ class Scoring:
     Args:
         sections: which of :data:`SECTIONS` to score.
         metric: Table 1's metric; the other figures take its settings (``axis_planes``:
-            a copy of it that counts planes through a GT rotation axis as correct).
+            a copy of it that counts planes through a GT rotation axis as correct;
+            ``axes``: :class:`AxisPR` with its thresholds and occlusion bins, scored where
+            the method detects axes).
         reflection: SymmetryNet's protocol.
         shrec: the SHREC / Symmetria scores.
         sde: the symmetry distance errors.
@@ -106,6 +108,12 @@ class Scoring:
         self.metric = metric
         self.axis_metric = metric.clone()
         self.axis_metric.axis_planes = True
+        self.axes = AxisPR(
+            metric.distance_thresholds,
+            metric.angle_threshold,
+            metric.occlusion_edges,
+            metric.num_thresholds,
+        )
         self.errors = PlaneErrors.like(metric)
         self.reflection = reflection
         self.shrec = shrec
@@ -143,6 +151,16 @@ class Scoring:
             self._update_shrec(batch)
         if "sde" in self.sections:
             self._update_sde(batch)
+        if "axes" in self.sections and batch.axes is not None:
+            targets = batch.targets
+            self.axes.update(
+                targets["axis"],
+                targets["axis_point"],
+                targets["has_axis"],
+                targets["points"],
+                targets["occlusion"],
+                axes=batch.axes,
+            )
         if "axis_planes" in self.sections:
             targets = batch.targets
             self.axis_metric.update(
@@ -198,7 +216,8 @@ class Scoring:
 
     def compute(self, names: list[str]) -> tuple[dict[str, Any], dict[str, Any]]:
         """The sections of ``metrics.json`` (``per_class`` keyed by class id, with
-        ``names[id - 1]``), and Table 1's full result with its curves (for the plots)."""
+        ``names[id - 1]``; ``axes`` only where the method detected axes), and Table 1's full
+        result with its curves (for the plots)."""
         result = self.metric.compute()
         metrics: dict[str, Any] = {key: result[key] for key in BIN_KEYS}
         errors = self.errors.compute()
@@ -211,8 +230,12 @@ class Scoring:
             "axis_planes": lambda: {
                 key: value for key, value in self.axis_metric.compute().items() if key in BIN_KEYS
             },
+            "axes": lambda: {
+                key: value for key, value in self.axes.compute().items() if key != "curves"
+            },
         }
-        metrics.update({name: sections[name]() for name in SECTIONS if name in self.sections})
+        chosen = self.sections - (set() if self.axes.update_count else {"axes"})
+        metrics.update({name: sections[name]() for name in SECTIONS if name in chosen})
         if self.per_class:
             first = f"{self.metric.distance_thresholds[0]:.2f}"
             metrics["per_class"] = {}
@@ -237,38 +260,49 @@ def score(detections: Iterable[Detections], scoring: Scoring) -> Iterator[dict[s
 def draw_examples(
     dataset: SymmetryDataset, rows: list[dict[str, Any]], count: int, out: Path
 ) -> None:
-    """``planes_<k>.png``: points with predicted and GT planes of ``count`` instances spread
-    evenly over the split."""
+    """``planes_<k>.png``: points with predicted and GT planes (and axes) of ``count``
+    instances spread evenly over the split."""
     if count <= 0 or len(dataset) == 0:
         return
-    table = {(row["frame"], row["instance"]): row["planes"] for row in rows}
+    table = {(row["frame"], row["instance"]): row for row in rows}
     picks = np.unique(np.linspace(0, len(dataset) - 1, count).round().astype(int))
     for number, (ref, frame, gt) in enumerate(dataset.observations(picks.tolist())):
+        row = table.get((ref.frame, ref.instance), {})
         figure = draw_instance_planes(
             observed_points(frame, ref.instance),
-            table.get((ref.frame, ref.instance), []),
+            row.get("planes", []),
             gt.plane_normals,
             gt.plane_points,
             f"{ref.frame} class {ref.class_id}, occlusion {gt.occlusion:.0%}",
+            predicted_axes=row.get("axes", []),
+            gt_axis=None if gt.axis is None else (gt.axis, gt.axis_point),
         )
         figure.savefig(out / f"planes_{number}.png", dpi=100)
         plt.close(figure)
 
 
 def print_table(
-    metrics: dict[str, Any], reference: DictConfig, d_th: str, console, variant: str = ""
+    metrics: dict[str, Any],
+    reference: DictConfig | None,
+    d_th: str,
+    console,
+    variant: str = "",
+    items: str = "planes",
 ) -> None:
-    """Table 1: P, R, PxR (and AP) per occlusion bin at ``d_th``, the paper's in brackets."""
+    """Table 1: P, R, PxR (and AP) per occlusion bin at ``d_th``, the paper's in brackets
+    (where ``reference`` gives it)."""
+    paper = "the paper's on YCB-Video in brackets" if reference is not None else ""
     table = Table(
         title=f"Table 1 at d_th = {d_th} m, 20 deg (P, R at the threshold "
-        f"maximising P x R); {variant}the paper's on YCB-Video in brackets"
+        f"maximising P x R); {variant}{paper}"
     )
-    for column in ("occlusion", "P", "R", "PxR", "AP", "GT planes"):
+    for column in ("occlusion", "P", "R", "PxR", "AP", f"GT {items}"):
         table.add_column(column, justify="right")
     # Table 1's order: the occlusion bins, then all.
     labels = {key: BIN_LABELS[key] for key in (*OCCLUSION_KEYS[1:], "all")}
     for key, label in labels.items():
-        row, paper = metrics[key][d_th], reference.get(key)
+        row = metrics[key][d_th]
+        paper = None if reference is None else reference.get(key)
         cells = []
         for name in ("precision", "recall", "pxr"):
             cell = f"{row[name]:.3f}"
@@ -501,6 +535,11 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     if "axis_planes" in metrics:
         variant = "with planes through a GT rotation axis counted correct; "
         print_table(metrics["axis_planes"], cfg.paper_table1, first, console, variant)
+    if "axes" in metrics:
+        variant = "rotation axes (the angle, and the lines' distance over the object); "
+        print_table(metrics["axes"], None, first, console, variant, items="axes")
+    elif "axes" in chosen:
+        print("axes: none detected (a network without the axis head, or a predictions file)")
     if cfg.per_class:
         print_classes(metrics["per_class"], first, console)
     print(f"wrote {out / 'metrics.json'}")

@@ -9,6 +9,8 @@
 - ``L = L_op + lambda * L_nv``.
 - symlit's auxiliary ``L_pl`` (networks with plane proposals, both stages): a set loss
   between the regressed planes and the GT planes, see :func:`plane_set_loss`.
+- symlit's ``L_ax`` (networks with the axis head, both stages): whether the object has a
+  rotation axis, and where, see :func:`axis_loss`.
 """
 
 from __future__ import annotations
@@ -193,3 +195,62 @@ def plane_set_loss(
     covering = error.min(dim=1).values[plane_mask].mean()
     accuracy = error.min(dim=2).values[has_planes].mean()
     return 0.5 * (covering + accuracy)
+
+
+def axis_feet(points: Tensor, axis_directions: Tensor, axis_points: Tensor) -> Tensor:
+    """Each point's offset to its perpendicular foot on its object's axis.
+
+    Args:
+        points: (B, N, 3) metres.
+        axis_directions: (B, 3) unit; axis_points: (B, 3) a point on each axis, metres.
+
+    Returns:
+        (B, N, 3) ``c + ((p - c) . d) d - p``, metres.
+    """
+    offsets = points - axis_points[:, None]
+    along = (offsets * axis_directions[:, None]).sum(-1, keepdim=True)
+    return along * axis_directions[:, None] - offsets
+
+
+def axis_loss(
+    logits: Tensor,
+    directions: Tensor,
+    feet: Tensor,
+    points: Tensor,
+    axis_directions: Tensor,
+    axis_points: Tensor,
+    has_axis: Tensor,
+    offset_scale: float,
+) -> dict[str, Tensor]:
+    """``L_ax``: the point-wise axis predictions against the object's GT axis.
+
+    Every point of an object with an axis is a positive of the binary cross-entropy of
+    ``logits``; on those objects, the sign-free L1 error of the predicted directions and
+    the distance between the predicted and the true foot offsets in units of
+    ``offset_scale`` are added (means over points).
+
+    Args:
+        logits: (B, N) axis logits; directions: (B, N, 3) unit; feet: (B, N, 3) metres.
+        points: (B, N, 3) metres.
+        axis_directions, axis_points: (B, 3) GT axes (zeros without one).
+        has_axis: (B,) bool.
+        offset_scale: metres of foot error that cost as much as an L1 direction error of 1.
+
+    Returns:
+        ``loss`` () the sum of ``presence``, ``direction`` and ``foot`` ().
+    """
+    target = has_axis[:, None].expand_as(logits).to(logits.dtype)
+    presence = F.binary_cross_entropy_with_logits(logits, target)
+    if has_axis.any():
+        direction = sign_invariant_l1(directions[has_axis], axis_directions[has_axis, None])
+        true_feet = axis_feet(points[has_axis], axis_directions[has_axis], axis_points[has_axis])
+        foot = (feet[has_axis] - true_feet).norm(dim=-1) / offset_scale
+        direction, foot = direction.mean(), foot.mean()
+    else:
+        direction = foot = (directions.sum() + feet.sum()) * 0.0
+    return {
+        "loss": presence + direction + foot,
+        "presence": presence,
+        "direction": direction,
+        "foot": foot,
+    }

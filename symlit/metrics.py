@@ -26,11 +26,14 @@ from torch import Tensor
 from torchmetrics import Metric
 from torchmetrics.classification import BinaryAUROC
 
-from symlit.detections import FusedPlanes
-from symlit.geometry import plane_match_errors
+from symlit.detections import FusedAxes, FusedPlanes
+from symlit.geometry import axis_match_errors, extent_along, plane_match_errors
 
 #: Bin keys of the metrics file (DESIGN.md section 5), in order.
 BIN_KEYS = ("all", "occ_lt60", "occ_60_80", "occ_ge80", "circ_lt10", "circ_10_15", "circ_ge15")
+#: All instances, then the occlusion bins: the bins of the figures per instance (axes
+#: have no visible circumference).
+OCCLUSION_KEYS = BIN_KEYS[:4]
 
 
 def match_planes(
@@ -95,6 +98,12 @@ def bin_membership(values: Tensor, edges: Sequence[float]) -> Tensor:
     """(*, len(edges) + 1) bool: which of the bins split at ``edges`` each value is in."""
     index = torch.bucketize(values, torch.tensor(edges, dtype=values.dtype), right=True)
     return torch.nn.functional.one_hot(index, len(edges) + 1).bool()
+
+
+def occlusion_membership(occlusion: Tensor, edges: Sequence[float]) -> Tensor:
+    """(B, 4) bool: which of :data:`OCCLUSION_KEYS` each instance is in (``all`` always)."""
+    everything = torch.ones_like(occlusion, dtype=torch.bool)[:, None]
+    return torch.cat([everything, bin_membership(occlusion, edges)], dim=1)
 
 
 def pr_from_histograms(gt_hist: Tensor, fp_hist: Tensor, num_gt: Tensor) -> dict[str, Tensor]:
@@ -197,7 +206,106 @@ class BinnedAUROC(BinaryAUROC):
         self.confmat += binned_confusion_matrix(preds, target, self.thresholds)
 
 
-class SymmetryPR(Metric):
+class _BinnedPR(Metric):
+    """Histogram state, ``compute`` and ``plot`` shared by the PR metrics of planes and
+    axes: per key of :attr:`bin_keys` and ``d_th``, two histograms of scores over the
+    confidence grid (GT scores, false positives' confidences) and the GT counts."""
+
+    is_differentiable = False
+    higher_is_better = True
+    full_state_update = False
+    bin_keys: tuple[str, ...] = BIN_KEYS
+
+    def __init__(
+        self, distance_thresholds: Sequence[float], num_thresholds: int, **kwargs: Any
+    ) -> None:
+        super().__init__(**kwargs)
+        self.distance_thresholds = [float(d) for d in distance_thresholds]
+        self.num_thresholds = num_thresholds
+        shape = (len(self.bin_keys), len(self.distance_thresholds), num_thresholds + 1)
+        self.add_state("gt_hist", torch.zeros(shape, dtype=torch.long), dist_reduce_fx="sum")
+        self.add_state("fp_hist", torch.zeros(shape, dtype=torch.long), dist_reduce_fx="sum")
+        self.add_state(
+            "num_gt", torch.zeros(len(self.bin_keys), dtype=torch.long), dist_reduce_fx="sum"
+        )
+
+    def _add(
+        self, gt_score: Tensor, gt_member: Tensor, fp_confidence: Tensor, fp_member: Tensor
+    ) -> None:
+        """Add GT scores (G, D) of GT items in bins ``gt_member`` (G, bins) and the
+        confidences (F,) of predictions that are false positives at each ``d_th``
+        (``fp_member``: (F, D, bins))."""
+        size = self.num_thresholds + 1
+        gt_bins = score_bins(gt_score, self.num_thresholds)
+        confidence_bins = score_bins(fp_confidence, self.num_thresholds)
+        for bin_index in range(len(self.bin_keys)):
+            members = gt_member[:, bin_index]
+            self.num_gt[bin_index] += members.sum()
+            for d in range(len(self.distance_thresholds)):
+                self.gt_hist[bin_index, d] += torch.bincount(gt_bins[members, d], minlength=size)
+                chosen = fp_member[:, d, bin_index]
+                self.fp_hist[bin_index, d] += torch.bincount(
+                    confidence_bins[chosen], minlength=size
+                )
+
+    def compute(self) -> dict[str, Any]:
+        """Per bin key and ``d_th`` key (``"0.01"`` ...): precision, recall, pxr, ap,
+        num_gt (floats); and ``curves`` with the full precision and recall arrays."""
+        result = pr_from_histograms(self.gt_hist, self.fp_hist, self.num_gt[:, None])
+        table: dict[str, Any] = {}
+        for b, key in enumerate(self.bin_keys):
+            table[key] = {
+                f"{d:.2f}": {
+                    "precision": float(result["best_precision"][b, i]),
+                    "recall": float(result["best_recall"][b, i]),
+                    "pxr": float(result["pxr"][b, i]),
+                    "ap": float(result["ap"][b, i]),
+                    "num_gt": int(self.num_gt[b]),
+                    "threshold": float(result["best_threshold"][b, i]),
+                }
+                for i, d in enumerate(self.distance_thresholds)
+            }
+        table["curves"] = {
+            "thresholds": result["thresholds"],
+            "precision": result["precision"],
+            "recall": result["recall"],
+        }
+        return table
+
+    def plot(self, value: dict[str, Any] | None = None, bins: Sequence[str] | None = None):
+        """PR curves, one panel per bin, one line per d_th (like the paper's figures).
+
+        Returns:
+            the matplotlib figure.
+        """
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        value = value if value is not None else self.compute()
+        bins = self.bin_keys if bins is None else bins
+        curves = value["curves"]
+        figure, axes = plt.subplots(1, len(bins), figsize=(3.2 * len(bins), 3.2), squeeze=False)
+        for axis, key in zip(axes[0], bins, strict=True):
+            b = self.bin_keys.index(key)
+            for i, d in enumerate(self.distance_thresholds):
+                recall = curves["recall"][b, i].numpy()
+                precision = curves["precision"][b, i].numpy()
+                axis.plot(recall, precision, label=f"d_th={d:.2f}")
+            count = value[key][f"{self.distance_thresholds[0]:.2f}"]["num_gt"]
+            axis.set_title(f"{key} (n={count})")
+            axis.set_xlim(0, 1)
+            axis.set_ylim(0, 1.02)
+            axis.set_xlabel("recall")
+            axis.grid(alpha=0.3)
+        axes[0, 0].set_ylabel("precision")
+        axes[0, -1].legend(loc="lower left", fontsize=7)
+        figure.tight_layout()
+        return figure
+
+
+class SymmetryPR(_BinnedPR):
     """Precision-recall of reflective-plane detection per bin and distance threshold.
 
     ``update`` takes detected planes with confidences (:class:`FusedPlanes`, e.g. from
@@ -217,10 +325,6 @@ class SymmetryPR(Metric):
             every plane through the axis of a can mirrors it; GT planes are unchanged.
     """
 
-    is_differentiable = False
-    higher_is_better = True
-    full_state_update = False
-
     def __init__(
         self,
         distance_thresholds: Sequence[float],
@@ -231,19 +335,13 @@ class SymmetryPR(Metric):
         axis_planes: bool = False,
         **kwargs: Any,
     ) -> None:
-        super().__init__(**kwargs)
+        super().__init__(distance_thresholds, num_thresholds, **kwargs)
         if len(occlusion_edges) != 2 or len(circumference_edges) != 2:
             raise ValueError("SymmetryPR bins need two occlusion and two circumference edges")
-        self.distance_thresholds = [float(d) for d in distance_thresholds]
         self.angle_threshold = float(angle_threshold)
         self.occlusion_edges = [float(e) for e in occlusion_edges]
         self.circumference_edges = [float(e) for e in circumference_edges]
-        self.num_thresholds = num_thresholds
         self.axis_planes = axis_planes
-        shape = (len(BIN_KEYS), len(self.distance_thresholds), num_thresholds + 1)
-        self.add_state("gt_hist", torch.zeros(shape, dtype=torch.long), dist_reduce_fx="sum")
-        self.add_state("fp_hist", torch.zeros(shape, dtype=torch.long), dist_reduce_fx="sum")
-        self.add_state("num_gt", torch.zeros(len(BIN_KEYS), dtype=torch.long), dist_reduce_fx="sum")
 
     def update(
         self,
@@ -281,7 +379,6 @@ class SymmetryPR(Metric):
             distance,
         )
         evaluated = gt_mask.any(dim=1)  # instances without reflective planes do not count
-        confidence_bins = score_bins(planes.confidence, self.num_thresholds)  # (B, P)
         # GT scores: best confidence among matching predictions compared with that plane.
         num_gt_planes = gt_mask.shape[1]
         compared_one_hot = torch.nn.functional.one_hot(compared, num_gt_planes).bool()
@@ -296,7 +393,6 @@ class SymmetryPR(Metric):
                 device=gt_points.device,
             )
         )  # (B, G, D)
-        gt_bins = score_bins(gt_score, self.num_thresholds)
         false_positive = planes.mask[..., None] & ~matched & evaluated[:, None, None]
         if self.axis_planes:
             false_positive &= ~planes_through_axis(planes, *axis, self.angle_threshold, distance)
@@ -307,16 +403,9 @@ class SymmetryPR(Metric):
         )  # (B, G, 3)
         # Membership of each GT plane and of each prediction in the 7 bins.
         ones_gt = torch.ones_like(gt_mask)[..., None]
-        gt_member = (
-            torch.cat(
-                [
-                    ones_gt,
-                    occlusion_bins[:, None].expand(-1, num_gt_planes, -1),
-                    circumference_bins,
-                ],
-                dim=-1,
-            )
-            & gt_mask[..., None]
+        gt_member = torch.cat(
+            [ones_gt, occlusion_bins[:, None].expand(-1, num_gt_planes, -1), circumference_bins],
+            dim=-1,
         )  # (B, G, 7)
         pred_circumference = circumference_bins.gather(
             1, compared[..., None].expand(-1, -1, circumference_bins.shape[-1])
@@ -329,71 +418,106 @@ class SymmetryPR(Metric):
             ],
             dim=-1,
         )  # (B, P, 7)
+        self._add(
+            gt_score[gt_mask],
+            gt_member[gt_mask],
+            planes.confidence.reshape(-1),
+            (false_positive[..., None] & pred_member[:, :, None]).flatten(0, 1),
+        )
 
-        num_d, size = len(self.distance_thresholds), self.num_thresholds + 1
-        for bin_index in range(len(BIN_KEYS)):
-            members = gt_member[..., bin_index]  # (B, G)
-            self.num_gt[bin_index] += members.sum()
-            for d in range(num_d):
-                self.gt_hist[bin_index, d] += torch.bincount(
-                    gt_bins[..., d][members], minlength=size
-                )
-                chosen = false_positive[..., d] & pred_member[..., bin_index]
-                self.fp_hist[bin_index, d] += torch.bincount(
-                    confidence_bins[chosen], minlength=size
-                )
 
-    def compute(self) -> dict[str, Any]:
-        """Per bin key and ``d_th`` key (``"0.01"`` ...): precision, recall, pxr, ap,
-        num_gt (floats); and ``curves`` with the full precision and recall arrays."""
-        result = pr_from_histograms(self.gt_hist, self.fp_hist, self.num_gt[:, None])
-        table: dict[str, Any] = {}
-        for b, key in enumerate(BIN_KEYS):
-            table[key] = {
-                f"{d:.2f}": {
-                    "precision": float(result["best_precision"][b, i]),
-                    "recall": float(result["best_recall"][b, i]),
-                    "pxr": float(result["pxr"][b, i]),
-                    "ap": float(result["ap"][b, i]),
-                    "num_gt": int(self.num_gt[b]),
-                    "threshold": float(result["best_threshold"][b, i]),
-                }
-                for i, d in enumerate(self.distance_thresholds)
-            }
-        table["curves"] = {
-            "thresholds": result["thresholds"],
-            "precision": result["precision"],
-            "recall": result["recall"],
-        }
-        return table
+def match_axes(
+    axes: FusedAxes,
+    gt_directions: Tensor,
+    gt_points: Tensor,
+    gt_extent: Tensor,
+    has_axis: Tensor,
+    angle_threshold: float,
+    distance_thresholds: Tensor,
+) -> Tensor:
+    """(B, A, D) bool: which predicted axes match their instance's GT axis: the angle at
+    most ``angle_threshold`` degrees and the lines at most ``d_th`` apart over the object's
+    extent (:func:`symlit.geometry.axis_match_errors`)."""
+    angles, distance = axis_match_errors(
+        axes.directions.to(gt_points.dtype),
+        axes.points.to(gt_points.dtype),
+        gt_directions,
+        gt_points,
+        gt_extent,
+    )
+    close = (angles <= angle_threshold)[..., None] & (distance[..., None] <= distance_thresholds)
+    return close & (axes.mask & has_axis[:, None])[..., None]
 
-    def plot(self, value: dict[str, Any] | None = None, bins: Sequence[str] = BIN_KEYS):
-        """PR curves, one panel per bin, one line per d_th (like the paper's figures).
 
-        Returns:
-            the matplotlib figure.
+class AxisPR(_BinnedPR):
+    """Precision-recall of rotation-axis detection per occlusion bin and distance threshold.
+
+    An instance with a GT axis is one GT item: its score is the best confidence among its
+    predicted axes that match it (:func:`match_axes`), 0 if none; every other predicted axis
+    of an annotated instance (on an instance without an axis, or not matching) is a false
+    positive at its confidence. ``compute`` gives the same table as :class:`SymmetryPR`
+    for :data:`OCCLUSION_KEYS`.
+
+    Args:
+        distance_thresholds: d_th values, metres.
+        angle_threshold: degrees.
+        occlusion_edges: occlusion bin edges (0.6, 0.8).
+        num_thresholds: confidence grid size.
+    """
+
+    bin_keys = OCCLUSION_KEYS
+
+    def __init__(
+        self,
+        distance_thresholds: Sequence[float],
+        angle_threshold: float,
+        occlusion_edges: Sequence[float],
+        num_thresholds: int = 1000,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(distance_thresholds, num_thresholds, **kwargs)
+        if len(occlusion_edges) != 2:
+            raise ValueError("AxisPR bins need two occlusion edges")
+        self.angle_threshold = float(angle_threshold)
+        self.occlusion_edges = [float(e) for e in occlusion_edges]
+
+    def update(
+        self,
+        gt_directions: Tensor,
+        gt_points: Tensor,
+        has_axis: Tensor,
+        points: Tensor,
+        occlusion: Tensor,
+        axes: FusedAxes,
+    ) -> None:
+        """Add a batch of instances.
+
+        Args:
+            gt_directions: (B, 3) unit GT axes, gt_points: (B, 3) a point on each, has_axis:
+                (B,) bool, the instances that have one.
+            points: (B, N, 3) each instance's observed points (the extent along its axis).
+            occlusion: (B,) occlusion degree; NaN for unannotated instances, which count
+                nowhere.
+            axes: the detections of the B instances.
         """
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        value = value if value is not None else self.compute()
-        curves = value["curves"]
-        figure, axes = plt.subplots(1, len(bins), figsize=(3.2 * len(bins), 3.2), squeeze=False)
-        for axis, key in zip(axes[0], bins, strict=True):
-            b = BIN_KEYS.index(key)
-            for i, d in enumerate(self.distance_thresholds):
-                recall = curves["recall"][b, i].numpy()
-                precision = curves["precision"][b, i].numpy()
-                axis.plot(recall, precision, label=f"d_th={d:.2f}")
-            count = value[key][f"{self.distance_thresholds[0]:.2f}"]["num_gt"]
-            axis.set_title(f"{key} (n={count})")
-            axis.set_xlim(0, 1)
-            axis.set_ylim(0, 1.02)
-            axis.set_xlabel("recall")
-            axis.grid(alpha=0.3)
-        axes[0, 0].set_ylabel("precision")
-        axes[0, -1].legend(loc="lower left", fontsize=7)
-        figure.tight_layout()
-        return figure
+        distance = torch.tensor(
+            self.distance_thresholds, device=gt_points.device, dtype=gt_points.dtype
+        )
+        extent = extent_along(points.to(gt_points.dtype), gt_points, gt_directions)
+        matched = match_axes(
+            axes, gt_directions, gt_points, extent, has_axis, self.angle_threshold, distance
+        )  # (B, A, D)
+        confidence = axes.confidence.to(gt_points.dtype)
+        annotated = occlusion.isfinite()
+        gt_score = torch.where(matched, confidence[..., None], 0.0).amax(dim=1)  # (B, D)
+        if not axes.mask.shape[1]:
+            gt_score = torch.zeros_like(gt_score)
+        false_positive = axes.mask[..., None] & ~matched & annotated[:, None, None]
+        member = occlusion_membership(occlusion.to(gt_points.dtype), self.occlusion_edges)
+        gt_items = has_axis & annotated
+        self._add(
+            gt_score[gt_items],
+            member[gt_items],
+            confidence.reshape(-1),
+            (false_positive[..., None] & member[:, None, None]).flatten(0, 1),
+        )

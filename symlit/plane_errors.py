@@ -59,18 +59,15 @@ from symlit.geometry import (
     reflect_points,
     transform_points,
 )
-from symlit.metrics import bin_membership, pr_from_histograms, score_bins
+from symlit.metrics import (
+    OCCLUSION_KEYS,
+    occlusion_membership,
+    pr_from_histograms,
+    score_bins,
+)
 
-#: The bins of these figures: all instances, then the occlusion bins.
-OCCLUSION_KEYS = ("all", "occ_lt60", "occ_60_80", "occ_ge80")
 #: Angle limits of the ``within_<k>_deg`` shares.
 ANGLE_LIMITS = (5.0, 10.0, 15.0)
-
-
-def occlusion_membership(occlusion: Tensor, edges: Sequence[float]) -> Tensor:
-    """(B, 4) bool: which of :data:`OCCLUSION_KEYS` each instance is in (``all`` always)."""
-    everything = torch.ones_like(occlusion, dtype=torch.bool)[:, None]
-    return torch.cat([everything, bin_membership(occlusion, edges)], dim=1)
 
 
 def paper_matches(

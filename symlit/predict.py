@@ -25,6 +25,7 @@ from typing import Any
 import hydra
 import matplotlib.pyplot as plt
 import numpy as np
+import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 from torch.utils.data import DataLoader
@@ -146,19 +147,34 @@ def draw_frame(
             label += f", class {class_id}" if class_id else ""
         drawings.append(
             InstanceDrawing(
-                label, pixel_rows, pixel_cols, observed_points(frame, instance), row["planes"]
+                label,
+                pixel_rows,
+                pixel_cols,
+                observed_points(frame, instance),
+                row["planes"],
+                row.get("axes", []),
             )
         )
     if "image" in cfg.views:
         figure = draw_frame_planes(
-            frame.color, drawings, cfg.overlay.min_confidence, cfg.overlay.faint, cfg.overlay.band
+            frame.color,
+            drawings,
+            cfg.overlay.min_confidence,
+            cfg.overlay.faint,
+            cfg.overlay.band,
+            torch.as_tensor(frame.meta.intrinsics, dtype=torch.float64),
         )
         figure.savefig(out / f"overlay_{frame_name(frame.frame_id)}.png", dpi=figure.dpi)
         plt.close(figure)
     if "3d" in cfg.views:
         for drawing, row in zip(drawings, rows, strict=True):
             figure = draw_instance_planes(
-                drawing.points, row["planes"], None, None, f"{frame.frame_id}, {drawing.label}"
+                drawing.points,
+                row["planes"],
+                None,
+                None,
+                f"{frame.frame_id}, {drawing.label}",
+                predicted_axes=drawing.axes,
             )
             figure.savefig(out / f"planes_{frame_name(frame.frame_id)}_{row['instance']}.png")
             plt.close(figure)

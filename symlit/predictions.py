@@ -1,12 +1,14 @@
 """The predictions file, ``predictions.jsonl``: one JSON object per instance.
 
     {"frame": "data/0001/000001", "class_id": 1, "instance": 0,
-     "planes": [{"normal": [nx, ny, nz], "point": [x, y, z], "confidence": c}, ...]}
+     "planes": [{"normal": [nx, ny, nz], "point": [x, y, z], "confidence": c}, ...],
+     "axes": [{"direction": [dx, dy, dz], "point": [x, y, z], "confidence": c}]}
 
-Camera frame, metres, planes best first. ``symlit.predict`` and ``symlit.evaluate`` write
-it, ``symlit.evaluate predictions=FILE`` scores it; frame ids are accepted relative to
+Camera frame, metres, planes best first; ``axes`` only from methods that detect rotation
+axes. ``symlit.predict`` and ``symlit.evaluate`` write it, ``symlit.evaluate
+predictions=FILE`` scores it; frame ids are accepted relative to
 the dataset root or to its ``data/`` folder. JSON is read and written here only: inside,
-planes are :class:`symlit.detections.FusedPlanes`.
+planes are :class:`symlit.detections.FusedPlanes` and axes :class:`~symlit.detections.FusedAxes`.
 """
 
 from __future__ import annotations
@@ -19,96 +21,107 @@ from typing import Any
 import torch
 
 from symlit.data.ycb import DatasetError, normalise_frame_id
-from symlit.detections import Detections, FusedPlanes
+from symlit.detections import Detections, FusedAxes, FusedPlanes
+
+#: The entry keys of each kind of detection: its vector, its point, its confidence.
+ENTRY_KEYS = {FusedPlanes: "normal", FusedAxes: "direction"}
 
 
-def planes_to_json(planes: FusedPlanes, index: int) -> list[dict[str, Any]]:
-    """The real planes of one object, best first, as predictions-file entries."""
-    entries = []
-    for k in range(planes.mask.shape[1]):
-        if planes.mask[index, k]:
-            entries.append(
-                {
-                    "normal": [round(float(v), 6) for v in planes.normals[index, k]],
-                    "point": [round(float(v), 6) for v in planes.points[index, k]],
-                    "confidence": round(float(planes.confidence[index, k]), 6),
-                }
-            )
-    return entries
+def entries_to_json(found: FusedPlanes | FusedAxes, index: int) -> list[dict[str, Any]]:
+    """The real planes (or axes) of one object, best first, as predictions-file entries."""
+    vectors = found.normals if isinstance(found, FusedPlanes) else found.directions
+    return [
+        {
+            ENTRY_KEYS[type(found)]: [round(float(v), 6) for v in vectors[index, k]],
+            "point": [round(float(v), 6) for v in found.points[index, k]],
+            "confidence": round(float(found.confidence[index, k]), 6),
+        }
+        for k in range(found.mask.shape[1])
+        if found.mask[index, k]
+    ]
 
 
-def planes_from_json(rows: list[list[dict[str, Any]]], source: str | Path) -> FusedPlanes:
-    """Pad a batch of predictions-file plane lists into :class:`FusedPlanes`."""
+def entries_from_json(
+    rows: list[list[dict[str, Any]]], kind: type[FusedPlanes] | type[FusedAxes], source: str | Path
+) -> FusedPlanes | FusedAxes:
+    """Pad a batch of predictions-file entry lists into ``kind`` (float64)."""
+    vector_key = ENTRY_KEYS[kind]
     size = max([len(r) for r in rows] + [1])
-    normals = torch.zeros(len(rows), size, 3, dtype=torch.float64)
-    points = torch.zeros_like(normals)
+    vectors = torch.zeros(len(rows), size, 3, dtype=torch.float64)
+    points = torch.zeros_like(vectors)
     confidence = torch.zeros(len(rows), size, dtype=torch.float64)
     mask = torch.zeros(len(rows), size, dtype=torch.bool)
     for b, entries in enumerate(rows):
-        for k, plane in enumerate(entries):
+        for k, entry in enumerate(entries):
             try:
-                normals[b, k] = torch.tensor(plane["normal"], dtype=torch.float64)
-                points[b, k] = torch.tensor(plane["point"], dtype=torch.float64)
-                confidence[b, k] = float(plane["confidence"])
+                vectors[b, k] = torch.tensor(entry[vector_key], dtype=torch.float64)
+                points[b, k] = torch.tensor(entry["point"], dtype=torch.float64)
+                confidence[b, k] = float(entry["confidence"])
             except (KeyError, TypeError, ValueError, RuntimeError) as error:
                 raise DatasetError(
-                    f"{source}: a plane needs 'normal' [3], 'point' [3] and 'confidence', "
-                    f"got {plane!r}"
+                    f"{source}: an entry needs '{vector_key}' [3], 'point' [3] and "
+                    f"'confidence', got {entry!r}"
                 ) from error
             mask[b, k] = True
-    normals = torch.nn.functional.normalize(normals, dim=-1)
-    return FusedPlanes(normals, points, confidence, mask)
+    vectors = torch.nn.functional.normalize(vectors, dim=-1)
+    return kind(vectors, points, confidence, mask)
 
 
 def prediction_rows(detections: Detections) -> list[dict[str, Any]]:
     """One predictions-file row per instance of ``detections``."""
-    return [
-        {
+    rows = []
+    for b, (frame, instance) in enumerate(zip(detections.frame, detections.instance, strict=True)):
+        row = {
             "frame": frame,
             "class_id": int(detections.class_id[b]),
             "instance": instance,
-            "planes": planes_to_json(detections.planes, b),
+            "planes": entries_to_json(detections.planes, b),
         }
-        for b, (frame, instance) in enumerate(
-            zip(detections.frame, detections.instance, strict=True)
-        )
-    ]
+        if detections.axes is not None:
+            row["axes"] = entries_to_json(detections.axes, b)
+        rows.append(row)
+    return rows
 
 
 #: A row's instance: frame id, class id, and instance index (None where the row has none).
 RowKey = tuple[str, int, int | None]
+#: A row's detections: ``planes`` and, from methods that detect them, ``axes``.
+RowEntries = dict[str, list[dict[str, Any]]]
 
 
-def _plane_problem(plane: Any) -> str | None:
-    """What is wrong with one plane entry, or None."""
-    if not isinstance(plane, dict):
-        return f"a plane must be an object, got {plane!r}"
-    for key in ("normal", "point"):
-        value = plane.get(key)
+def _entry_problem(entry: Any, vector_key: str) -> str | None:
+    """What is wrong with one plane (``vector_key`` "normal") or axis ("direction") entry,
+    or None."""
+    what = "a plane" if vector_key == "normal" else "an axis"
+    if not isinstance(entry, dict):
+        return f"{what} must be an object, got {entry!r}"
+    for key in (vector_key, "point"):
+        value = entry.get(key)
         if not (isinstance(value, list) and len(value) == 3):
             return f"'{key}' must be 3 numbers, got {value!r}"
         if not all(isinstance(v, int | float) and math.isfinite(v) for v in value):
             return f"'{key}' must be finite, got {value!r}"
-    if math.hypot(*plane["normal"]) < 1e-9:
-        return f"'normal' has length 0: {plane['normal']!r}"
-    confidence = plane.get("confidence")
+    if math.hypot(*entry[vector_key]) < 1e-9:
+        return f"'{vector_key}' has length 0: {entry[vector_key]!r}"
+    confidence = entry.get("confidence")
     if not (isinstance(confidence, int | float) and 0.0 <= confidence <= 1.0):
         return f"'confidence' must be a number in [0, 1], got {confidence!r}"
     return None
 
 
-def read_predictions(path: str | Path) -> dict[RowKey, list[dict[str, Any]]]:
-    """A predictions file, checked: ``(frame id, class id, instance) -> planes``.
+def read_predictions(path: str | Path) -> dict[RowKey, RowEntries]:
+    """A predictions file, checked: ``(frame id, class id, instance) -> entries``.
 
     Frame ids are accepted in either form; ``instance`` may be left out (YCB-Video has one
     instance per class and frame). Every row needs ``planes`` (``[]`` for none), every
     plane a finite ``point``, a finite non-zero ``normal`` and a ``confidence`` in [0, 1];
-    one row per instance. Anything else raises a :class:`DatasetError` naming the line.
+    ``axes``, where a row has them, the same with a ``direction``; one row per instance.
+    Anything else raises a :class:`DatasetError` naming the line.
     """
     path = Path(path)
     if not path.is_file():
         raise DatasetError(f"{path}: predictions file not found")
-    table: dict[RowKey, list[dict[str, Any]]] = {}
+    table: dict[RowKey, RowEntries] = {}
     lines: dict[RowKey, int] = {}
     for number, line in enumerate(path.read_text().splitlines(), start=1):
         if not line.strip():
@@ -127,24 +140,29 @@ def read_predictions(path: str | Path) -> dict[RowKey, list[dict[str, Any]]]:
                 f"{path}:{number}: expected a JSON object with 'frame', 'class_id', "
                 f"'planes' (and optionally 'instance'): {error!r}"
             ) from error
-        if not isinstance(planes, list):
-            raise DatasetError(f"{path}:{number}: 'planes' must be a list, got {planes!r}")
-        for plane in planes:
-            problem = _plane_problem(plane)
-            if problem is not None:
-                raise DatasetError(f"{path}:{number}: {problem}")
+        entries = (
+            {"planes": planes} if "axes" not in row else {"planes": planes, "axes": row["axes"]}
+        )
+        for name, vector_key in (("planes", "normal"), ("axes", "direction")):
+            found = entries.get(name, [])
+            if not isinstance(found, list):
+                raise DatasetError(f"{path}:{number}: '{name}' must be a list, got {found!r}")
+            for entry in found:
+                problem = _entry_problem(entry, vector_key)
+                if problem is not None:
+                    raise DatasetError(f"{path}:{number}: {problem}")
         if key in lines:
             raise DatasetError(
                 f"{path}:{number}: a second row for frame {key[0]}, class {key[1]}, instance "
                 f"{key[2]} (the first is line {lines[key]}); expected one row per instance"
             )
         lines[key] = number
-        table[key] = planes
+        table[key] = entries
     return table
 
 
 def check_rows_known(
-    table: dict[RowKey, list[dict[str, Any]]],
+    table: dict[RowKey, RowEntries],
     instances: list[tuple[str, int, int]],
     source: str | Path,
     skipped_frames: set[str],
@@ -175,7 +193,12 @@ def check_rows_known(
         )
 
 
-def planes_of(table: dict[RowKey, list[dict[str, Any]]], key: RowKey) -> list[dict[str, Any]]:
-    """The planes a file gives an instance (its row, else its frame and class's row
-    without ``instance``; none if neither is there)."""
-    return table.get(key, table.get((*key[:2], None), []))
+def entries_of(table: dict[RowKey, RowEntries], key: RowKey, name: str) -> list[dict[str, Any]]:
+    """The ``planes`` or ``axes`` a file gives an instance (its row, else its frame and
+    class's row without ``instance``; none if neither is there)."""
+    return table.get(key, table.get((*key[:2], None), {})).get(name, [])
+
+
+def has_axes(table: dict[RowKey, RowEntries]) -> bool:
+    """Whether the file comes from a method that detects axes (a row has ``axes``)."""
+    return any("axes" in entries for entries in table.values())

@@ -8,7 +8,7 @@ the loader's order.
 - :class:`NetworkPredictor`: a trained :class:`SymmetryModule` through ``trainer.predict``
   (batching, devices and precision as in training) and its ``predict_step``;
 - :class:`GeometricPredictor`: the geometric baseline (Ecins et al.) on every valid pixel
-  of each instance, with the frame's depth image;
+  of each instance, with the frame's depth image (planes and, with ``axes``, the axis);
 - :class:`FilePredictor`: planes read from a predictions file.
 """
 
@@ -19,19 +19,24 @@ import warnings
 import zlib
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Protocol
 
 import lightning as L
 import torch
 from rich.progress import track
 from torch.utils.data import DataLoader
 
-from symlit.baselines.geometric import GeometricConfig, detect_planes
+from symlit.baselines.geometric import (
+    GeometricConfig,
+    axis_of_cloud,
+    planes_of_cloud,
+    prepare_cloud,
+)
 from symlit.data.samples import observed_points
 from symlit.data.ycb import Frame
-from symlit.detections import Detections, FusedPlanes
+from symlit.detections import Detections, FusedAxes, FusedPlanes
 from symlit.model.module import SymmetryModule
-from symlit.predictions import RowKey, planes_from_json, planes_of
+from symlit.predictions import RowEntries, RowKey, entries_from_json, entries_of, has_axes
 from symlit.verification import InferenceConfig
 
 
@@ -91,27 +96,30 @@ class GeometricPredictor:
         self.seed = seed
         self.frame = frame
 
-    def detect_instance(self, frame: Frame, instance: int) -> FusedPlanes:
-        """The planes of one instance: (1, K) :class:`FusedPlanes`."""
+    def detect_instance(self, frame: Frame, instance: int) -> tuple[FusedPlanes, FusedAxes]:
+        """The planes and the axis of one instance: (1, K) :class:`FusedPlanes` and (1, 1)
+        :class:`FusedAxes` (none where ``config.axes`` is None)."""
         key = zlib.crc32(f"{frame.frame_id}/{instance}".encode())
         generator = torch.Generator().manual_seed(self.seed * 2**32 + key)
-        return detect_planes(
-            observed_points(frame, instance),
-            self.config,
-            depth=torch.from_numpy(frame.depth),
-            intrinsics=torch.as_tensor(frame.meta.intrinsics, dtype=torch.float32),
-            generator=generator,
-        )
+        depth = torch.from_numpy(frame.depth)
+        intrinsics = torch.as_tensor(frame.meta.intrinsics, dtype=torch.float32)
+        cloud = prepare_cloud(observed_points(frame, instance), self.config, generator)
+        planes = planes_of_cloud(cloud, self.config, depth, intrinsics, generator)
+        return planes, axis_of_cloud(cloud, self.config, depth, intrinsics, generator)
 
     def detect(self, loader: DataLoader) -> Iterator[Detections]:
         for batch in track(loader, description="Geometric baseline", transient=True):
             if batch is None:
                 continue
-            planes = [
-                self.detect_instance(self.frame(frame_id), instance)
-                for frame_id, instance in zip(batch["frame"], batch["instance"], strict=True)
-            ]
-            yield Detections.of_batch(batch, FusedPlanes.cat(planes))
+            planes, axes = zip(
+                *(
+                    self.detect_instance(self.frame(frame_id), instance)
+                    for frame_id, instance in zip(batch["frame"], batch["instance"], strict=True)
+                ),
+                strict=True,
+            )
+            axes_found = None if self.config.axes is None else FusedAxes.cat(axes)
+            yield Detections.of_batch(batch, FusedPlanes.cat(planes), axes_found)
 
 
 def accelerator(device: str) -> str:
@@ -144,23 +152,29 @@ def prediction_trainer(device: str, precision: str) -> L.Trainer:
 
 
 class FilePredictor:
-    """Planes read from a predictions file; instances missing from it have none.
+    """Planes (and axes) read from a predictions file; instances missing from it have none.
 
     Args:
-        table: ``(frame id, class id, instance) -> plane entries``
+        table: ``(frame id, class id, instance) -> entries``
             (:func:`symlit.predictions.read_predictions`).
         source: the file, named in errors about its entries.
     """
 
-    def __init__(self, table: dict[RowKey, list[dict[str, Any]]], source: Path) -> None:
+    def __init__(self, table: dict[RowKey, RowEntries], source: Path) -> None:
         self.table = table
         self.source = source
+        self.axes = has_axes(table)
 
     def detect(self, loader: DataLoader) -> Iterator[Detections]:
         for batch in track(loader, description="Scoring predictions", transient=True):
             if batch is None:
                 continue
             keys = zip(batch["frame"], batch["class_id"].tolist(), batch["instance"], strict=True)
-            rows = [planes_of(self.table, key) for key in keys]
-            planes = planes_from_json(rows, self.source)
-            yield Detections.of_batch(batch, planes)
+            keys = list(keys)
+            planes = [entries_of(self.table, key, "planes") for key in keys]
+            axes = [entries_of(self.table, key, "axes") for key in keys]
+            yield Detections.of_batch(
+                batch,
+                entries_from_json(planes, FusedPlanes, self.source),
+                entries_from_json(axes, FusedAxes, self.source) if self.axes else None,
+            )

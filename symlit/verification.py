@@ -36,7 +36,8 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from symlit.detections import FusedPlanes
+from symlit.axis_fusion import AxisFusionConfig, fuse_axes
+from symlit.detections import FusedAxes, FusedPlanes
 from symlit.geometry import (
     RegistrationConfig,
     Templates,
@@ -461,21 +462,25 @@ class InferenceConfig:
         ransac: the three-step RANSAC of the point-wise votes.
         verification: the verification of its planes and of the other candidates, or
             None for the RANSAC's planes and confidences alone (the paper's fusion).
+        axes: the fusion of the axis head's votes (networks with axes), or None.
     """
 
     ransac: RansacConfig
     verification: VerificationConfig | None
+    axes: AxisFusionConfig | None
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any]) -> InferenceConfig:
-        """Build from ``conf/inference/*.yaml`` (``ransac`` and ``verification`` keys)."""
-        missing = {"ransac", "verification"} - set(values)
+        """Build from ``conf/inference/*.yaml`` (``ransac``, ``verification`` and ``axes``
+        keys)."""
+        missing = {"ransac", "verification", "axes"} - set(values)
         if missing:
             raise ValueError(f"the inference config needs the keys {sorted(missing)}")
-        verification = values["verification"]
+        verification, axes = values["verification"], values["axes"]
         return cls(
             ransac=RansacConfig(**values["ransac"]),
             verification=None if verification is None else VerificationConfig(**verification),
+            axes=None if axes is None else AxisFusionConfig(**axes),
         )
 
 
@@ -675,6 +680,22 @@ def detect_network_planes(
         points, outputs, depth, intrinsics, config, generator, plane_limits, templates
     )
     return detected
+
+
+def detect_network_axes(
+    points: Tensor, outputs: Mapping[str, Tensor], config: InferenceConfig
+) -> FusedAxes | None:
+    """The axes of a network with the axis head (:func:`symlit.axis_fusion.fuse_axes`), or
+    None for a network without it or an inference config without ``axes``."""
+    if config.axes is None or "axis_logits" not in outputs:
+        return None
+    return fuse_axes(
+        points,
+        torch.sigmoid(outputs["axis_logits"].to(points.dtype)),
+        outputs["axis_directions"].to(points.dtype),
+        outputs["axis_feet"].to(points.dtype),
+        config.axes,
+    )
 
 
 def class_plane_limits(planes_per_class: Sequence[int] | None, class_ids: Tensor) -> Tensor | None:

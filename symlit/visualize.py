@@ -1,4 +1,5 @@
-"""Drawings of detected planes: over the colour image, and an object's points in 3-D."""
+"""Drawings of detected planes and axes: over the colour image, and an object's points in
+3-D."""
 
 from __future__ import annotations
 
@@ -10,7 +11,13 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from symlit.geometry import plane_basis, plane_from_normal_point, signed_distance
+from symlit.geometry import (
+    extent_along,
+    plane_basis,
+    plane_from_normal_point,
+    project,
+    signed_distance,
+)
 
 
 @dataclass(frozen=True)
@@ -22,6 +29,7 @@ class InstanceDrawing:
         rows, cols: (V,) image pixel of each of its valid pixels.
         points: (V, 3) those pixels back-projected, camera frame, metres.
         planes: its predictions-file plane entries (``normal``, ``point``, ``confidence``).
+        axes: its predictions-file axis entries (``direction``, ``point``, ``confidence``).
     """
 
     label: str
@@ -29,6 +37,15 @@ class InstanceDrawing:
     cols: np.ndarray
     points: Tensor
     planes: list[dict[str, Any]]
+    axes: list[dict[str, Any]]
+
+
+def axis_segment(direction: Tensor, point: Tensor, cloud: Tensor) -> Tensor:
+    """(2, 3) the stretch of the axis ``(point, direction)`` ((3,) each) along which the
+    cloud (N, 3) lies, metres."""
+    direction = direction / direction.norm()
+    extent = extent_along(cloud[None], point[None], direction[None])[0]  # (2,)
+    return point + extent[:, None] * direction
 
 
 def draw_frame_planes(
@@ -37,11 +54,14 @@ def draw_frame_planes(
     min_confidence: float,
     faint: bool,
     band: float,
+    intrinsics: Tensor | None = None,
 ):
-    """The colour image with each detected plane drawn where it cuts its object.
+    """The colour image with each detected plane drawn where it cuts its object, and each
+    axis where it runs through it.
 
     A plane is drawn as the instance's visible pixels within ``band`` of it (a line
-    across the object), in the instance's colour, labelled with its confidence. Planes
+    across the object), in the instance's colour, labelled with its confidence; an axis
+    (with ``intrinsics``) as the dashed projection of its stretch along the object. Those
     below ``min_confidence`` are drawn faint, or left out when ``faint`` is False. The
     figure has the image's size in pixels (at its dpi).
 
@@ -51,6 +71,7 @@ def draw_frame_planes(
         min_confidence: planes below are faint or left out.
         faint: draw the planes below ``min_confidence`` faint instead of leaving them out.
         band: metres from the plane.
+        intrinsics: (3, 3) the camera matrix, to draw the axes (None: planes only).
 
     Returns:
         the matplotlib figure.
@@ -84,6 +105,8 @@ def draw_frame_planes(
                 label=f"{drawing.label}: {strong_count} of {len(drawing.planes)} plane(s)",
             )
         )
+        if intrinsics is not None:
+            _draw_axes(axis, drawing, intrinsics, colour, min_confidence, faint, width)
         shown = [p for p in drawing.planes if faint or p["confidence"] >= min_confidence]
         if not shown:
             continue
@@ -124,6 +147,38 @@ def draw_frame_planes(
     return figure
 
 
+def _draw_axes(
+    axis: Any,
+    drawing: InstanceDrawing,
+    intrinsics: Tensor,
+    colour: Any,
+    min_confidence: float,
+    faint: bool,
+    width: int,
+) -> None:
+    """The instance's axes as dashed lines over the image (see :func:`draw_frame_planes`)."""
+    for entry in drawing.axes:
+        strong = entry["confidence"] >= min_confidence
+        if not (strong or faint):
+            continue
+        segment = axis_segment(
+            torch.tensor(entry["direction"], dtype=torch.float64),
+            torch.tensor(entry["point"], dtype=torch.float64),
+            drawing.points.to(torch.float64),
+        )
+        ends = project(segment, intrinsics.to(torch.float64)).numpy()  # (2, 2) pixels
+        alpha = 0.9 if strong else 0.3
+        axis.plot(ends[:, 0], ends[:, 1], color=colour, lw=2, ls="--", alpha=alpha)
+        axis.annotate(
+            f"axis {entry['confidence']:.2f}",
+            (float(ends[1, 0]), float(ends[1, 1])),
+            fontsize=max(6.0, 8.0 * width / 640),
+            color="black",
+            alpha=1.0 if strong else 0.5,
+            bbox={"boxstyle": "round,pad=0.15", "fc": colour, "ec": "none", "alpha": alpha},
+        )
+
+
 def _plane_patch(normal: Tensor, point: Tensor, cloud: Tensor) -> np.ndarray:
     """(5, 3) closed outline of the plane's square patch over the cloud's extent."""
     first, second = plane_basis(normal[None])
@@ -142,9 +197,12 @@ def draw_instance_planes(
     gt_points: Tensor | None,
     title: str,
     max_points: int = 3000,
+    predicted_axes: Sequence[dict[str, Any]] = (),
+    gt_axis: tuple[Tensor, Tensor] | None = None,
 ):
     """An object's points with its predicted planes (filled, by confidence) and GT planes
-    (dashed outlines), camera frame, seen from the camera.
+    (dashed outlines), and its predicted and GT rotation axes (solid and dashed lines),
+    camera frame, seen from the camera.
 
     Args:
         points: (N, 3) the object's points, metres.
@@ -152,6 +210,9 @@ def draw_instance_planes(
         gt_normals, gt_points: (K, 3) the GT planes, or None (no ground truth).
         title: figure title.
         max_points: points drawn at most (an even subset).
+        predicted_axes: predictions-file axis entries (``direction``, ``point``,
+            ``confidence``).
+        gt_axis: the GT axis's direction and point ((3,) each), or None.
 
     Returns:
         the matplotlib figure.
@@ -181,6 +242,21 @@ def draw_instance_planes(
     for normal, point in zip(gt_normals.double(), gt_points.double(), strict=True):
         patch = _plane_patch(normal, point, cloud)
         axis.plot(*patch.T, color="tab:green", linestyle="--", label="GT")
+    for entry in predicted_axes:
+        segment = axis_segment(
+            torch.tensor(entry["direction"], dtype=torch.float64),
+            torch.tensor(entry["point"], dtype=torch.float64),
+            cloud,
+        )
+        axis.plot(
+            *segment.T.numpy(),
+            color="tab:purple",
+            lw=2,
+            label=f"predicted axis, conf {entry['confidence']:.2f}",
+        )
+    if gt_axis is not None:
+        segment = axis_segment(gt_axis[0].double(), gt_axis[1].double(), cloud)
+        axis.plot(*segment.T.numpy(), color="tab:green", lw=2, ls="--", label="GT axis")
     # Camera frame: x right, y down, z away from the camera.
     axis.view_init(elev=-70, azim=-90)
     middle = cloud.median(dim=0).values

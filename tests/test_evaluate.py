@@ -51,6 +51,8 @@ WRITTEN_KEYS = {
     "axis_planes",
     "skipped",
 }
+#: The keys of a method that detects axes too.
+WRITTEN_WITH_AXES = WRITTEN_KEYS | {"axes"}
 
 
 def assert_same_figures(rescored: dict, original: dict) -> None:
@@ -105,6 +107,10 @@ def test_scoring_a_predictions_file_of_the_gt_itself(ycb_root, tmp_path):
                         "frame": entry["frame"].removeprefix("data/"),
                         "class_id": entry["class_id"],
                         "planes": planes,
+                        # The GT axes of the cans, the others none.
+                        "axes": []
+                        if entry["axis"] is None
+                        else [{**entry["axis"], "confidence": 0.8}],
                     }
                 )
                 + "\n"
@@ -124,8 +130,11 @@ def test_scoring_a_predictions_file_of_the_gt_itself(ycb_root, tmp_path):
         found = entry is not entries[-1]
         assert row["recall"] == (1.0 if found else 0.0)
         assert row["median_angle_deg"] == (pytest.approx(0.0, abs=1e-3) if found else None)
-    assert set(metrics) == WRITTEN_KEYS
+    assert set(metrics) == WRITTEN_WITH_AXES
     assert metrics["skipped"] == []
+    axes = metrics["axes"]["all"]["0.01"]
+    assert axes["num_gt"] == sum(e["axis"] is not None for e in entries) > 0
+    assert (axes["precision"], axes["recall"]) == (1.0, 1.0)
     total = sum(len(e["planes"]) for e in entries)
     # SymmetryNet's protocol: the GT's own planes mirror the points exactly like the GT.
     symmetrynet = metrics["symmetrynet"]["all"]
@@ -181,8 +190,11 @@ def test_geometric_baseline_evaluation_of_the_real_sample(ycb_root, tmp_path):
         assert confidences == sorted(confidences, reverse=True)
         assert all(0 < c <= 1 for c in confidences)
     metrics = json.loads((out / "metrics.json").read_text())
-    assert set(metrics) == WRITTEN_KEYS
+    assert set(metrics) == WRITTEN_WITH_AXES
     assert metrics["skipped"] == []
+    # The sample frame's cans have axes: the axis table counts them.
+    assert metrics["axes"]["all"]["0.05"]["num_gt"] == sum(e["axis"] is not None for e in entries)
+    assert all(len(row["axes"]) <= 1 for row in rows)
     total = sum(len(e["planes"]) for e in entries)
     assert metrics["all"]["0.05"]["num_gt"] == total
     # Real planes are found on the real frame (seeded, so this is stable).
@@ -207,6 +219,8 @@ def test_an_unknown_method_is_reported(ycb_root, tmp_path):
 
 
 def test_network_evaluation_end_to_end(tmp_path):
+    """A network with the axis head trains, detects planes and axes, and its predictions
+    file scores to the same figures."""
     cache = tmp_path / "cache"
     train = subprocess.run(
         [
@@ -218,6 +232,7 @@ def test_network_evaluation_end_to_end(tmp_path):
             "trainer.max_epochs=1",
             "+trainer.limit_train_batches=2",
             "+trainer.limit_val_batches=1",
+            "model.axes=true",
             "hydra.run.dir=run",
         ],
         cwd=tmp_path,
@@ -236,6 +251,8 @@ def test_network_evaluation_end_to_end(tmp_path):
     assert all(r["frame"].startswith("data/") for r in rows)
     written = json.loads((out / "metrics.json").read_text())
     assert written["all"]["0.01"]["num_gt"] > 0
+    assert set(written) == WRITTEN_WITH_AXES and written["axes"]["all"]["0.01"]["num_gt"] > 0
+    assert all(len(row["axes"]) <= 1 for row in rows)
     # Scoring the written predictions again gives the same figures.
     again = tmp_path / "again"
     result = evaluate(

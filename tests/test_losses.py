@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import math
 
+import pytest
 import torch
 import torch.nn.functional as F
 
 from symlit.losses import (
+    axis_feet,
+    axis_loss,
     normal_loss,
     onplane_loss,
     onplane_targets,
@@ -154,3 +157,33 @@ def test_plane_set_loss_covers_every_gt_plane_and_ignores_samples_without_planes
         proposals, both_points, normals, points, torch.zeros_like(mask), reference, 0.01
     ).backward()
     assert torch.equal(proposals.grad, torch.zeros_like(proposals))
+
+
+def test_axis_loss_is_zero_presence_aside_on_exact_predictions_and_has_gradients():
+    """A can (axis z through (0.1, 0, 0.5)) and a box: exact directions (either sign) and
+    feet cost nothing but the cross-entropy; errors cost their hand value."""
+    points = torch.tensor(
+        [[[0.13, 0.0, 0.5], [0.1, -0.02, 0.45]], [[0.0, 0.0, 0.6], [0.01, 0, 0.6]]]
+    )
+    axis = torch.tensor([[0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
+    axis_point = torch.tensor([[0.1, 0.0, 0.5], [0.0, 0.0, 0.0]])
+    has_axis = torch.tensor([True, False])
+    feet = axis_feet(points, axis, axis_point)
+    assert torch.allclose(feet[0], torch.tensor([[-0.03, 0.0, 0.0], [0.0, 0.02, 0.0]]))
+    directions = torch.tensor([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]]).expand(2, 2, 3)
+    logits = torch.tensor([[20.0, 20.0], [-20.0, -20.0]], requires_grad=True)
+    exact = axis_loss(logits, directions, feet, points, axis, axis_point, has_axis, 0.01)
+    assert float(exact["direction"]) == 0.0 and float(exact["foot"]) == pytest.approx(0.0, abs=1e-6)
+    assert float(exact["presence"]) < 1e-8
+    # A 1 cm foot error at offset scale 1 cm costs 1; a perpendicular direction costs 2 (L1).
+    wrong_feet = feet + torch.tensor([0.0, 0.01, 0.0])
+    wrong_directions = torch.tensor([1.0, 0.0, 0.0]).expand(2, 2, 3).clone().requires_grad_()
+    loss = axis_loss(
+        logits * 0, wrong_directions, wrong_feet, points, axis, axis_point, has_axis, 0.01
+    )
+    assert float(loss["foot"]) == pytest.approx(1.0, rel=1e-5)
+    assert float(loss["direction"]) == pytest.approx(2.0)
+    assert float(loss["presence"]) == pytest.approx(math.log(2.0), rel=1e-5)
+    loss["loss"].backward()
+    assert float(wrong_directions.grad[0].abs().sum()) > 0  # the can's points are trained
+    assert float(wrong_directions.grad[1].abs().sum()) == 0  # the box's are not

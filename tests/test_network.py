@@ -17,6 +17,7 @@ def small_net(
     plane_proposals: int = 0,
     class_embedding: int = 4,
     batch_norm: bool = False,
+    axes: bool = False,
 ) -> SymmetryNet:
     torch.manual_seed(0)
     cnn = PSPEmbedding(8, [8, 16], 1, 16, [1, 2], 16)
@@ -31,6 +32,7 @@ def small_net(
         length_unit=0.003,
         plane_proposals=plane_proposals,
         batch_norm=batch_norm,
+        axes=axes,
     )
     return net.eval()
 
@@ -88,6 +90,28 @@ def test_plane_proposals_are_unit_planes_that_follow_rotations():
         (on_plane - centre) @ rotation.T + centre, turned["proposal_points"], atol=1e-5
     )
     assert torch.allclose(plain["onplane_logits"], turned["onplane_logits"], atol=1e-4)
+
+
+def test_the_axis_head_adds_outputs_that_follow_rotations_and_changes_nothing_else():
+    """With axes the network holds the same other parameters (drawn first) and gives the
+    same plane outputs; the axis directions and foot offsets turn with the cloud."""
+    plain_net = small_net(True, plane_proposals=2, batch_norm=True)
+    axis_net = small_net(True, plane_proposals=2, batch_norm=True, axes=True)
+    plain_state, axis_state = plain_net.state_dict(), axis_net.state_dict()
+    assert set(axis_state) - set(plain_state) and set(plain_state) < set(axis_state)
+    assert all(torch.equal(plain_state[key], axis_state[key]) for key in plain_state)
+    assert not any(key.startswith("axis_head") for key in plain_state)
+    plain, turned, rotation, _ = run_rotated(axis_net, seed=4)
+    without = run_rotated(plain_net, seed=4)[0]
+    for key in without:
+        assert torch.equal(plain[key], without[key]), key
+    assert plain["axis_logits"].shape == (2, 200) and plain["axis_feet"].shape == (2, 200, 3)
+    assert torch.allclose(plain["axis_directions"].norm(dim=-1), torch.ones(2, 200), atol=1e-5)
+    assert torch.allclose(plain["axis_logits"], turned["axis_logits"], atol=1e-4)
+    assert torch.allclose(
+        plain["axis_directions"] @ rotation.T, turned["axis_directions"], atol=1e-4
+    )
+    assert torch.allclose(plain["axis_feet"] @ rotation.T, turned["axis_feet"], atol=1e-6)
 
 
 def test_point_head_equals_an_mlp_on_the_broadcast_concatenation():

@@ -24,3 +24,10 @@ merge_angle: 10.0            # deg and m: near-duplicate detections are merged
 merge_distance: 0.01
 orthogonal_tolerance: 10.0   # deg: kept planes are mutually perpendicular within this (90: off)
 max_planes: 3
+axes:                        # the rotation axis (symlit.baselines.geometric.AxisSearchConfig); null: planes only
+  hypotheses: 16             # random subsets proposing the line that best meets their normal lines
+  subset_points: 48
+  refine_iterations: 3       # refits on the points whose normal lines pass within ...
+  inlier_residual: 0.004     # m: ... this of the axis
+  evidence_points: 256       # points rotated to score an axis
+  rotation_steps: 7          # rotations by multiples of 360 / 7 deg are tested

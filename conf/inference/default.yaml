@@ -3,5 +3,6 @@
 # observed points and scored by the frame's evidence. inference=paper: the paper's fusion.
 defaults:
   - /ransac@ransac: paper
+  - /axis_fusion@axes: default
   - /verification@verification: default
   - _self_

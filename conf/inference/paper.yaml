@@ -2,6 +2,7 @@
 # confidences as they are (symlit.verification.InferenceConfig). inference=paper
 defaults:
   - /ransac@ransac: paper
+  - /axis_fusion@axes: default
   - _self_
 
 verification: null

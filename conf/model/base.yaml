@@ -9,6 +9,9 @@ pos_weight: null             # BCE weight of on-plane points; null balances each
 proposal_weight: 0.2         # weight of the plane proposals' set loss L_pl (symlit's; needs net.plane_proposals)
 proposal_offset_scale: 0.01  # m: plane offset error that costs as much as an L1 normal error of 1
 compile_network: false       # torch.compile the network (inductor) when fitting starts: 0.9x eager on the 2-core AVX2 CPU after 111 s of compiling
+axes: false                  # the rotation-axis head and its loss L_ax (symlit's; net.axes follows)
+axis_weight: 1.0             # weight of L_ax
+axis_offset_scale: 0.01      # m: foot-offset error that costs as much as an L1 direction error of 1
 pr_batches: 8                # validation batches whose planes are detected and scored each validation (null: all)
 optimizer:
   _target_: torch.optim.Adam
@@ -26,4 +29,5 @@ net:
   length_unit: 0.003         # m per unit of the coordinate inputs, about eps1 (symlit's; 1.0: the paper's metres)
   plane_proposals: 3         # planes regressed from the global feature, distances fed to the heads (symlit's; 0: the paper's)
   global_pool: max           # PointNet's max pooling (symlit's; mean: DenseFusion's)
+  axes: ${..axes}
   batch_norm: true           # point-wise batch normalisation (PointNet's, symlit's; false: DenseFusion's none)

@@ -20,6 +20,12 @@ behind the scene", IROS 2018), DESIGN.md section 4. No learning; per object:
 5. merge near-duplicates and planes oblique to a more confident one (see
    :func:`suppress_duplicates`), and keep the best ``max_planes``.
 
+Rotation axes (:func:`detect_axis`, ``axes`` of the config): every normal line of a surface
+of revolution meets its axis, so each hypothesis is the line that best meets the normal
+lines of a random subset of the points (:func:`symlit.geometry.axis_from_normal_lines`),
+refined on the points whose normal lines pass near it, and scored like the planes, with
+the points rotated about it instead of reflected (:func:`symlit.geometry.rotation_evidence`).
+
 All computation is in a frame centred on the object's centroid, so that plane offsets and
 rotations are well conditioned; planes are returned in the camera frame. Every function
 works on tensors of one object, batched over plane hypotheses.
@@ -27,21 +33,54 @@ works on tensors of one object, batched over plane hypotheses.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 
 import torch
 from torch import Tensor
 
-from symlit.detections import FusedPlanes
+from symlit.detections import FusedAxes, FusedPlanes
 from symlit.geometry import (
+    axis_from_normal_lines,
     estimate_normals,
     mirror_evidence,
     mirror_pair_planes,
+    normal_line_residuals,
     plane_modes,
     principal_planes,
+    rotation_evidence,
     select_planes,
 )
 from symlit.geometry import symmetric_fit as geometry_symmetric_fit
+
+
+@dataclass(frozen=True)
+class AxisSearchConfig:
+    """The search for a rotation axis (``axes`` of ``conf/baseline/geometric.yaml``).
+
+    Attributes:
+        hypotheses: random subsets of the points, each proposing the line that best meets
+            their normal lines (one more hypothesis uses every point).
+        subset_points: points per subset.
+        refine_iterations: refits on the points whose normal lines pass within ...
+        inlier_residual: ... this of the axis (:func:`symlit.geometry.normal_line_residuals`),
+            metres.
+        evidence_points: points rotated to score an axis (a random subset).
+        rotation_steps: the rotations tested are the multiples of 360 / this (a prime
+            number of steps: a box's faces map onto each other by multiples of 90 degrees).
+    """
+
+    hypotheses: int
+    subset_points: int
+    refine_iterations: int
+    inlier_residual: float
+    evidence_points: int
+    rotation_steps: int
+
+    @property
+    def angles(self) -> list[float]:
+        """The rotation angles tested, degrees."""
+        return [360.0 * k / self.rotation_steps for k in range(1, self.rotation_steps)]
 
 
 @dataclass(frozen=True)
@@ -77,6 +116,7 @@ class GeometricConfig:
         orthogonal_tolerance: kept planes are perpendicular to each other within this,
             degrees (see :func:`suppress_duplicates`); 90 keeps oblique planes too.
         max_planes: planes returned per object.
+        axes: the rotation-axis search, or None for planes only.
     """
 
     num_points: int
@@ -103,6 +143,11 @@ class GeometricConfig:
     merge_distance: float
     orthogonal_tolerance: float
     max_planes: int
+    axes: AxisSearchConfig | None
+
+    def __post_init__(self) -> None:
+        if isinstance(self.axes, Mapping):  # a dict, or Hydra's DictConfig
+            object.__setattr__(self, "axes", AxisSearchConfig(**self.axes))
 
 
 @dataclass
@@ -155,6 +200,12 @@ def symmetric_fit(
     )[0]
 
 
+def match_distance(spacing: Tensor, config: GeometricConfig) -> Tensor:
+    """(1,) where a reflected or rotated point lands on the surface: ``match_spacing``
+    point spacings (``spacing``, () metres), at least ``min_match_distance``."""
+    return torch.clamp(config.match_spacing * spacing, min=config.min_match_distance).reshape(1)
+
+
 def score_planes(
     points: Tensor,
     normals: Tensor,
@@ -178,7 +229,6 @@ def score_planes(
         depth: (H_img, W_img) metres, or None (no free-space test, e.g. complete models).
         intrinsics: (3, 3), with ``depth``.
     """
-    match_distance = torch.clamp(config.match_spacing * spacing, min=config.min_match_distance)
     free_space = None
     if depth is not None and intrinsics is not None:
         free_space = (centroid[None], depth[None], intrinsics[None], config.free_space_margin)
@@ -186,7 +236,7 @@ def score_planes(
         points[None],
         normals[None],
         planes[None],
-        match_distance.reshape(1).to(points.dtype),
+        match_distance(spacing, config).to(points.dtype),
         config.correspondence_angle,
         free_space=free_space,
     )
@@ -217,6 +267,39 @@ def suppress_duplicates(planes: Tensor, confidence: Tensor, config: GeometricCon
     return picks[0][kept[0]].tolist()
 
 
+@dataclass
+class ObservedCloud:
+    """One object's points prepared for the searches: a random subset of at most
+    ``num_points``, centred, with PCA normals.
+
+    Attributes:
+        centred: (N, 3) points minus ``centroid``, metres; normals: (N, 3) unit.
+        spacing: () median point spacing, metres.
+        centroid: (3,) camera frame, metres.
+    """
+
+    centred: Tensor
+    normals: Tensor
+    spacing: Tensor
+    centroid: Tensor
+
+
+def prepare_cloud(
+    points: Tensor, config: GeometricConfig, generator: torch.Generator | None = None
+) -> ObservedCloud | None:
+    """The :class:`ObservedCloud` of (N, 3) camera-frame points; None when there are too few
+    points for a normal estimate."""
+    points = points.to(torch.float32)
+    if points.shape[0] <= config.normal_neighbours:
+        return None
+    if points.shape[0] > config.num_points:
+        points = points[torch.randperm(points.shape[0], generator=generator)[: config.num_points]]
+    centroid = points.mean(dim=0)
+    centred = points - centroid
+    normals, spacing = estimate_normals(centred[None], config.normal_neighbours)
+    return ObservedCloud(centred, normals[0], spacing[0], centroid)
+
+
 def detect_planes(
     points: Tensor,
     config: GeometricConfig,
@@ -238,8 +321,20 @@ def detect_planes(
         :class:`FusedPlanes` with a batch of one object and ``max_planes`` slots: planes
         through the projection of the centroid, confidences in [0, 1].
     """
+    return planes_of_cloud(
+        prepare_cloud(points, config, generator), config, depth, intrinsics, generator
+    )
+
+
+def planes_of_cloud(
+    cloud: ObservedCloud | None,
+    config: GeometricConfig,
+    depth: Tensor | None = None,
+    intrinsics: Tensor | None = None,
+    generator: torch.Generator | None = None,
+) -> FusedPlanes:
+    """:func:`detect_planes` on a prepared cloud (None: no planes)."""
     dtype = torch.float32
-    points = points.to(dtype)
     slots = config.max_planes
     empty = FusedPlanes(
         torch.zeros(1, slots, 3, dtype=dtype),
@@ -247,14 +342,14 @@ def detect_planes(
         torch.zeros(1, slots, dtype=dtype),
         torch.zeros(1, slots, dtype=torch.bool),
     )
-    if points.shape[0] <= config.normal_neighbours:
+    if cloud is None:
         return empty
-    if points.shape[0] > config.num_points:
-        points = points[torch.randperm(points.shape[0], generator=generator)[: config.num_points]]
-    centroid = points.mean(dim=0)
-    centred = points - centroid
-    normals, spacing = estimate_normals(centred[None], config.normal_neighbours)
-    normals, spacing = normals[0], spacing[0]
+    centred, normals, spacing, centroid = (
+        cloud.centred,
+        cloud.normals,
+        cloud.spacing,
+        cloud.centroid,
+    )
 
     pair_planes, paired = mirror_pair_planes(
         centred[None],
@@ -293,4 +388,64 @@ def detect_planes(
     result.points[0, : len(kept)] = centroid - planes[:, 3:] * planes[:, :3]
     result.confidence[0, : len(kept)] = confidence
     result.mask[0, : len(kept)] = True
+    return result
+
+
+def axis_of_cloud(
+    cloud: ObservedCloud | None,
+    config: GeometricConfig,
+    depth: Tensor | None = None,
+    intrinsics: Tensor | None = None,
+    generator: torch.Generator | None = None,
+) -> FusedAxes:
+    """The rotation axis of a prepared cloud (module docstring; ``config.axes``).
+
+    Returns:
+        :class:`FusedAxes` of one object and one slot: the best-scoring hypothesis, its
+        point the one nearest the centroid (camera frame) and its confidence
+        ``clip(fit - violation_weight * violation, 0, 1)`` (0 with fewer informative points
+        than ``min_informative``); no axis where the cloud is None, the search is off or
+        every hypothesis scores 0.
+    """
+    result = FusedAxes.empty(1, 1)
+    search = config.axes
+    if cloud is None or search is None:
+        return result
+    centred, normals = cloud.centred, cloud.normals
+    count = centred.shape[0]
+    subsets = torch.rand(search.hypotheses, count, generator=generator).argsort(dim=1)
+    weights = torch.zeros(search.hypotheses + 1, count)
+    weights[:-1].scatter_(1, subsets[:, : search.subset_points], 1.0)
+    weights[-1] = 1.0
+    directions, points = axis_from_normal_lines(centred[None], normals[None], weights[None])
+    for _ in range(search.refine_iterations):
+        residual = normal_line_residuals(centred[None], normals[None], points, directions)
+        weights = (residual <= search.inlier_residual).to(centred.dtype)
+        directions, points = axis_from_normal_lines(centred[None], normals[None], weights)
+    sources = torch.randperm(count, generator=generator)[: search.evidence_points]
+    free_space = None
+    if depth is not None and intrinsics is not None:
+        free_space = (cloud.centroid[None], depth[None], intrinsics[None], config.free_space_margin)
+    evidence = rotation_evidence(
+        centred[None],
+        normals[None],
+        points,
+        directions,
+        search.angles,
+        match_distance(cloud.spacing, config),
+        config.correspondence_angle,
+        free_space=free_space,
+        sources=sources[None],
+    )
+    confidence = (evidence.fit - config.violation_weight * evidence.violation).clamp(0.0, 1.0)
+    confidence = torch.where(
+        evidence.informative >= config.min_informative, confidence, torch.zeros_like(confidence)
+    )[0]
+    best = int(confidence.argmax())
+    if confidence[best] <= 0:
+        return result
+    result.directions[0, 0] = directions[0, best]
+    result.points[0, 0] = points[0, best] + cloud.centroid
+    result.confidence[0, 0] = confidence[best]
+    result.mask[0, 0] = True
     return result

@@ -1,5 +1,14 @@
 """Pure, batched geometry on torch tensors (metres, degrees)."""
 
+from symlit.geometry.axes import (
+    axis_from_normal_lines,
+    axis_match_errors,
+    extent_along,
+    normal_line_residuals,
+    point_line_distance,
+    rotate_about_axes,
+    rotation_evidence,
+)
 from symlit.geometry.camera import backproject, project
 from symlit.geometry.neighbours import knn_indices, nearest_neighbours
 from symlit.geometry.planes import (
@@ -51,9 +60,12 @@ __all__ = [
     "RegistrationConfig",
     "TemplateFit",
     "Templates",
+    "axis_from_normal_lines",
+    "axis_match_errors",
     "backproject",
     "convex_hull_perimeter",
     "estimate_normals",
+    "extent_along",
     "facing_camera",
     "fit_template",
     "free_space_violations",
@@ -64,6 +76,7 @@ __all__ = [
     "near_plane_mask",
     "nearest_neighbours",
     "normal_angle_deg",
+    "normal_line_residuals",
     "occlusion_degree",
     "plane_basis",
     "plane_circumference",
@@ -71,12 +84,15 @@ __all__ = [
     "plane_match_errors",
     "plane_modes",
     "plane_normal_point",
+    "point_line_distance",
     "pose_planes",
     "principal_frame",
     "principal_planes",
     "project",
     "reflect_normals",
     "reflect_points",
+    "rotate_about_axes",
+    "rotation_evidence",
     "same_plane",
     "select_planes",
     "signed_distance",

@@ -51,6 +51,32 @@ def estimate_normals(points: Tensor, neighbours: int) -> tuple[Tensor, Tensor]:
     return normals, spacing
 
 
+def depth_gaps(points: Tensor, depth: Tensor, intrinsics: Tensor) -> Tensor:
+    """How far points lie behind the depth image: ``z`` minus the reading at their pixel.
+
+    Args:
+        points: (B, *, N, 3) camera frame, metres.
+        depth: (B, H, W) metres, 0 where missing.
+        intrinsics: (B, 3, 3) camera matrices of ``depth``.
+
+    Returns:
+        (B, *, N) metres (negative: in front of the observed surface); NaN where a point
+        projects outside the image, onto a pixel without a reading, or lies behind the
+        camera.
+    """
+    batch, height, width = depth.shape
+    flat_points = points.reshape(batch, -1, 3)
+    pixels = project(flat_points, intrinsics.to(points.dtype))
+    pixels = pixels.nan_to_num(-1.0, -1.0, -1.0).round()
+    columns, rows = pixels[..., 0], pixels[..., 1]
+    inside = (flat_points[..., 2] > 0) & (columns >= 0) & (columns < width) & (rows >= 0)
+    inside &= rows < height
+    flat = (rows.clamp(0, height - 1) * width + columns.clamp(0, width - 1)).long()
+    measured = depth.reshape(batch, -1).to(points.dtype).gather(1, flat)
+    gaps = torch.where(inside & (measured > 0), flat_points[..., 2] - measured, torch.nan)
+    return gaps.reshape(points.shape[:-1])
+
+
 def free_space_violations(
     points: Tensor, depth: Tensor, intrinsics: Tensor, margin: float
 ) -> Tensor:
@@ -68,17 +94,7 @@ def free_space_violations(
     Returns:
         (B, *, N) bool.
     """
-    batch, height, width = depth.shape
-    flat_points = points.reshape(batch, -1, 3)
-    pixels = project(flat_points, intrinsics.to(points.dtype))
-    pixels = pixels.nan_to_num(-1.0, -1.0, -1.0).round()
-    columns, rows = pixels[..., 0], pixels[..., 1]
-    inside = (flat_points[..., 2] > 0) & (columns >= 0) & (columns < width) & (rows >= 0)
-    inside &= rows < height
-    flat = (rows.clamp(0, height - 1) * width + columns.clamp(0, width - 1)).long()
-    measured = depth.reshape(batch, -1).to(points.dtype).gather(1, flat)
-    violating = inside & (measured > 0) & (flat_points[..., 2] < measured - margin)
-    return violating.reshape(points.shape[:-1])
+    return depth_gaps(points, depth, intrinsics) < -margin
 
 
 def principal_planes(points: Tensor) -> Tensor:

@@ -14,22 +14,24 @@ from torch import Tensor
 from torchmetrics import CatMetric, MetricCollection
 from torchmetrics.classification import BinaryPrecision, BinaryRecall
 
-from symlit.detections import Detections
+from symlit.detections import Detections, FusedAxes
 from symlit.errors import is_number, require
 from symlit.geometry import Templates, normal_angle_deg
 from symlit.losses import (
+    axis_loss,
     normal_loss,
     onplane_loss,
     onplane_targets,
     plane_distances,
     plane_set_loss,
 )
-from symlit.metrics import BinnedAUROC, SymmetryPR
+from symlit.metrics import AxisPR, BinnedAUROC, SymmetryPR
 from symlit.model.network import SymmetryNet
 from symlit.verification import (
     InferenceConfig,
     VerificationConfig,
     class_plane_limits,
+    detect_network_axes,
     detect_network_planes,
 )
 
@@ -52,7 +54,8 @@ def compile_in_place(net: torch.nn.Module) -> bool:
 
 class SymmetryModule(L.LightningModule):
     """Trains :class:`SymmetryNet`: ``L = L_op`` in stage one, ``L_op + lambda L_nv`` in two;
-    a network with plane proposals adds ``proposal_weight * L_pl`` in both.
+    a network with plane proposals adds ``proposal_weight * L_pl`` in both, one with the axis
+    head ``axis_weight * L_ax``.
 
     The stage (``self.stage``) is set by the :class:`symlit.callbacks.StageSwitch` callback
     and saved in checkpoints.
@@ -81,6 +84,11 @@ class SymmetryModule(L.LightningModule):
         compile_network: compile the network with ``torch.compile`` (inductor) when
             fitting starts; without a C++ compiler it warns and stays eager. False in
             checkpoints written before the option existed.
+        axes: the network has the axis head: train ``L_ax``
+            (:func:`symlit.losses.axis_loss`), score and detect axes. False in checkpoints
+            written before axes existed (and so the defaults of the two below).
+        axis_weight: weight of ``L_ax``.
+        axis_offset_scale: its foot-offset scale, metres.
     """
 
     def __init__(
@@ -100,12 +108,20 @@ class SymmetryModule(L.LightningModule):
         inference: InferenceConfig | dict[str, Any] | None = None,
         pr_batches: int | None = None,
         compile_network: bool = False,
+        axes: bool = False,
+        axis_weight: float = 0.0,
+        axis_offset_scale: float = 0.01,
     ) -> None:
         super().__init__()
+        if axes != (net.axis_head is not None):
+            raise ValueError(
+                f"model.axes={axes} but model.net.axes={net.axis_head is not None}: set both alike"
+            )
         for key, value in (
             ("eps1", eps1),
             ("eps2", eps2),
             ("proposal_offset_scale", proposal_offset_scale),
+            ("axis_offset_scale", axis_offset_scale),
         ):
             require(is_number(value) and value > 0, f"model.{key}", value, "metres > 0")
         require(
@@ -114,7 +130,11 @@ class SymmetryModule(L.LightningModule):
             confidence_threshold,
             "a probability in [0, 1)",
         )
-        for key, value in (("normal_weight", normal_weight), ("proposal_weight", proposal_weight)):
+        for key, value in (
+            ("normal_weight", normal_weight),
+            ("proposal_weight", proposal_weight),
+            ("axis_weight", axis_weight),
+        ):
             require(is_number(value) and value >= 0, f"model.{key}", value, "a weight >= 0")
         # Plain values only: checkpoints stay loadable with torch.load(weights_only=True).
         self.save_hyperparameters(
@@ -137,6 +157,9 @@ class SymmetryModule(L.LightningModule):
         self.pos_weight = pos_weight
         self.proposal_weight = proposal_weight
         self.proposal_offset_scale = proposal_offset_scale
+        self.axes = axes
+        self.axis_weight = axis_weight
+        self.axis_offset_scale = axis_offset_scale
         self.image_log_points = image_log_points
         self.stage = 1
         #: The Hydra config that builds this module, stored in checkpoints (set by train).
@@ -164,6 +187,17 @@ class SymmetryModule(L.LightningModule):
         self.val_metrics = metrics.clone(prefix="val/")
         self.val_angles = CatMetric()
         self.pr_metric = pr_metric
+        self.axis_metric = (
+            AxisPR(
+                pr_metric.distance_thresholds,
+                pr_metric.angle_threshold,
+                pr_metric.occlusion_edges,
+                pr_metric.num_thresholds,
+            )
+            if axes and pr_metric is not None
+            else None
+        )
+        self.val_axis_angles = CatMetric()
         #: Seeds the fusion's draws over a ``trainer.predict`` run (batches in order).
         self.prediction_seed = 0
         self._prediction_generator: torch.Generator | None = None
@@ -201,11 +235,26 @@ class SymmetryModule(L.LightningModule):
             loss = loss + self.proposal_weight * loss_pl
         else:
             loss_pl = loss.new_zeros(())
+        if "axis_logits" in outputs:
+            loss_ax = axis_loss(
+                outputs["axis_logits"],
+                outputs["axis_directions"],
+                outputs["axis_feet"],
+                batch["points"],
+                batch["axis"],
+                batch["axis_point"],
+                batch["has_axis"],
+                self.axis_offset_scale,
+            )["loss"]
+            loss = loss + self.axis_weight * loss_ax
+        else:
+            loss_ax = loss.new_zeros(())
         return {
             "loss": loss,
             "loss_op": loss_op,
             "loss_nv": loss_nv,
             "loss_pl": loss_pl,
+            "loss_ax": loss_ax,
             "gate": gate,
             "labels": labels,
             "nearest": nearest,
@@ -225,6 +274,7 @@ class SymmetryModule(L.LightningModule):
                 "train/loss_op": result["loss_op"],
                 "train/loss_nv": result["loss_nv"],
                 "train/loss_pl": result["loss_pl"],
+                **({"train/loss_ax": result["loss_ax"]} if self.axes else {}),
                 "stage": float(self.stage),
                 "train/gate_open": result["gate"].float().mean(),
             },
@@ -248,6 +298,7 @@ class SymmetryModule(L.LightningModule):
                 "val/loss_op": result["loss_op"],
                 "val/loss_nv": result["loss_nv"],
                 "val/loss_pl": result["loss_pl"],
+                **({"val/loss_ax": result["loss_ax"]} if self.axes else {}),
             },
             batch_size=size,
             sync_dist=True,
@@ -281,8 +332,27 @@ class SymmetryModule(L.LightningModule):
                     batch["visible_circumference"],
                     planes=planes,
                 )
+                axes = detect_network_axes(batch["points"], result["outputs"], self.inference)
+                if self.axis_metric is not None and axes is not None:
+                    self._update_axes(batch, axes)
         if batch_idx == 0:
             self._log_images(batch, result)
+
+    def _update_axes(self, batch: dict[str, Any], axes: FusedAxes) -> None:
+        """The axis metric, and the angle of each found axis to its GT axis."""
+        self.axis_metric.update(
+            batch["axis"],
+            batch["axis_point"],
+            batch["has_axis"],
+            batch["points"],
+            batch["occlusion"],
+            axes=axes,
+        )
+        scored = batch["has_axis"] & axes.mask[:, 0]
+        if scored.any():
+            self.val_axis_angles.update(
+                normal_angle_deg(axes.directions[scored, 0], batch["axis"][scored])
+            )
 
     def on_validation_epoch_end(self) -> None:
         metrics = self.val_metrics.compute()
@@ -296,6 +366,27 @@ class SymmetryModule(L.LightningModule):
         self.log_dict({key: value.float() for key, value in metrics.items()})
         if self.pr_metric is not None and self.pr_metric.update_count:
             self._log_planes()
+        if self.axis_metric is not None and self.axis_metric.update_count:
+            self._log_axes()
+
+    def _log_axes(self) -> None:
+        """The axis metric's figures at the first d_th and the found axes' median angle
+        error as scalars, its PR curves as a figure."""
+        table = self.axis_metric.compute()
+        first = f"{self.axis_metric.distance_thresholds[0]:.2f}"
+        scalars = {
+            f"val_axes/{key}/{name}@{first}": table[key][first][name]
+            for key in self.axis_metric.bin_keys
+            for name in ("precision", "recall", "pxr", "ap")
+        }
+        if self.val_axis_angles.update_count:
+            scalars["val_axes/angle_median_deg"] = float(self.val_axis_angles.compute().median())
+        self.val_axis_angles.reset()
+        self.log_dict(scalars)
+        writer = getattr(self.logger, "experiment", None)
+        if writer is not None and hasattr(writer, "add_figure") and self.trainer.is_global_zero:
+            writer.add_figure("val_axes/pr_curves", self.axis_metric.plot(table), self.global_step)
+        self.axis_metric.reset()
 
     def _log_planes(self) -> None:
         """Table-1 figures at the first d_th as scalars, the PR curves as a figure."""
@@ -352,7 +443,8 @@ class SymmetryModule(L.LightningModule):
                 plane_limits=class_plane_limits(self.planes_per_class, batch["class_id"]),
                 templates=self.templates_of(batch["class_id"]),
             )
-        return Detections.of_batch(batch, planes)
+            axes = detect_network_axes(batch["points"], outputs, self.inference)
+        return Detections.of_batch(batch, planes, axes)
 
     def templates_of(self, class_ids: Tensor) -> Templates | None:
         """Each object's class template (:attr:`class_templates` rows), if there are any; a

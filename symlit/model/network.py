@@ -11,6 +11,10 @@ both heads. Whether a point lies within 2 mm of a plane is then a threshold on a
 instead of a bilinear function of the point and the global feature that the point-wise
 MLP has to learn.
 
+With ``axes``, a third head predicts per point whether its object has a rotation axis
+(a logit), the axis direction and the offset from the point to its foot on the axis
+(:func:`symlit.axis_fusion.fuse_axes` fuses them).
+
 Point features are laid out (B, N, C) and the shared per-point layers are ``nn.Linear``
 (DenseFusion's 1x1 convolutions, computed faster on a CPU); the heads apply the per-sample
 part of their input (global feature, class embedding, proposal normals) once per sample
@@ -29,6 +33,9 @@ from torch import Tensor, nn
 
 from symlit.geometry import knn_indices, principal_frame
 from symlit.model.cnn import PSPEmbedding
+
+#: Per point and class, the axis head's outputs: a logit, a direction, a foot offset.
+AXIS_OUTPUTS = 7
 
 
 def _full_precision(tensor: Tensor) -> torch.autocast:
@@ -192,6 +199,7 @@ class SymmetryNet(nn.Module):
         global_pool: ``"mean"`` (DenseFusion's average pooling) or ``"max"`` (PointNet's).
         batch_norm: batch normalisation in the point-wise layers (PointNet's; DenseFusion
             has none). The proposal head, one vector per sample, stays without.
+        axes: add the rotation-axis head (symlit's; off: exactly the network without it).
     """
 
     def __init__(
@@ -209,6 +217,7 @@ class SymmetryNet(nn.Module):
         plane_proposals: int = 0,
         global_pool: str = "mean",
         batch_norm: bool = False,
+        axes: bool = False,
     ) -> None:
         super().__init__()
         if len(point_widths) != 4:
@@ -250,6 +259,12 @@ class SymmetryNet(nn.Module):
         self.per_class_heads = per_class_heads
         self.onplane_head = PointHead(point_dim, sample_dim, head_widths, outputs, batch_norm)
         self.normal_head = PointHead(point_dim, sample_dim, head_widths, 3 * outputs, batch_norm)
+        # Created last: without axes, the same parameters from the same random draws.
+        self.axis_head = (
+            PointHead(point_dim, sample_dim, head_widths, AXIS_OUTPUTS * outputs, batch_norm)
+            if axes
+            else None
+        )
 
     @property
     def needs_class_ids(self) -> bool:
@@ -267,7 +282,9 @@ class SymmetryNet(nn.Module):
         Returns:
             dict with ``onplane_logits`` (B, N) and ``normals`` (B, N, 3) unit vectors; with
             plane proposals also ``proposal_normals`` (B, P, 3) unit vectors and
-            ``proposal_points`` (B, P, 3) a point on each plane, metres (camera frame). All
+            ``proposal_points`` (B, P, 3) a point on each plane, metres (camera frame); with
+            axes also ``axis_logits`` (B, N), ``axis_directions`` (B, N, 3) unit vectors and
+            ``axis_feet`` (B, N, 3), each point's offset to its foot on the axis, metres. All
             float32, also under autocast.
         """
         if self.needs_class_ids and (
@@ -328,18 +345,36 @@ class SymmetryNet(nn.Module):
                 )
         point_features = torch.cat(point_parts, dim=-1)
         sample_features = torch.cat(sample_parts, dim=-1)
-        logits, normals = joint_point_heads(
-            [self.onplane_head, self.normal_head], point_features, sample_features
-        )  # (B, N, C) and (B, N, 3 C)
-        normals = normals.view(batch, num_points, -1, 3)  # (B, N, C, 3)
-        if self.per_class_heads:
-            select = (class_id - 1).view(batch, 1, 1)
-            logits = logits.gather(2, select.expand(-1, num_points, 1))
-            normals = normals.gather(2, select[..., None].expand(-1, num_points, 1, 3))
+        heads = [self.onplane_head, self.normal_head]
+        if self.axis_head is not None:
+            heads.append(self.axis_head)
+        logits, normals, *axis = joint_point_heads(heads, point_features, sample_features)
+        normals = self._select_class(normals.view(batch, num_points, -1, 3), class_id)
+        logits = self._select_class(logits[..., None], class_id)
         with _full_precision(normals):
-            normals = normals[:, :, 0].float()  # (B, N, 3)
+            normals = normals.float()  # (B, N, 3)
             if frame is not None:
                 normals = normals @ frame.transpose(1, 2)
             outputs["onplane_logits"] = logits[..., 0].float()
             outputs["normals"] = F.normalize(normals, dim=-1)
+        if axis:
+            axis = self._select_class(axis[0].view(batch, num_points, -1, AXIS_OUTPUTS), class_id)
+            with _full_precision(axis):
+                axis = axis.float()
+                directions, feet = axis[..., 1:4], axis[..., 4:7] * self.length_unit
+                if frame is not None:
+                    directions = directions @ frame.transpose(1, 2)
+                    feet = feet @ frame.transpose(1, 2)
+                outputs["axis_logits"] = axis[..., 0]
+                outputs["axis_directions"] = F.normalize(directions, dim=-1)
+                outputs["axis_feet"] = feet
         return outputs
+
+    def _select_class(self, per_class: Tensor, class_id: Tensor) -> Tensor:
+        """(B, N, C, K) outputs of every class's head -> (B, N, K) of each sample's class
+        (the one head's with shared heads)."""
+        if not self.per_class_heads:
+            return per_class[:, :, 0]
+        batch, num_points, _, size = per_class.shape
+        select = (class_id - 1).view(batch, 1, 1, 1).expand(-1, num_points, 1, size)
+        return per_class.gather(2, select)[:, :, 0]
