@@ -290,11 +290,12 @@ def print_table(
     items: str = "planes",
 ) -> None:
     """Table 1: P, R, PxR (and AP) per occlusion bin at ``d_th``, the paper's in brackets
-    (where ``reference`` gives it)."""
-    paper = "the paper's on YCB-Video in brackets" if reference is not None else ""
+    (where ``reference`` gives it); of planes, or with ``items="axes"`` of axes."""
+    paper = "; the paper's on YCB-Video in brackets" if reference is not None else ""
+    heading = "Table 1" if items == "planes" else "Rotation axes (Table 1's bins)"
     table = Table(
-        title=f"Table 1 at d_th = {d_th} m, 20 deg (P, R at the threshold "
-        f"maximising P x R); {variant}{paper}"
+        title=f"{heading} at d_th = {d_th} m, 20 deg (P, R at the threshold "
+        f"maximising P x R){variant}{paper}"
     )
     for column in ("occlusion", "P", "R", "PxR", "AP", f"GT {items}"):
         table.add_column(column, justify="right")
@@ -533,10 +534,10 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     if "sde" in metrics:
         print_sde(metrics["sde"], first, console)
     if "axis_planes" in metrics:
-        variant = "with planes through a GT rotation axis counted correct; "
+        variant = "; with planes through a GT rotation axis counted correct"
         print_table(metrics["axis_planes"], cfg.paper_table1, first, console, variant)
     if "axes" in metrics:
-        variant = "rotation axes (the angle, and the lines' distance over the object); "
+        variant = "; the lines' distance measured over the object's extent"
         print_table(metrics["axes"], None, first, console, variant, items="axes")
     elif "axes" in chosen:
         print("axes: none detected (a network without the axis head, or a predictions file)")

@@ -115,6 +115,20 @@ def test_rotation_about_an_axis_is_rodrigues_closed_form():
     )
 
 
+def errors_to_the_posed_axis(
+    axes: FusedAxes, rotation: torch.Tensor, translation: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Angle (degrees) and distance (metres, over the solid's height) of the first axis
+    from the posed solid's axis."""
+    return axis_match_errors(
+        axes.directions,
+        axes.points,
+        rotation[:, 2][None],
+        translation[None],
+        torch.tensor([[-HEIGHT / 2, HEIGHT / 2]]),
+    )
+
+
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 @pytest.mark.parametrize("kind", ["cylinder", "cone"])
 def test_the_line_meeting_exact_normal_lines_is_the_axis(kind, dtype):
@@ -143,13 +157,7 @@ def test_baseline_finds_the_axis_of_a_complete_solid_of_revolution(kind):
     points, rotation, translation = posed(surface, seed=2)
     generator = torch.Generator().manual_seed(0)
     axes = axis_of_cloud(prepare_cloud(points, BASELINE, generator), BASELINE, generator=generator)
-    angle, distance = axis_match_errors(
-        axes.directions,
-        axes.points,
-        rotation[:, 2][None],
-        translation[None],
-        torch.tensor([[-HEIGHT / 2, HEIGHT / 2]]),
-    )
+    angle, distance = errors_to_the_posed_axis(axes, rotation, translation)
     assert bool(axes.mask[0, 0]) and float(angle) < 2.0 and float(distance) < 0.002
     assert float(axes.confidence[0, 0]) > 0.8
 
@@ -199,13 +207,7 @@ def test_fusion_of_exact_point_predictions_gives_the_axis(kind, refine):
     axes = fuse_axes(
         points[None], probability, directions, feet, fusion_config(refine_residual=refine)
     )
-    angle, distance = axis_match_errors(
-        axes.directions,
-        axes.points,
-        rotation[:, 2][None],
-        translation[None],
-        torch.tensor([[-HEIGHT / 2, HEIGHT / 2]]),
-    )
+    angle, distance = errors_to_the_posed_axis(axes, rotation, translation)
     assert bool(axes.mask[0, 0]) and float(angle) < 2.0 and float(distance) < 0.002
     # Confidence: the mean probability (1) times the share that voted for the axis.
     assert float(axes.confidence[0, 0]) == pytest.approx(1 - float(wrong.float().mean()), abs=0.01)

@@ -14,6 +14,7 @@ import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
 from hydra import compose, initialize_config_dir
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from symlit.evaluate import evaluate as run_evaluate
 from symlit.inference import fuse_planes
@@ -72,6 +73,7 @@ def assert_same_figures(rescored: dict, original: dict) -> None:
 
 
 def evaluate(*overrides: str, cwd: Path = REPO_ROOT) -> subprocess.CompletedProcess:
+    """The command itself, in a process of its own (its exit status and messages)."""
     return subprocess.run(
         [sys.executable, "-m", "symlit.evaluate", *overrides],
         cwd=cwd,
@@ -79,6 +81,12 @@ def evaluate(*overrides: str, cwd: Path = REPO_ROOT) -> subprocess.CompletedProc
         text=True,
         timeout=600,
     )
+
+
+def evaluate_here(*overrides: str) -> dict:
+    """``symlit.evaluate`` with these overrides in this process; its metrics."""
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        return run_evaluate(compose("evaluate", overrides=list(overrides)))
 
 
 def sample_overrides(ycb_root: Path) -> list[str]:
@@ -91,7 +99,7 @@ def sample_overrides(ycb_root: Path) -> list[str]:
     ]
 
 
-def test_scoring_a_predictions_file_of_the_gt_itself(ycb_root, tmp_path):
+def test_scoring_a_predictions_file_of_the_gt_itself(ycb_root, tmp_path, capsys):
     entries = json.loads(run_inspect(ycb_root).stdout)
     predictions = tmp_path / "predictions.jsonl"
     with predictions.open("w") as stream:
@@ -116,10 +124,9 @@ def test_scoring_a_predictions_file_of_the_gt_itself(ycb_root, tmp_path):
                 + "\n"
             )
     out = tmp_path / "out"
-    result = evaluate(
+    evaluate_here(
         f"predictions={predictions}", f"out={out}", "per_class=true", *sample_overrides(ycb_root)
     )
-    assert result.returncode == 0, result.stderr[-3000:]
     metrics = json.loads((out / "metrics.json").read_text())
     # Per class: the predicted classes are found exactly, the left-out one not at all.
     per_class = metrics.pop("per_class")
@@ -160,8 +167,9 @@ def test_scoring_a_predictions_file_of_the_gt_itself(ycb_root, tmp_path):
     occlusion_total = sum(metrics[k]["0.01"]["num_gt"] for k in BIN_KEYS[1:4])
     assert occlusion_total == total
     assert sorted(p.name for p in out.glob("pr_*.png")) == sorted(f"pr_{k}.png" for k in BIN_KEYS)
-    assert "Table 1" in result.stdout and "0.346" in result.stdout
-    assert "SymmetryNet's dense reflective error" in result.stdout
+    printed = capsys.readouterr().out
+    assert "Table 1" in printed and "0.346" in printed
+    assert "SymmetryNet's dense reflective error" in printed
 
 
 def test_bad_predictions_files_are_reported(ycb_root, tmp_path):
@@ -178,8 +186,7 @@ def test_bad_predictions_files_are_reported(ycb_root, tmp_path):
 
 def test_geometric_baseline_evaluation_of_the_real_sample(ycb_root, tmp_path):
     out = tmp_path / "geometric"
-    result = evaluate("method=geometric", f"out={out}", *sample_overrides(ycb_root))
-    assert result.returncode == 0, result.stderr[-3000:]
+    evaluate_here("method=geometric", f"out={out}", *sample_overrides(ycb_root))
     rows = [json.loads(line) for line in (out / "predictions.jsonl").read_text().splitlines()]
     entries = json.loads(run_inspect(ycb_root).stdout)
     assert [(r["frame"], r["class_id"]) for r in rows] == [
@@ -204,10 +211,9 @@ def test_geometric_baseline_evaluation_of_the_real_sample(ycb_root, tmp_path):
     assert len(list(out.glob("planes_*.png"))) == min(6, len(entries))
     # Its predictions file scores to the same figures.
     again = tmp_path / "again"
-    result = evaluate(
+    evaluate_here(
         f"predictions={out / 'predictions.jsonl'}", f"out={again}", *sample_overrides(ycb_root)
     )
-    assert result.returncode == 0, result.stderr[-3000:]
     rescored = json.loads((again / "metrics.json").read_text())
     assert_same_figures(rescored, metrics)
 
@@ -243,9 +249,19 @@ def test_network_evaluation_end_to_end(tmp_path):
     assert train.returncode == 0, train.stderr[-3000:]
     metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
     checkpoint = tmp_path / "run" / metrics["best_ckpt"]
+    # TensorBoard holds the axes' validation figures and drawings beside the planes'.
+    logged: dict[str, set[str]] = {"scalars": set(), "images": set(), "tensors": set()}
+    for events in (tmp_path / "run").rglob("events.out.tfevents.*"):
+        tags = EventAccumulator(str(events)).Reload().Tags()
+        for kind, names in logged.items():
+            names.update(tags[kind])
+    assert {"val/loss_ax", "val_axes/all/pxr@0.01", "val_axes/all/ap@0.01"} <= logged["scalars"]
+    assert {"val_planes/pr_curves", "val_axes/pr_curves"} <= logged["images"]
+    assert {"val/onplane_confidence_VERTEX", "val/axis_probability_VERTEX"} <= logged["tensors"]
     out = tmp_path / "eval"
     result = evaluate(f"ckpt_path={checkpoint}", f"out={out}", *TINY, f"data.cache_dir={cache}")
     assert result.returncode == 0, result.stderr[-3000:]
+    assert "Rotation axes" in result.stdout  # the axis table is printed
     rows = [json.loads(line) for line in (out / "predictions.jsonl").read_text().splitlines()]
     assert rows and all(set(r) >= {"frame", "class_id", "planes"} for r in rows)
     assert all(r["frame"].startswith("data/") for r in rows)
@@ -255,10 +271,9 @@ def test_network_evaluation_end_to_end(tmp_path):
     assert all(len(row["axes"]) <= 1 for row in rows)
     # Scoring the written predictions again gives the same figures.
     again = tmp_path / "again"
-    result = evaluate(
+    evaluate_here(
         f"predictions={out / 'predictions.jsonl'}", f"out={again}", *TINY, f"data.cache_dir={cache}"
     )
-    assert result.returncode == 0, result.stderr[-3000:]
     rescored = json.loads((again / "metrics.json").read_text())
     assert_same_figures(rescored, written)
 

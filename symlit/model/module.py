@@ -411,13 +411,15 @@ class SymmetryModule(L.LightningModule):
         rgb = (rgb * _IMAGENET_STD + _IMAGENET_MEAN).clamp(0, 1)
         writer.add_image("val/rgb_crop", rgb, self.global_step)
         points = batch["points"][:1, : self.image_log_points].detach().cpu()
-        confidence = result["confidence"][:1, : self.image_log_points].detach().cpu()
-        colours = torch.stack(
-            [confidence * 255, 40 + 0 * confidence, (1 - confidence) * 255], dim=-1
-        ).to(torch.uint8)
-        writer.add_mesh(
-            "val/onplane_confidence", vertices=points, colors=colours, global_step=self.global_step
-        )
+        shown = {"val/onplane_confidence": result["confidence"]}
+        if "axis_logits" in result["outputs"]:
+            shown["val/axis_probability"] = torch.sigmoid(result["outputs"]["axis_logits"])
+        for tag, values in shown.items():
+            value = values[:1, : self.image_log_points].detach().float().cpu()
+            colours = torch.stack([value * 255, 40 + 0 * value, (1 - value) * 255], dim=-1)
+            writer.add_mesh(
+                tag, vertices=points, colors=colours.to(torch.uint8), global_step=self.global_step
+            )
 
     def on_predict_start(self) -> None:
         if self.inference is None:
