@@ -280,7 +280,7 @@ def test_non_finite_validation_figures_are_an_error_not_a_metrics_file():
     [
         (
             "metrics=[shrec,magic]",
-            r"metrics: expected names among \[.*'axis_planes'\], got \['magic'\]",
+            r"metrics: expected names among \[.*'axes'\], got \['magic'\]",
         ),
         ("split=unseen", r"split: expected test, validate, seen or holdout, got 'unseen'"),
         ("symmetrynet.error_angle=90", r"symmetrynet\.error_angle: expected degrees in \(0, 90\)"),
