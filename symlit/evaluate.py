@@ -39,7 +39,7 @@ from symlit.data.ycb import DatasetError
 from symlit.detections import Detections
 from symlit.errors import exit_on_bad_input, instantiate, is_integer, is_number, require
 from symlit.metrics import BIN_KEYS, AxisPR, SymmetryPR
-from symlit.paths import CONFIG_DIR
+from symlit.paths import CONFIG_PATH
 from symlit.plane_errors import (
     ANGLE_LIMITS,
     OCCLUSION_KEYS,
@@ -549,7 +549,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     return metrics
 
 
-@hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="evaluate")
+@hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="evaluate")
 def main(cfg: DictConfig) -> None:
     exit_on_bad_input(lambda: evaluate(cfg))
 

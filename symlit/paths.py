@@ -1,14 +1,17 @@
-"""Where symlit finds its Hydra configs."""
+"""Where symlit finds its Hydra configs: the package ``symlit.conf``.
+
+The YAML files live in the repository's top-level ``conf/``, which ``pyproject.toml`` maps
+to ``symlit.conf``, so an editable install reads them in place and ``pip install .`` ships
+them inside the package.
+"""
 
 from __future__ import annotations
 
+from importlib.resources import files
 from pathlib import Path
 
-#: The repository's `conf/` folder (symlit is installed in editable/development mode).
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "conf"
+#: The entry points' Hydra config path.
+CONFIG_PATH = "pkg://symlit.conf"
 
-if not CONFIG_DIR.is_dir():  # pragma: no cover - only for broken installs
-    raise ImportError(
-        f"symlit's config folder {CONFIG_DIR} is missing: install symlit from a clone with "
-        "`pip install -e .` so that `conf/` sits beside the package"
-    )
+#: The same folder on disk (for `hydra.initialize_config_dir` and for reading a group's YAML).
+CONFIG_DIR = Path(str(files("symlit.conf")))

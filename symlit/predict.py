@@ -45,7 +45,7 @@ from symlit.data.ycb import (
     read_frame_list,
 )
 from symlit.errors import exit_on_bad_input
-from symlit.paths import CONFIG_DIR
+from symlit.paths import CONFIG_PATH
 from symlit.predictions import prediction_rows
 from symlit.predictors import (
     GeometricPredictor,
@@ -251,7 +251,7 @@ def predict(cfg: DictConfig) -> list[dict[str, Any]]:
     return written
 
 
-@hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="predict")
+@hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="predict")
 def main(cfg: DictConfig) -> None:
     exit_on_bad_input(lambda: predict(cfg))
 

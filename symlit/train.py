@@ -36,7 +36,7 @@ from symlit.errors import (
     is_integer,
     require,
 )
-from symlit.paths import CONFIG_DIR
+from symlit.paths import CONFIG_PATH
 
 log = logging.getLogger(__name__)
 
@@ -151,7 +151,7 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     return metrics, {"datamodule": datamodule, "model": model, "trainer": trainer}
 
 
-@hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="config")
+@hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="config")
 def main(cfg: DictConfig) -> float | None:
     # Only symlit's own input errors: a ValueError from deep inside training keeps its traceback.
     metrics, _ = exit_on_bad_input(lambda: train(cfg), (DatasetError, ConfigError))

@@ -25,7 +25,7 @@ from symlit.data.objects import ObjectLibrary
 from symlit.data.samples import SampleConfig
 from symlit.data.ycb import read_frame_list
 from symlit.errors import exit_on_bad_input
-from symlit.paths import CONFIG_DIR
+from symlit.paths import CONFIG_PATH
 
 
 def _round(values, digits: int = 6) -> list[float]:
@@ -79,7 +79,7 @@ def inspect_frames(cfg: DictConfig) -> tuple[list[dict[str, Any]], list[Skipped]
     return entries, dataset.skipped
 
 
-@hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="inspect")
+@hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="inspect")
 def main(cfg: DictConfig) -> None:
     entries, skipped = exit_on_bad_input(lambda: inspect_frames(cfg))
     json.dump(entries, sys.stdout, indent=cfg.indent)

@@ -19,7 +19,7 @@ from rich.console import Console
 from rich.table import Table
 
 from symlit.data.datamodule import SymmetryDataModule
-from symlit.paths import CONFIG_DIR
+from symlit.paths import CONFIG_PATH
 
 
 def bin_labels(edges: Sequence[float], unit: float, suffix: str) -> list[str]:
@@ -38,7 +38,7 @@ def split_statistics(datamodule: SymmetryDataModule, split: str) -> dict[str, np
     return {"occlusion": np.array(occlusion), "circumference": np.array(circumference)}
 
 
-@hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="stats")
+@hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="stats")
 def main(cfg: DictConfig) -> None:
     datamodule: SymmetryDataModule = hydra.utils.instantiate(cfg.data)
     datamodule.prepare_data()

@@ -12,11 +12,11 @@ import hydra
 from omegaconf import DictConfig
 
 from symlit.data.ycb import DatasetError
-from symlit.paths import CONFIG_DIR
+from symlit.paths import CONFIG_PATH
 from symlit.synth import generate_dataset, scene_config
 
 
-@hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="synth")
+@hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="synth")
 def main(cfg: DictConfig) -> None:
     try:
         stats = generate_dataset(
