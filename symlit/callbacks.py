@@ -22,6 +22,8 @@ from typing import Any
 import lightning as L
 from lightning.pytorch.callbacks import ProgressBar
 
+from symlit.errors import ConfigError
+
 log = logging.getLogger(__name__)
 
 
@@ -42,21 +44,30 @@ class StageSwitch(L.Callback):
         start_stage: 1 (two-stage schedule) or 2 (start with normals, e.g. from a stage-one
             checkpoint).
         final_stage: 1 trains stage one only (the switch never fires).
+        strict: in ``stable`` mode, stop the run with a :class:`ConfigError` when
+            ``monitor`` was not logged by a validation (False: warn and go on).
+
+    Every decision is taken by all ranks together: stage two starts on every rank as
+    soon as one rank's criterion holds (as Lightning's ``EarlyStopping`` stops).
+
+    The values come from ``conf/callbacks/stage_switch.yaml``; none is defaulted here.
     """
 
     def __init__(
         self,
-        mode: str = "stable",
-        monitor: str = "val/onplane_auroc",
-        higher_is_better: bool = True,
-        min_value: float = 0.0,
-        min_delta: float = 0.005,
-        patience: int = 2,
-        max_epochs: float | None = None,
-        switch_epoch: int | None = None,
-        switch_step: int | None = None,
-        start_stage: int = 1,
-        final_stage: int = 2,
+        *,
+        mode: str,
+        monitor: str,
+        higher_is_better: bool,
+        min_value: float,
+        min_delta: float,
+        patience: int,
+        max_epochs: float | None,
+        switch_epoch: int | None,
+        switch_step: int | None,
+        start_stage: int,
+        final_stage: int,
+        strict: bool,
     ) -> None:
         if mode not in ("stable", "epoch", "step"):
             raise ValueError(f"StageSwitch mode must be stable, epoch or step, got {mode!r}")
@@ -74,6 +85,7 @@ class StageSwitch(L.Callback):
         self.switch_epoch = switch_epoch
         self.switch_step = switch_step
         self.final_stage = final_stage
+        self.strict = strict
         self.stage = start_stage
         self.switched_at_step: int | None = None
         self.history: list[float] = []
@@ -134,13 +146,22 @@ class StageSwitch(L.Callback):
             return
         value = trainer.callback_metrics.get(self.monitor)
         if value is None:
-            log.warning(
-                "StageSwitch: metric %r was not logged; cannot judge stability", self.monitor
+            logged = ", ".join(sorted(trainer.callback_metrics)) or "none"
+            message = (
+                "callbacks.stage_switch.monitor: expected a metric the validation logs "
+                f"({logged}), got {self.monitor!r}"
             )
-            return
-        self.history.append(float(value))
-        if self.is_stable():
-            self._switch(trainer, pl_module, f"{self.monitor} stable at {float(value):.4f}")
+            if self.strict:
+                raise ConfigError(message)
+            log.warning("StageSwitch: %s; cannot judge stability", message)
+            stable = False
+        else:
+            self.history.append(float(value))
+            stable = self.is_stable()
+        # Every rank switches when one does (the stage must agree for the gradients).
+        if trainer.strategy.reduce_boolean_decision(stable, all=False):
+            why = f"stable at {float(value):.4f}" if stable else "stable on another rank"
+            self._switch(trainer, pl_module, f"{self.monitor} {why}")
 
     def state_dict(self) -> dict[str, Any]:
         return {

@@ -355,3 +355,18 @@ def test_prepared_instances_from_workers_keep_no_shared_tensor(ycb_root):
     tensors = [v for v in vars(owned.annotation).values() if isinstance(v, torch.Tensor)]
     assert len(tensors) >= 6 and not any(t.is_shared() for t in tensors)
     assert torch.equal(owned.annotation.pose, item.annotation.pose)
+
+
+def test_training_batches_do_not_depend_on_the_worker_count(ycb_root):
+    """Workers draw nothing (the order seeds each item): any worker count, one stream."""
+    epochs = []
+    for workers in (0, 2):
+        datamodule = make_datamodule(ycb_root, "data.batch_size=2", f"data.num_workers={workers}")
+        datamodule.setup("fit")
+        epochs.append(list(datamodule.train_dataloader()))
+    assert len(epochs[0]) == len(epochs[1]) == 2
+    for alone, parallel in zip(*epochs, strict=True):
+        assert alone.keys() == parallel.keys()
+        for key, value in alone.items():
+            if isinstance(value, torch.Tensor):
+                assert torch.equal(value, parallel[key]), key

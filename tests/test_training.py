@@ -15,9 +15,11 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 from lightning.pytorch.callbacks import ModelCheckpoint
+from omegaconf import OmegaConf
 
 from symlit.callbacks import StageSwitch
 from symlit.data.objects import ObjectLibrary
+from symlit.errors import ConfigError
 from symlit.model.schedule import warmup_cosine
 from symlit.paths import CONFIG_DIR
 from tests.conftest import REPO_ROOT
@@ -71,6 +73,15 @@ class SignalModule(L.LightningModule):
         return torch.optim.SGD(self.parameters(), lr=0.01)
 
 
+def stage_switch(**overrides) -> StageSwitch:
+    """The configured StageSwitch (conf/callbacks/stage_switch.yaml) with ``overrides``;
+    without the half-epoch fallback unless asked for."""
+    config = OmegaConf.load(CONFIG_DIR / "callbacks" / "stage_switch.yaml").stage_switch
+    values = OmegaConf.to_container(OmegaConf.merge(config, {"max_epochs": None}, overrides))
+    assert values.pop("_target_") == "symlit.callbacks.StageSwitch"
+    return StageSwitch(**values)
+
+
 def loader():
     data = torch.utils.data.TensorDataset(torch.randn(8, 2))
     return torch.utils.data.DataLoader(data, batch_size=4)
@@ -90,7 +101,7 @@ def signal_trainer(tmp_path: Path, switch: StageSwitch, epochs: int) -> L.Traine
 
 def test_stage_switch_fires_when_the_signal_is_stable_and_survives_resume(tmp_path):
     signal = [0.5, 0.7, 0.85, 0.855, 0.857, 0.9, 0.9]
-    switch = StageSwitch(monitor="val/signal", min_value=0.8, min_delta=0.01, patience=2)
+    switch = stage_switch(monitor="val/signal", min_value=0.8, min_delta=0.01, patience=2)
     module = SignalModule(signal)
     signal_trainer(tmp_path, switch, epochs=6).fit(module, loader(), loader())
     # Stable after the 5th validation (0.85 -> 0.857 over two checks): epoch 5 is stage two.
@@ -99,7 +110,7 @@ def test_stage_switch_fires_when_the_signal_is_stable_and_survives_resume(tmp_pa
     checkpoint = torch.load(tmp_path / "last.ckpt", weights_only=True)
     assert any("StageSwitch" in key for key in checkpoint["callbacks"])
 
-    resumed_switch = StageSwitch(monitor="val/signal", min_value=0.8, min_delta=0.01, patience=2)
+    resumed_switch = stage_switch(monitor="val/signal", min_value=0.8, min_delta=0.01, patience=2)
     resumed = SignalModule(signal)
     signal_trainer(tmp_path, resumed_switch, epochs=8).fit(
         resumed, loader(), loader(), ckpt_path=tmp_path / "last.ckpt"
@@ -110,37 +121,89 @@ def test_stage_switch_fires_when_the_signal_is_stable_and_survives_resume(tmp_pa
 
 
 def test_stage_switch_never_fires_on_an_improving_signal_or_in_stage_one_only(tmp_path):
-    improving = StageSwitch(monitor="val/signal", min_value=0.0, min_delta=0.01, patience=2)
+    improving = stage_switch(monitor="val/signal", min_value=0.0, min_delta=0.01, patience=2)
     module = SignalModule([0.1, 0.2, 0.3, 0.4, 0.5])
     signal_trainer(tmp_path / "a", improving, epochs=5).fit(module, loader(), loader())
     assert module.stages_seen == [1] * 5 and improving.switched_at_step is None
-    stage_one = StageSwitch(monitor="val/signal", mode="epoch", switch_epoch=1, final_stage=1)
+    stage_one = stage_switch(monitor="val/signal", mode="epoch", switch_epoch=1, final_stage=1)
     module = SignalModule([0.5])
     signal_trainer(tmp_path / "b", stage_one, epochs=3).fit(module, loader(), loader())
     assert module.stages_seen == [1, 1, 1]
 
 
 def test_stage_switch_at_a_fixed_step_and_epoch(tmp_path):
-    by_step = StageSwitch(mode="step", switch_step=3)
+    by_step = stage_switch(mode="step", switch_step=3)
     module = SignalModule([0.5])
     signal_trainer(tmp_path / "a", by_step, epochs=3).fit(module, loader(), loader())
     # Two steps per epoch: step 3 is the second batch of epoch 1.
     assert by_step.switched_at_step == 3 and module.stages_seen == [1, 1, 2]
-    by_epoch = StageSwitch(mode="epoch", switch_epoch=2)
+    by_epoch = stage_switch(mode="epoch", switch_epoch=2)
     module = SignalModule([0.5])
     signal_trainer(tmp_path / "b", by_epoch, epochs=3).fit(module, loader(), loader())
     assert module.stages_seen == [1, 1, 2]
     with pytest.raises(ValueError, match="switch_step"):
-        StageSwitch(mode="step")
+        stage_switch(mode="step")
 
 
 def test_stage_switch_falls_back_after_a_fraction_of_an_epoch(tmp_path):
     """An improving signal never becomes stable: the fallback fires halfway through
     epoch 1 (max_epochs=1.5, two batches per epoch), at the batch it names."""
-    fallback = StageSwitch(monitor="val/signal", min_delta=0.01, patience=2, max_epochs=1.5)
+    fallback = stage_switch(
+        monitor="val/signal", min_value=0.0, min_delta=0.01, patience=2, max_epochs=1.5
+    )
     module = SignalModule([0.1, 0.2, 0.3, 0.4])
     signal_trainer(tmp_path, fallback, epochs=3).fit(module, loader(), loader())
     assert fallback.switched_at_step == 3 and module.stages_seen == [1, 1, 2]
+
+
+def test_stage_switch_stops_on_a_missing_metric_when_strict(tmp_path, caplog):
+    strict = stage_switch(monitor="val/absent")
+    with pytest.raises(ConfigError, match=r"stage_switch.monitor: .*val/signal.*'val/absent'"):
+        signal_trainer(tmp_path / "a", strict, epochs=2).fit(
+            SignalModule([0.5]), loader(), loader()
+        )
+    lenient = stage_switch(monitor="val/absent", strict=False)
+    module = SignalModule([0.5])
+    signal_trainer(tmp_path / "b", lenient, epochs=2).fit(module, loader(), loader())
+    assert module.stages_seen == [1, 1] and "val/absent" in caplog.text
+
+
+class RankSignalModule(SignalModule):
+    """Rank 0's signal is flat (stable after three checks), rank 1's keeps improving;
+    each rank writes the stages it trained in."""
+
+    def __init__(self, out: str) -> None:
+        super().__init__([0.0])
+        self.out = out
+
+    def on_validation_epoch_end(self) -> None:
+        value = 0.9 if self.global_rank == 0 else 0.1 * (self.current_epoch + 1)
+        self.log("val/signal", value)
+
+    def on_fit_end(self) -> None:
+        Path(self.out, f"rank{self.global_rank}.json").write_text(json.dumps(self.stages_seen))
+
+
+@pytest.mark.slow
+@pytest.mark.ddp
+def test_stage_switch_decides_for_every_rank_on_two_gloo_ranks(tmp_path):
+    switch = stage_switch(monitor="val/signal", min_value=0.0, min_delta=0.01, patience=2)
+    trainer = L.Trainer(
+        max_epochs=5,
+        accelerator="cpu",
+        devices=2,
+        strategy="ddp_spawn",
+        callbacks=[switch],
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        num_sanity_val_steps=0,
+    )
+    trainer.fit(RankSignalModule(str(tmp_path)), loader(), loader())
+    stages = [json.loads((tmp_path / f"rank{rank}.json").read_text()) for rank in (0, 1)]
+    # Rank 0 is stable after the third validation; rank 1 alone never would be.
+    assert stages[0] == stages[1] == [1, 1, 1, 2, 2]
 
 
 def test_warmup_cosine_ramps_up_then_decays_to_the_final_factor():

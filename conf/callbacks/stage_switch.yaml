@@ -16,3 +16,4 @@ stage_switch:
   switch_step: null           # step mode
   start_stage: 1
   final_stage: 2
+  strict: true                # stable mode: stop when the monitored metric was not logged
