@@ -17,6 +17,7 @@ from hydra import compose, initialize_config_dir
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from symlit.evaluate import evaluate as run_evaluate
+from symlit.evaluate import main as evaluate_main
 from symlit.inference import fuse_planes
 from symlit.metrics import BIN_KEYS, SymmetryPR
 from symlit.paths import CONFIG_DIR
@@ -26,7 +27,7 @@ from symlit.testing import box_predictions
 from .conftest import REPO_ROOT
 from .test_inference import ransac_config
 from .test_training import TINY
-from .test_ycb_reader import run_inspect
+from .test_ycb_reader import inspect_here
 
 
 def flat(tree: dict, prefix: str = "") -> dict[str, float]:
@@ -89,6 +90,17 @@ def evaluate_here(*overrides: str) -> dict:
         return run_evaluate(compose("evaluate", overrides=list(overrides)))
 
 
+def evaluate_fails_here(capsys, *overrides: str) -> str:
+    """The command ``symlit.evaluate`` (its bad-input handling) in this process: it must
+    exit with status 1; its stderr."""
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose("evaluate", overrides=list(overrides))
+    with pytest.raises(SystemExit) as exited:
+        evaluate_main(cfg)
+    assert exited.value.code == 1
+    return capsys.readouterr().err
+
+
 def sample_overrides(ycb_root: Path) -> list[str]:
     return [
         "data=ycb",
@@ -100,7 +112,7 @@ def sample_overrides(ycb_root: Path) -> list[str]:
 
 
 def test_scoring_a_predictions_file_of_the_gt_itself(ycb_root, tmp_path, capsys):
-    entries = json.loads(run_inspect(ycb_root).stdout)
+    entries = inspect_here(ycb_root)
     predictions = tmp_path / "predictions.jsonl"
     with predictions.open("w") as stream:
         for entry in entries[:-1]:  # the last instance (1 plane) is left out: a miss
@@ -172,23 +184,25 @@ def test_scoring_a_predictions_file_of_the_gt_itself(ycb_root, tmp_path, capsys)
     assert "SymmetryNet's dense reflective error" in printed
 
 
-def test_bad_predictions_files_are_reported(ycb_root, tmp_path):
+def test_bad_predictions_files_are_reported(ycb_root, tmp_path, capsys):
     bad = tmp_path / "bad.jsonl"
     bad.write_text('{"frame": "sample/000002", "class_id": 1, "planes": []}\nnot json\n')
-    result = evaluate(f"predictions={bad}", f"out={tmp_path}", *sample_overrides(ycb_root))
-    assert result.returncode == 1
-    assert "bad.jsonl:2" in result.stderr
-    result = evaluate(
-        f"predictions={tmp_path / 'none.jsonl'}", f"out={tmp_path}", *sample_overrides(ycb_root)
+    stderr = evaluate_fails_here(
+        capsys, f"predictions={bad}", f"out={tmp_path}", *sample_overrides(ycb_root)
     )
-    assert result.returncode == 1 and "none.jsonl" in result.stderr
+    assert "error:" in stderr and "bad.jsonl:2" in stderr
+    missing = tmp_path / "none.jsonl"
+    stderr = evaluate_fails_here(
+        capsys, f"predictions={missing}", f"out={tmp_path}", *sample_overrides(ycb_root)
+    )
+    assert "none.jsonl" in stderr
 
 
 def test_geometric_baseline_evaluation_of_the_real_sample(ycb_root, tmp_path):
     out = tmp_path / "geometric"
     evaluate_here("method=geometric", f"out={out}", *sample_overrides(ycb_root))
     rows = [json.loads(line) for line in (out / "predictions.jsonl").read_text().splitlines()]
-    entries = json.loads(run_inspect(ycb_root).stdout)
+    entries = inspect_here(ycb_root)
     assert [(r["frame"], r["class_id"]) for r in rows] == [
         (e["frame"], e["class_id"]) for e in entries
     ]
@@ -218,10 +232,11 @@ def test_geometric_baseline_evaluation_of_the_real_sample(ycb_root, tmp_path):
     assert_same_figures(rescored, metrics)
 
 
-def test_an_unknown_method_is_reported(ycb_root, tmp_path):
-    result = evaluate("method=magic", f"out={tmp_path}", *sample_overrides(ycb_root))
-    assert result.returncode == 1
-    assert "method='magic'" in result.stderr and "geometric" in result.stderr
+def test_an_unknown_method_is_reported(ycb_root, tmp_path, capsys):
+    stderr = evaluate_fails_here(
+        capsys, "method=magic", f"out={tmp_path}", *sample_overrides(ycb_root)
+    )
+    assert "method='magic'" in stderr and "geometric" in stderr
 
 
 def test_network_evaluation_end_to_end(tmp_path):

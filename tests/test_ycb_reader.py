@@ -11,8 +11,11 @@ import numpy as np
 import pytest
 import scipy.io
 import torch
+from hydra import compose, initialize_config_dir
 
 from symlit.data import DatasetError, MissingFileError, ObjectLibrary, read_frame
+from symlit.data.inspect import inspect_frames
+from symlit.data.inspect import main as inspect_main
 from symlit.data.samples import SampleConfig, annotate_instance, build_sample, densefusion_bbox
 from symlit.data.ycb import (
     normalise_frame_id,
@@ -23,6 +26,7 @@ from symlit.data.ycb import (
     read_symmetries,
 )
 from symlit.geometry import plane_from_normal_point, reflect_points, transform_points
+from symlit.paths import CONFIG_DIR
 
 from .conftest import REPO_ROOT, compose_data_config
 
@@ -275,7 +279,17 @@ def test_inspect_command_prints_the_ground_truth(ycb_root):
     )
 
 
-def test_inspect_command_reports_a_missing_list(ycb_root):
-    result = run_inspect(ycb_root, "missing.txt")
-    assert result.returncode == 1
-    assert "missing.txt not found" in result.stderr
+def inspect_here(root: Path, frames: str = "image_sets/sample.txt") -> list[dict]:
+    """The entries `symlit.data.inspect` prints, computed in this process."""
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose("inspect", overrides=[f"root={root}", f"frames={frames}"])
+    return inspect_frames(cfg)[0]
+
+
+def test_inspect_reports_a_missing_list_in_one_line(ycb_root, capsys):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose("inspect", overrides=[f"root={ycb_root}", "frames=missing.txt"])
+    with pytest.raises(SystemExit) as exited:
+        inspect_main(cfg)
+    assert exited.value.code == 1
+    assert "missing.txt not found" in capsys.readouterr().err

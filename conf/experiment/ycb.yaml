@@ -16,7 +16,7 @@ model:
   net:
     per_class_heads: false   # class-agnostic heads (the class prior stays in the verification)
 trainer:
-  max_epochs: 14             # about 47 min from an empty cache on the 2-core AVX2 CPU
+  max_epochs: 14             # 39 to 47 min from an empty cache on the 2-core AVX2 CPU; 22 epochs did no better on the real frames (docs/results.md)
 callbacks:
   model_checkpoint:
     monitor: val_planes/all/ap@0.01
