@@ -1,5 +1,5 @@
 # @package _global_
-# A one-minute run that touches every part: renders 6 frames, trains 2 steps,
+# A one-minute run that touches every part: renders 6 frames, trains on their one batch,
 # validates once (python -m symlit.train experiment=smoke).
 defaults:
   - override /data: smoke
