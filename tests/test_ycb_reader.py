@@ -279,17 +279,19 @@ def test_inspect_command_prints_the_ground_truth(ycb_root):
     )
 
 
+def compose_inspect(root: Path, frames: str):
+    """The config of `python -m symlit.data.inspect root=ROOT frames=FRAMES`."""
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        return compose("inspect", overrides=[f"root={root}", f"frames={frames}"])
+
+
 def inspect_here(root: Path, frames: str = "image_sets/sample.txt") -> list[dict]:
     """The entries `symlit.data.inspect` prints, computed in this process."""
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose("inspect", overrides=[f"root={root}", f"frames={frames}"])
-    return inspect_frames(cfg)[0]
+    return inspect_frames(compose_inspect(root, frames))[0]
 
 
 def test_inspect_reports_a_missing_list_in_one_line(ycb_root, capsys):
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose("inspect", overrides=[f"root={ycb_root}", "frames=missing.txt"])
     with pytest.raises(SystemExit) as exited:
-        inspect_main(cfg)
+        inspect_main(compose_inspect(ycb_root, "missing.txt"))
     assert exited.value.code == 1
     assert "missing.txt not found" in capsys.readouterr().err
