@@ -301,7 +301,11 @@ class _BinnedPR(Metric):
             axis.grid(alpha=0.3)
         axes[0, 0].set_ylabel("precision")
         axes[0, -1].legend(loc="lower left", fontsize=7)
-        figure.tight_layout()
+        # Fixed margins (inches) in place of tight_layout, which draws the figure once more.
+        width = figure.get_figwidth()
+        figure.subplots_adjust(
+            left=0.6 / width, right=1 - 0.15 / width, bottom=0.16, top=0.9, wspace=0.3
+        )
         return figure
 
 

@@ -13,11 +13,55 @@ from pathlib import Path
 
 import pytest
 from hydra import compose, initialize_config_dir
-from omegaconf import DictConfig
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, open_dict
 
 from symlit.paths import CONFIG_DIR
+from symlit.train import train
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
+
+#: Overrides of a tiny synthetic training run: 3 scenes of 2 frames, small crops.
+TINY = [
+    "data.scenes=3",
+    "data.frames_per_scene=2",
+    "data.batch_size=4",
+    "data.num_workers=0",
+    "data.render_workers=1",
+    "data.crop_size=32",
+    "data.num_points=256",
+]
+
+
+@pytest.fixture(scope="session")
+def tiny_cache(tmp_path_factory) -> Path:
+    """One cache for the :data:`TINY` dataset, rendered by the first test that trains on it."""
+    return tmp_path_factory.mktemp("cache")
+
+
+def compose_train(*overrides: str, run_dir: Path | None = None) -> DictConfig:
+    """``conf/config.yaml`` with :data:`TINY` and ``overrides``; with ``run_dir``, the
+    Hydra config of a run in that folder too (what :func:`train_here` needs)."""
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose(
+            "config", overrides=[*TINY, *overrides], return_hydra_config=run_dir is not None
+        )
+    if run_dir is not None:
+        with open_dict(cfg):
+            cfg.hydra.runtime.output_dir = str(run_dir)
+    return cfg
+
+
+def train_here(run_dir: Path, *overrides: str) -> dict:
+    """``symlit.train`` on :data:`TINY` with ``overrides``, in this process, writing its
+    run into ``run_dir``; the metrics it wrote."""
+    cfg = compose_train(*overrides, run_dir=run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    HydraConfig.instance().set_config(cfg)
+    try:
+        return train(cfg)[0]
+    finally:
+        HydraConfig.instance().cfg = None
 
 
 @pytest.fixture(scope="session")

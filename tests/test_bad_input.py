@@ -21,7 +21,7 @@ from symlit.metrics import BIN_KEYS
 from symlit.paths import CONFIG_DIR
 from symlit.train import check_finite, train
 
-from .test_training import TINY
+from .conftest import TINY
 
 SAMPLE = "data/sample/000002"
 

@@ -10,25 +10,40 @@ import sys
 import time
 from pathlib import Path
 
+import hydra
 import pytest
+from hydra import compose, initialize_config_dir
+
+from symlit.paths import CONFIG_DIR
 
 from .conftest import REPO_ROOT
 
 #: A tiny synthetic dataset, rendered by a fresh process into the cache given as argv[1].
 RENDER = """
 import sys
-from hydra import compose, initialize_config_dir
-import hydra
-from symlit.paths import CONFIG_DIR
-with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-    cfg = compose("config", overrides=[
-        "data.scenes=3", "data.frames_per_scene=2", f"data.render_workers={sys.argv[2]}",
-        f"data.cache_dir={sys.argv[1]}", *sys.argv[3:]])
-hydra.utils.instantiate(cfg.data).prepare_data()
+from tests.test_cache import render_here
+render_here(sys.argv[1], int(sys.argv[2]), *sys.argv[3:])
 """
 
 
+def render_here(cache: Path | str, workers: int = 1, *overrides: str) -> None:
+    """Render the tiny dataset into ``cache`` in this process."""
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose(
+            "config",
+            overrides=[
+                "data.scenes=3",
+                "data.frames_per_scene=2",
+                f"data.render_workers={workers}",
+                f"data.cache_dir={cache}",
+                *overrides,
+            ],
+        )
+    hydra.utils.instantiate(cfg.data).prepare_data()
+
+
 def render(cache: Path, workers: int = 1, *overrides: str) -> subprocess.Popen:
+    """:func:`render_here` in a process of its own."""
     return subprocess.Popen(
         [sys.executable, "-c", RENDER, str(cache), str(workers), *overrides],
         cwd=REPO_ROOT,
@@ -54,8 +69,7 @@ def rendered(cache: Path) -> list[Path]:
 @pytest.mark.slow
 def test_two_runs_rendering_one_cache_at_once_make_one_complete_dataset(tmp_path):
     alone = tmp_path / "alone"
-    single = render(alone)
-    assert single.wait(timeout=300) == 0, single.stderr.read()[-2000:]
+    render_here(alone)
     (expected,) = rendered(alone)
     for attempt in range(1):  # 10 in a row: docs/benchmarks.md (issue 19)
         shared = tmp_path / f"shared{attempt}"
@@ -104,8 +118,7 @@ def test_a_killed_render_leaves_no_worker_and_the_next_run_renders_it_whole(tmp_
     assert not any(alive(w) for w in workers), "a render worker outlived its parent"
     (unfinished,) = rendered(cache)
     assert unfinished.name.endswith(f".partial-{run.pid}")
-    again = render(cache, 1, "data.scenes=12")
-    assert again.wait(timeout=600) == 0, again.stderr.read()[-2000:]
+    render_here(cache, 2, "data.scenes=12")
     (dataset,) = rendered(cache)  # the unfinished render was removed
     assert not dataset.name.count(".partial") and (dataset / ".complete").is_file()
     assert len(list((dataset / "data").rglob("*-color.png"))) == 12 * 2

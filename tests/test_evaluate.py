@@ -24,9 +24,8 @@ from symlit.paths import CONFIG_DIR
 from symlit.plane_errors import PlaneErrors
 from symlit.testing import box_predictions
 
-from .conftest import REPO_ROOT
+from .conftest import REPO_ROOT, TINY, train_here
 from .test_inference import ransac_config
-from .test_training import TINY
 from .test_ycb_reader import inspect_here
 
 
@@ -239,30 +238,18 @@ def test_an_unknown_method_is_reported(ycb_root, tmp_path, capsys):
     assert "method='magic'" in stderr and "geometric" in stderr
 
 
-def test_network_evaluation_end_to_end(tmp_path):
+def test_network_evaluation_end_to_end(tiny_cache, tmp_path):
     """A network with the axis head trains, detects planes and axes, and its predictions
     file scores to the same figures."""
-    cache = tmp_path / "cache"
-    train = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "symlit.train",
-            *TINY,
-            f"data.cache_dir={cache}",
-            "trainer.max_epochs=1",
-            "+trainer.limit_train_batches=2",
-            "+trainer.limit_val_batches=1",
-            "model.axes=true",
-            "hydra.run.dir=run",
-        ],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=600,
+    cache = tiny_cache
+    metrics = train_here(
+        tmp_path / "run",
+        f"data.cache_dir={cache}",
+        "trainer.max_epochs=1",
+        "+trainer.limit_train_batches=2",
+        "+trainer.limit_val_batches=1",
+        "model.axes=true",
     )
-    assert train.returncode == 0, train.stderr[-3000:]
-    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
     checkpoint = tmp_path / "run" / metrics["best_ckpt"]
     # TensorBoard holds the axes' validation figures and drawings beside the planes'.
     logged: dict[str, set[str]] = {"scalars": set(), "images": set(), "tensors": set()}

@@ -7,13 +7,13 @@ import json
 import os
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import hydra
 import lightning as L
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from lightning.pytorch.callbacks import ModelCheckpoint
 from omegaconf import OmegaConf
 
@@ -22,29 +22,8 @@ from symlit.data.objects import ObjectLibrary
 from symlit.errors import ConfigError
 from symlit.model.schedule import warmup_cosine
 from symlit.paths import CONFIG_DIR
-from tests.conftest import REPO_ROOT
+from tests.conftest import REPO_ROOT, TINY, compose_train, train_here
 from tests.test_verification import inference_config
-
-TINY = [
-    "data.scenes=3",
-    "data.frames_per_scene=2",
-    "data.batch_size=4",
-    "data.num_workers=0",
-    "data.render_workers=1",
-    "data.crop_size=32",
-    "data.num_points=256",
-]
-
-
-@pytest.fixture(scope="module")
-def cache_dir(tmp_path_factory) -> Path:
-    """One tiny rendered dataset shared by this module's tests."""
-    return tmp_path_factory.mktemp("cache")
-
-
-def compose_train(cache_dir: Path, *overrides: str):
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        return compose("config", overrides=[*TINY, f"data.cache_dir={cache_dir}", *overrides])
 
 
 class SignalModule(L.LightningModule):
@@ -240,9 +219,9 @@ def run_schedule(optimizer: torch.optim.Optimizer, total_steps: int, **options) 
     return rates
 
 
-def test_a_configured_schedule_steps_every_training_step(cache_dir):
+def test_a_configured_schedule_steps_every_training_step(tiny_cache):
     cfg = compose_train(
-        cache_dir,
+        f"data.cache_dir={tiny_cache}",
         "model.optimizer.lr=1e-3",
         "model.scheduler={_target_:symlit.model.schedule.warmup_cosine,_partial_:true,"
         "warmup_steps:2,final_factor:0.5}",
@@ -262,9 +241,9 @@ def test_a_configured_schedule_steps_every_training_step(cache_dir):
     assert trainer.optimizers[0].param_groups[0]["lr"] == pytest.approx(0.5e-3)
 
 
-def test_a_few_real_training_steps_lower_the_loss(cache_dir):
+def test_a_few_real_training_steps_lower_the_loss(tiny_cache):
     """Stage one lowers L_op; stage two then lowers L_nv on the points its gate lets in."""
-    cfg = compose_train(cache_dir, "model.optimizer.lr=1e-3")
+    cfg = compose_train(f"data.cache_dir={tiny_cache}", "model.optimizer.lr=1e-3")
     L.seed_everything(0)
     datamodule = hydra.utils.instantiate(cfg.data)
     datamodule.prepare_data()
@@ -334,13 +313,13 @@ def killable_run(cache_dir: Path) -> tuple[str, ...]:
 
 
 @pytest.fixture(scope="module")
-def trained(cache_dir, tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
+def trained(tiny_cache, tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
     """One uninterrupted :func:`killable_run` in the default run layout: (cwd, result)."""
     cwd = tmp_path_factory.mktemp("train")
-    return cwd, run_train(cwd, *killable_run(cache_dir))
+    return cwd, run_train(cwd, *killable_run(tiny_cache))
 
 
-def test_train_command_writes_checkpoints_logs_and_metrics(cache_dir, trained, tmp_path):
+def test_train_command_writes_checkpoints_logs_and_metrics(tiny_cache, trained, tmp_path):
     cwd, result = trained
     assert result.returncode == 0, result.stderr[-3000:]
     runs = list((cwd / "outputs" / "stage2" / "runs").iterdir())
@@ -361,7 +340,7 @@ def test_train_command_writes_checkpoints_logs_and_metrics(cache_dir, trained, t
     assert checkpoint["stage"] == 2
     assert checkpoint["model_config"]["_target_"] == "symlit.model.SymmetryModule"
     # The class prior of the verification: the plane counts of the training annotation.
-    (root,) = [path for path in (cache_dir / "synth").iterdir() if (path / ".complete").is_file()]
+    (root,) = [path for path in (tiny_cache / "synth").iterdir() if (path / ".complete").is_file()]
     objects = ObjectLibrary(root / "classes.txt", root / "symmetries.txt", root / "models", 0.004)
     assert checkpoint["planes_per_class"] == objects.planes_per_class()
     assert checkpoint["class_names"] == objects.names
@@ -376,25 +355,27 @@ def test_train_command_writes_checkpoints_logs_and_metrics(cache_dir, trained, t
     # Resuming the finished run is a clear message, not a crash (a run that stopped early
     # trains on: test_a_run_killed_inside_an_epoch_resumes_to_the_same_metrics).
     last = runs[0] / "checkpoints" / "last.ckpt"
-    resume = ("experiment=stage2", "+trainer.limit_train_batches=3", "+trainer.limit_val_batches=2")
-    again = run_train(
-        tmp_path,
-        f"data.cache_dir={cache_dir}",
-        *resume,
-        f"ckpt_path={last}",
-        "trainer.max_epochs=2",
-        "hydra.run.dir=resumed",
-    )
-    assert again.returncode == 1
-    assert f"ckpt_path={last}: its run finished all 2 of trainer.max_epochs = 2" in again.stderr
-    assert not (tmp_path / "resumed").exists() or not any((tmp_path / "resumed").rglob("*.ckpt"))
+    expected = rf"ckpt_path={last}: its run finished all 2 of trainer\.max_epochs = 2"
+    with pytest.raises(ConfigError, match=expected):
+        train_here(
+            tmp_path / "resumed",
+            f"data.cache_dir={tiny_cache}",
+            "experiment=stage2",
+            "+trainer.limit_train_batches=3",
+            "+trainer.limit_val_batches=2",
+            f"ckpt_path={last}",
+            "trainer.max_epochs=2",
+        )
+    assert not any((tmp_path / "resumed").rglob("*.ckpt"))
 
 
 @pytest.mark.slow
-def test_a_run_killed_inside_an_epoch_resumes_to_the_same_metrics(cache_dir, trained, tmp_path):
+def test_a_run_killed_inside_an_epoch_resumes_to_the_same_metrics(
+    tiny_cache, trained, tmp_path, caplog
+):
     """kill -9 after step 3 of epoch 0 (last.ckpt from step 2), resumed from last.ckpt:
     the same stage switch, steps and validation figures as the uninterrupted run."""
-    run = killable_run(cache_dir)
+    run = killable_run(tiny_cache)
     cwd, whole = trained
     assert whole.returncode == 0, whole.stderr[-3000:]
     (whole_dir,) = (cwd / "outputs" / "stage2" / "runs").iterdir()
@@ -407,10 +388,11 @@ def test_a_run_killed_inside_an_epoch_resumes_to_the_same_metrics(cache_dir, tra
     assert (state["epoch"], state["global_step"]) == (0, 2)
     expected = json.loads((whole_dir / "metrics.json").read_text())
     assert expected["global_step"] // 2 > 2  # step 2 was inside the first epoch
-    resumed = run_train(tmp_path, *run, f"ckpt_path={last}", "hydra.run.dir=resumed")
-    assert resumed.returncode == 0, resumed.stderr[-3000:]
-    output = resumed.stderr + resumed.stdout
-    assert "not resumable" not in output and "dirpath has changed" not in output
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        train_here(tmp_path / "resumed", *run, f"ckpt_path={last}")
+    said = " ".join(str(w.message) for w in caught) + caplog.text
+    assert "not resumable" not in said and "dirpath has changed" not in said
     metrics = json.loads((tmp_path / "resumed" / "metrics.json").read_text())
     figures = {key for key, value in expected.items() if isinstance(value, float)}
     assert figures and figures == {k for k, v in metrics.items() if isinstance(v, float)}
@@ -427,18 +409,18 @@ def test_a_run_killed_inside_an_epoch_resumes_to_the_same_metrics(cache_dir, tra
     assert not (tmp_path / "resumed" / "tensorboard").exists()
 
 
-def test_ycb_experiment_renders_the_shared_models_and_keeps_the_best_planes(cache_dir):
-    cfg = compose_train(cache_dir, "experiment=ycb")
+def test_ycb_experiment_renders_the_shared_models_and_keeps_the_best_planes(tiny_cache):
+    cfg = compose_train(f"data.cache_dir={tiny_cache}", "experiment=ycb")
     assert (Path(cfg.data.models_root) / "002_master_chef_can" / "points.xyz").is_file()
     assert Path(cfg.data.symmetries).is_file()
     assert cfg.callbacks.model_checkpoint.monitor == "val_planes/all/ap@0.01"
 
 
-def test_stage_one_experiment_never_switches(cache_dir, tmp_path):
+def test_stage_one_experiment_never_switches(tiny_cache, tmp_path):
     """The composed experiment's callback, driven by a trainer: even a step trigger at
     step 1 leaves every epoch in stage one."""
     cfg = compose_train(
-        cache_dir,
+        f"data.cache_dir={tiny_cache}",
         "experiment=stage1",
         "callbacks.stage_switch.mode=step",
         "callbacks.stage_switch.switch_step=1",
@@ -449,35 +431,35 @@ def test_stage_one_experiment_never_switches(cache_dir, tmp_path):
     assert module.stages_seen == [1, 1, 1] and switch.switched_at_step is None
 
 
-def test_paper_experiment_trains_the_paper_size_on_densefusion_crops(cache_dir, tmp_path):
+def test_paper_experiment_trains_the_paper_size_on_densefusion_crops(tiny_cache, tmp_path):
     """The GPU command, a few steps on the CPU: the paper's network on unresized crops."""
-    result = run_train(
-        tmp_path,
-        f"data.cache_dir={cache_dir}",
+    run = tmp_path / "run"
+    metrics = train_here(
+        run,
+        f"data.cache_dir={tiny_cache}",
         "experiment=paper",
         "data.crop_size=null",
         "trainer.max_epochs=1",
         "+trainer.limit_train_batches=2",
         "+trainer.limit_val_batches=1",
     )
-    assert result.returncode == 0, result.stderr[-3000:]
-    (run,) = (tmp_path / "outputs" / "paper" / "runs").iterdir()
     checkpoint = torch.load(run / "checkpoints" / "last.ckpt", weights_only=True)
     assert checkpoint["model_config"]["net"]["point_widths"] == [64, 128, 512, 1024]
     assert checkpoint["input_config"]["crop_size"] is None
     parameters = sum(v.numel() for k, v in checkpoint["state_dict"].items() if "weight" in k)
     assert parameters > 5_000_000
+    assert "val/onplane_auroc" in metrics
     assert "val/onplane_auroc" in json.loads((run / "metrics.json").read_text())
 
 
 @pytest.mark.slow
 @pytest.mark.ddp
-def test_ddp_on_two_cpu_processes_writes_one_run_folder(cache_dir, tmp_path):
+def test_ddp_on_two_cpu_processes_writes_one_run_folder(tiny_cache, tmp_path):
     # Render first, so that both ranks find the cache (prepare_data runs on rank 0 only).
-    hydra.utils.instantiate(compose_train(cache_dir).data).prepare_data()
+    hydra.utils.instantiate(compose_train(f"data.cache_dir={tiny_cache}").data).prepare_data()
     result = run_train(
         tmp_path,
-        f"data.cache_dir={cache_dir}",
+        f"data.cache_dir={tiny_cache}",
         "trainer=ddp",
         "trainer.accelerator=cpu",
         "trainer.devices=2",
@@ -493,10 +475,10 @@ def test_ddp_on_two_cpu_processes_writes_one_run_folder(cache_dir, tmp_path):
 
 
 @pytest.mark.slow
-def test_multirun_sweep_of_eps_and_threshold(cache_dir, tmp_path):
+def test_multirun_sweep_of_eps_and_threshold(tiny_cache, tmp_path):
     result = run_train(
         tmp_path,
-        f"data.cache_dir={cache_dir}",
+        f"data.cache_dir={tiny_cache}",
         "model.eps1=0.002,0.003",
         "model.confidence_threshold=0.5",
         "trainer.max_epochs=1",
