@@ -21,7 +21,6 @@ import numpy as np
 import torch
 from hydra import compose, initialize_config_dir
 
-from symlit.baselines.geometric import GeometricConfig
 from symlit.paths import CONFIG_DIR
 from symlit.predictors import GeometricPredictor
 
@@ -38,7 +37,7 @@ def main() -> None:
     datamodule = hydra.utils.instantiate(cfg.data)
     datamodule.prepare_data()
     datamodule.setup("test")
-    config = GeometricConfig(**cfg.baseline)
+    config = hydra.utils.instantiate(cfg.baseline)
     dataset = datamodule.datasets["test"]
     predictor = GeometricPredictor(config, cfg.seed, dataset.frame)
     timings, sizes = [], []

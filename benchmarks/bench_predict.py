@@ -27,11 +27,11 @@ import tempfile
 import time
 from collections.abc import Callable
 
+import hydra
 import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from symlit.baselines.geometric import GeometricConfig
 from symlit.checkpoints import load_module
 from symlit.data.collate import collate_samples
 from symlit.data.dataset import FrameInstanceDataset
@@ -104,7 +104,7 @@ def main() -> None:
     seconds = best_of(args.repeats, forward)
     print(f"  network forward, reading excluded: {objects / seconds:.0f} objects/s")
     for name in ("paper", "default"):
-        inference = InferenceConfig.from_mapping(OmegaConf.to_container(cfgs[name].inference))
+        inference = hydra.utils.instantiate(cfgs[name].inference)
 
         def detect(inference: InferenceConfig = inference) -> None:
             generator = torch.Generator().manual_seed(0)
@@ -143,7 +143,7 @@ def main() -> None:
                 f"  symlit.predict end to end, views={views}: "
                 f"{1e3 * seconds / len(frame_ids):.0f} ms per frame"
             )
-    geometric = GeometricPredictor(GeometricConfig(**cfg.baseline), cfg.seed, dataset.frame)
+    geometric = GeometricPredictor(hydra.utils.instantiate(cfg.baseline), cfg.seed, dataset.frame)
     timings = []
     for ref in dataset.instances:
         frame = dataset.frame(ref.frame)

@@ -14,6 +14,7 @@ import argparse
 import statistics
 import time
 
+import hydra
 import numpy as np
 import torch
 from omegaconf import OmegaConf
@@ -85,7 +86,7 @@ def main() -> None:
     )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    config = RansacConfig(**OmegaConf.load(CONFIG_DIR / "ransac" / "paper.yaml"))
+    config = hydra.utils.instantiate(OmegaConf.load(CONFIG_DIR / "ransac" / "paper.yaml"))
     points, confidence, normals, gt_normals, _ = box_predictions(
         args.objects, args.points, 5.0, seed=0
     )

@@ -17,11 +17,12 @@ import statistics
 import time
 from pathlib import Path
 
+import hydra
 import numpy as np
 import torch
 from omegaconf import OmegaConf
 
-from symlit.data import Augmentation, ObjectLibrary, SampleConfig, build_sample, read_frame
+from symlit.data import ObjectLibrary, SampleConfig, build_sample, read_frame
 from symlit.data.samples import draw_sample, prepare_instance
 from symlit.data.ycb import read_frame_list
 from symlit.paths import CONFIG_DIR
@@ -39,14 +40,14 @@ def main() -> None:
     objects = ObjectLibrary(root / "classes.txt", root / "symmetries.txt", root / "models", 0.004)
     data = OmegaConf.load(CONFIG_DIR / "data" / "base.yaml")
     config = SampleConfig(
-        num_points=1000,
-        min_valid_pixels=50,
-        visibility_tolerance=0.01,
+        num_points=data.num_points,
+        min_valid_pixels=data.min_valid_pixels,
+        visibility_tolerance=data.visibility_tolerance,
         depth_window=data.depth_window,
         depth_window_scale=data.depth_window_scale,
         crop_size=data.crop_size,
     )
-    augmentation = Augmentation(0.2, 0.2, 0.2, 0.05, 0.001, 0.03)
+    augmentation = hydra.utils.instantiate(data.augmentation)
     rng = np.random.default_rng(0)
     frame_ids = read_frame_list(root / args.frames)
     # Warm the class models (loaded once per worker in a real run).

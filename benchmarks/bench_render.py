@@ -14,12 +14,12 @@ import tempfile
 import time
 from pathlib import Path
 
+import hydra
 import numpy as np
 import torch
 from hydra import compose, initialize_config_dir
 
 from symlit.paths import CONFIG_DIR
-from symlit.synth import scene_config
 from symlit.synth.generate import SceneJob, model_classes, procedural_classes, render_scene
 from symlit.synth.scene import render_frame, sample_camera, sample_layout
 
@@ -33,7 +33,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose("synth", overrides=["out=unused", "scene.objects_per_scene=[5,5]"])
-    config = scene_config(cfg.scene)
+    config = hydra.utils.instantiate(cfg.scene)
     if args.models_root is not None:
         root = args.models_root.resolve()
         classes = model_classes(root, root.parent / "symmetries.txt")

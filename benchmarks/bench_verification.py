@@ -20,11 +20,10 @@ import time
 import hydra
 import torch
 from hydra import compose, initialize_config_dir
-from omegaconf import OmegaConf
 
 from symlit.checkpoints import load_module
 from symlit.paths import CONFIG_DIR
-from symlit.verification import InferenceConfig, class_plane_limits, detect_network_planes
+from symlit.verification import class_plane_limits, detect_network_planes
 
 REAL_VAL = [
     "data=ycb",
@@ -68,9 +67,7 @@ def main() -> None:
                     *[o for o in overrides if not skipped(name, o)],
                 ],
             )
-        configs[name] = InferenceConfig.from_mapping(
-            OmegaConf.to_container(cfg.inference, resolve=True)
-        )
+        configs[name] = hydra.utils.instantiate(cfg.inference)
     module, sample_settings = load_module(args.ckpt, torch.device("cpu"))
     datamodule = hydra.utils.instantiate(cfg.data, **sample_settings)
     datamodule.setup("test")

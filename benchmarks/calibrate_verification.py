@@ -27,7 +27,6 @@ from symlit.metrics import match_planes
 from symlit.paths import CONFIG_DIR
 from symlit.verification import (
     CandidateFeatures,
-    InferenceConfig,
     calibrated_confidence,
     verify_network_planes,
 )
@@ -41,7 +40,7 @@ def collect(cfg, ckpt: str, split: str, seed: int) -> tuple[torch.Tensor, torch.
     datamodule.prepare_data()
     datamodule.setup(split if split == "test" else "validate")
     loader = datamodule.test_dataloader() if split == "test" else datamodule.val_dataloader()
-    inference = InferenceConfig.from_mapping(OmegaConf.to_container(cfg.inference, resolve=True))
+    inference = hydra.utils.instantiate(cfg.inference)
     if inference.verification is None:
         raise SystemExit("the inference config has no verification to calibrate")
     module.adopt_classes(datamodule.objects, inference.verification)

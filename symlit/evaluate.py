@@ -25,12 +25,11 @@ import hydra
 import matplotlib.pyplot as plt
 import numpy as np
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 from rich.console import Console
 from rich.table import Table
 from torch import Tensor
 
-from symlit.baselines.geometric import GeometricConfig
 from symlit.checkpoints import load_module
 from symlit.data.datamodule import SymmetryDataModule
 from symlit.data.dataset import SymmetryDataset, skipped_report
@@ -57,7 +56,6 @@ from symlit.predictors import (
     accelerator,
     prediction_trainer,
 )
-from symlit.verification import InferenceConfig
 from symlit.visualize import draw_instance_planes
 
 log = logging.getLogger(__name__)
@@ -473,13 +471,13 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
         )
         predictor = FilePredictor(table, source)
     elif network:
-        inference = InferenceConfig.from_mapping(OmegaConf.to_container(cfg.inference))
+        inference = instantiate(cfg.inference)
         trainer = prediction_trainer(cfg.device, cfg.precision)
         # The objects scored are the split's classes: their models and annotation.
         module.adopt_classes(dataset.objects, inference.verification)
         predictor = NetworkPredictor(module, inference, trainer, cfg.seed)
     else:
-        predictor = GeometricPredictor(GeometricConfig(**cfg.baseline), cfg.seed, dataset.frame)
+        predictor = GeometricPredictor(instantiate(cfg.baseline), cfg.seed, dataset.frame)
     # Made only once every input has been checked: a bad input leaves no run folder behind.
     out = Path(cfg.out) if cfg.out else Path(HydraConfig.get().runtime.output_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -30,7 +30,6 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 from torch.utils.data import DataLoader
 
-from symlit.baselines.geometric import GeometricConfig
 from symlit.checkpoints import load_module
 from symlit.data.collate import collate_samples
 from symlit.data.datamodule import resolve_list
@@ -44,7 +43,7 @@ from symlit.data.ycb import (
     read_frame,
     read_frame_list,
 )
-from symlit.errors import exit_on_bad_input
+from symlit.errors import exit_on_bad_input, instantiate
 from symlit.paths import CONFIG_PATH
 from symlit.predictions import prediction_rows
 from symlit.predictors import (
@@ -54,7 +53,6 @@ from symlit.predictors import (
     accelerator,
     prediction_trainer,
 )
-from symlit.verification import InferenceConfig
 from symlit.visualize import InstanceDrawing, draw_frame_planes, draw_instance_planes
 
 log = logging.getLogger(__name__)
@@ -227,11 +225,11 @@ def predict(cfg: DictConfig) -> list[dict[str, Any]]:
     )
     predictor: PlanePredictor
     if module is not None:
-        inference = InferenceConfig.from_mapping(OmegaConf.to_container(cfg.inference))
+        inference = instantiate(cfg.inference)
         trainer = prediction_trainer(cfg.device, cfg.precision)
         predictor = NetworkPredictor(module, inference, trainer, cfg.seed)
     else:
-        predictor = GeometricPredictor(GeometricConfig(**cfg.baseline), cfg.seed, dataset.frame)
+        predictor = GeometricPredictor(instantiate(cfg.baseline), cfg.seed, dataset.frame)
     names = instance_labels(cfg)
     rows = (row for detections in predictor.detect(loader) for row in prediction_rows(detections))
     written: list[dict[str, Any]] = []

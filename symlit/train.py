@@ -102,7 +102,7 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     model = instantiate(
         cfg.model,
         pr_metric=instantiate(cfg.metric),
-        inference=OmegaConf.to_container(cfg.inference, resolve=True),
+        inference=instantiate(cfg.inference),
     )
     model.model_config = OmegaConf.to_container(cfg.model, resolve=True)
     model.input_config = {"num_points": cfg.data.num_points, "crop_size": cfg.data.crop_size}

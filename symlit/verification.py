@@ -84,13 +84,24 @@ class TemplateConfig:
     agreement_distance: float
 
     @classmethod
-    def from_mapping(cls, values: Mapping[str, Any], free_space_margin: float) -> TemplateConfig:
-        """From ``verification.templates`` (its free-space margin is the verification's)."""
-        values = dict(values)
-        own = {name: values.pop(name) for name in ("points", "observed_points")}
-        own |= {name: values.pop(name) for name in ("agreement_angle", "agreement_distance")}
-        registration = RegistrationConfig(**values, free_space_margin=free_space_margin)
-        return cls(registration=registration, **own)
+    def from_settings(
+        cls,
+        *,
+        points: int,
+        observed_points: int,
+        agreement_angle: float,
+        agreement_distance: float,
+        **registration: Any,
+    ) -> TemplateConfig:
+        """From the flat ``verification.templates`` node: the keys of this class, the rest
+        :class:`RegistrationConfig`'s (its ``free_space_margin`` is the verification's)."""
+        return cls(
+            points=points,
+            observed_points=observed_points,
+            registration=RegistrationConfig(**registration),
+            agreement_angle=agreement_angle,
+            agreement_distance=agreement_distance,
+        )
 
 
 @dataclass(frozen=True)
@@ -124,8 +135,7 @@ class VerificationConfig:
         min_pair_separation: ... at least this far apart, metres;
         cluster_angle: planes closer than this (degrees) ...
         cluster_distance: ... and this (metres) vote for one mode.
-        templates: the class prior (:class:`TemplateConfig`, given as its mapping), or
-            None for none.
+        templates: the class prior, or None for none.
         calibration: the logistic model, ``bias`` and one weight per
             :class:`CandidateFeatures` field.
         merge_angle: kept planes closer than this (degrees) ...
@@ -157,7 +167,7 @@ class VerificationConfig:
     min_pair_separation: float
     cluster_angle: float
     cluster_distance: float
-    templates: TemplateConfig | Mapping[str, Any] | None
+    templates: TemplateConfig | None
     calibration: Mapping[str, float]
     merge_angle: float
     merge_distance: float
@@ -167,9 +177,6 @@ class VerificationConfig:
     max_planes: int
 
     def __post_init__(self) -> None:
-        if self.templates is not None and not isinstance(self.templates, TemplateConfig):
-            templates = TemplateConfig.from_mapping(self.templates, self.free_space_margin)
-            object.__setattr__(self, "templates", templates)
         expected = {"bias", *CandidateFeatures.names()}
         given = set(self.calibration)
         if given != expected:
@@ -456,7 +463,8 @@ def verify_planes(
 
 @dataclass(frozen=True)
 class InferenceConfig:
-    """From the network's outputs to planes (the values live in ``conf/inference/``).
+    """From the network's outputs to planes (the values live in ``conf/inference/``; built
+    by ``hydra.utils.instantiate(cfg.inference)``).
 
     Attributes:
         ransac: the three-step RANSAC of the point-wise votes.
@@ -468,20 +476,6 @@ class InferenceConfig:
     ransac: RansacConfig
     verification: VerificationConfig | None
     axes: AxisFusionConfig | None
-
-    @classmethod
-    def from_mapping(cls, values: Mapping[str, Any]) -> InferenceConfig:
-        """Build from ``conf/inference/*.yaml`` (``ransac``, ``verification`` and ``axes``
-        keys)."""
-        missing = {"ransac", "verification", "axes"} - set(values)
-        if missing:
-            raise ValueError(f"the inference config needs the keys {sorted(missing)}")
-        verification, axes = values["verification"], values["axes"]
-        return cls(
-            ransac=RansacConfig(**values["ransac"]),
-            verification=None if verification is None else VerificationConfig(**verification),
-            axes=None if axes is None else AxisFusionConfig(**axes),
-        )
 
 
 def template_candidates(

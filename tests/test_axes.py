@@ -7,6 +7,7 @@ import math
 
 import pytest
 import torch
+from hydra.utils import instantiate
 from omegaconf import OmegaConf
 from scipy.spatial.transform import Rotation
 
@@ -26,7 +27,7 @@ from symlit.losses import axis_feet
 from symlit.metrics import AxisPR
 from symlit.paths import CONFIG_DIR
 
-BASELINE = GeometricConfig(**OmegaConf.load(CONFIG_DIR / "baseline" / "geometric.yaml"))
+BASELINE: GeometricConfig = instantiate(OmegaConf.load(CONFIG_DIR / "baseline" / "geometric.yaml"))
 INTRINSICS = torch.tensor([[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]])
 HEIGHT = 0.10  # m, of the solids below, centred on the origin along z
 
@@ -93,8 +94,7 @@ def camera_view(surface: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 def fusion_config(**changes) -> AxisFusionConfig:
-    values = OmegaConf.to_container(OmegaConf.load(CONFIG_DIR / "axis_fusion" / "default.yaml"))
-    return AxisFusionConfig(**{**values, **changes})
+    return instantiate(OmegaConf.load(CONFIG_DIR / "axis_fusion" / "default.yaml"), **changes)
 
 
 def test_rotation_about_an_axis_is_rodrigues_closed_form():

@@ -8,6 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import torch
+from hydra.utils import instantiate
 from omegaconf import OmegaConf
 from scipy.spatial.transform import Rotation
 
@@ -30,7 +31,7 @@ from symlit.geometry import (
 from symlit.paths import CONFIG_DIR
 from symlit.synth.shapes import ProceduralShape, procedural_library
 
-CONFIG = GeometricConfig(**OmegaConf.load(CONFIG_DIR / "baseline" / "geometric.yaml"))
+CONFIG: GeometricConfig = instantiate(OmegaConf.load(CONFIG_DIR / "baseline" / "geometric.yaml"))
 SHAPES = {shape.name: shape for shape in procedural_library()}
 OFFSET = torch.tensor([0.04, -0.03, 0.8])
 

@@ -6,6 +6,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 from hydra import compose, initialize_config_dir
+from hydra.utils import instantiate
 
 from symlit.geometry import normal_angle_deg
 from symlit.inference import RansacConfig, fuse_planes, refine_planes
@@ -17,7 +18,7 @@ def ransac_config() -> RansacConfig:
     """The real `conf/ransac/paper.yaml`, as the default inference config composes it."""
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose("evaluate")
-    return RansacConfig(**cfg.inference.ransac)
+    return instantiate(cfg.inference.ransac)
 
 
 def test_recovers_the_three_planes_of_a_box_ordered_by_confidence():

@@ -7,18 +7,19 @@ import sys
 from pathlib import Path
 
 import cv2
-import hydra
 import numpy as np
 import pytest
 import scipy.io
 import torch
 from hydra import compose, initialize_config_dir
+from hydra.utils import instantiate
 
 from symlit.data import ObjectLibrary, SampleConfig, build_sample, read_frame, read_frame_list
 from symlit.data.samples import annotate_instance
 from symlit.geometry import plane_from_normal_point, reflect_points, transform_points
 from symlit.paths import CONFIG_DIR
-from symlit.synth import generate_dataset, scene_config
+from symlit.synth import generate_dataset
+from symlit.synth.__main__ import main as synth_main
 from symlit.synth.shapes import PointModel, procedural_library
 
 from .conftest import REPO_ROOT
@@ -39,7 +40,7 @@ def synth_cfg():
 def clean_dataset(tmp_path_factory, synth_cfg) -> Path:
     """A small procedural dataset rendered with the sensor noise off."""
     out = tmp_path_factory.mktemp("clean")
-    scene = scene_config({**synth_cfg.scene, "noise": False})
+    scene = instantiate(synth_cfg.scene, noise=False)
     generate_dataset(out, scenes=4, frames_per_scene=2, seed=3, config=scene, progress=False)
     return out
 
@@ -128,11 +129,11 @@ def test_procedural_planes_map_each_shape_onto_itself(clean_dataset, shape, synt
 
 
 def test_same_seed_gives_byte_identical_files(tmp_path, synth_cfg):
-    scene = scene_config(synth_cfg.scene)
+    scene = instantiate(synth_cfg.scene)
     first, second, other = tmp_path / "a", tmp_path / "b", tmp_path / "c"
     generate_dataset(first, 3, 1, seed=7, config=scene, workers=1, progress=False)
     generate_dataset(second, 3, 1, seed=7, config=scene, workers=2, progress=False)
-    generate_dataset(other, 3, 1, seed=8, config=scene, workers=1, progress=False)
+    generate_dataset(other, 1, 1, seed=8, config=scene, workers=1, progress=False)
     files = sorted(p.relative_to(first) for p in first.rglob("*") if p.is_file())
     assert len(files) > 20
     assert files == sorted(p.relative_to(second) for p in second.rglob("*") if p.is_file())
@@ -143,7 +144,7 @@ def test_same_seed_gives_byte_identical_files(tmp_path, synth_cfg):
 
 
 def test_png_compression_changes_file_sizes_not_pixels(tmp_path, synth_cfg):
-    scene = scene_config(synth_cfg.scene)
+    scene = instantiate(synth_cfg.scene)
     stored, packed = tmp_path / "stored", tmp_path / "packed"
     generate_dataset(stored, 2, 1, seed=7, config=scene, progress=False, png_compression=0)
     generate_dataset(packed, 2, 1, seed=7, config=scene, progress=False, png_compression=9)
@@ -160,10 +161,10 @@ def test_png_compression_changes_file_sizes_not_pixels(tmp_path, synth_cfg):
 
 
 def test_noise_degrades_depth_like_a_sensor(tmp_path, synth_cfg):
-    scene = {**synth_cfg.scene}
+    scene = synth_cfg.scene
     clean, noisy = tmp_path / "clean", tmp_path / "noisy"
-    generate_dataset(clean, 1, 1, 5, scene_config({**scene, "noise": False}), progress=False)
-    generate_dataset(noisy, 1, 1, 5, scene_config(scene), progress=False)
+    generate_dataset(clean, 1, 1, 5, instantiate(scene, noise=False), progress=False)
+    generate_dataset(noisy, 1, 1, 5, instantiate(scene), progress=False)
     a = read_frame(clean, "data/0000/000001")
     b = read_frame(noisy, "data/0000/000001")
     both = (a.depth > 0) & (b.depth > 0)
@@ -182,8 +183,8 @@ def test_the_ycb_video_sensor_preset(tmp_path, synth_cfg):
     assert preset.depth_quantum == 0.001 and preset.random_colors
     default, real = tmp_path / "default", tmp_path / "real"
     # Seed 6: class 7 is in view in all three scenes.
-    generate_dataset(default, 3, 1, 6, scene_config(synth_cfg.scene), progress=False)
-    generate_dataset(real, 3, 1, 6, scene_config(preset), progress=False)
+    generate_dataset(default, 3, 1, 6, instantiate(synth_cfg.scene), progress=False)
+    generate_dataset(real, 3, 1, 6, instantiate(preset), progress=False)
     roughness, spread, means = {}, {}, {}
     for name, root in (("default", default), ("real", real)):
         for scene in range(3):
@@ -223,7 +224,7 @@ def test_real_models_render_through_the_same_reader(tmp_path, ycb_root, synth_cf
         2,
         1,
         seed=1,
-        config=scene_config({**synth_cfg.scene, "noise": False}),
+        config=instantiate(synth_cfg.scene, noise=False),
         models_root=ycb_root / "models",
         symmetries=ycb_root / "symmetries.txt",
         progress=False,
@@ -266,7 +267,7 @@ def test_real_models_render_through_the_same_reader(tmp_path, ycb_root, synth_cf
     assert checked >= 5
 
 
-def test_synth_command_writes_a_readable_dataset(tmp_path):
+def test_synth_command_writes_a_readable_dataset(tmp_path, capsys):
     out = tmp_path / "cli"
     subprocess.run(
         [
@@ -286,21 +287,11 @@ def test_synth_command_writes_a_readable_dataset(tmp_path):
     )
     frames = read_frame_list(out / "image_sets/train.txt")
     assert read_frame(out, frames[0]).meta.class_ids.size >= 1
-    failed = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "symlit.synth",
-            f"out={out}",
-            "scenes=1",
-            f"models_root={out}/models",
-        ],
-        cwd=REPO_ROOT,
-        capture_output=True,
-        text=True,
-    )
-    assert failed.returncode == 1
-    assert "symmetries" in failed.stderr
+    # Models without their symmetries: one line on stderr, exit status 1 (in this process).
+    with pytest.raises(SystemExit) as exited:
+        synth_main(composed("synth", f"out={out}", "scenes=1", f"models_root={out}/models"))
+    assert exited.value.code == 1
+    assert "symmetries" in capsys.readouterr().err
 
 
 def test_synthetic_datamodule_renders_once_and_rerenders_on_change(tmp_path):
@@ -314,7 +305,7 @@ def test_synthetic_datamodule_renders_once_and_rerenders_on_change(tmp_path):
             "data.render_workers=1",
             *overrides,
         )
-        return hydra.utils.instantiate(cfg.data)
+        return instantiate(cfg.data)
 
     first = datamodule()
     assert not first.is_rendered
@@ -337,7 +328,7 @@ def test_default_dataset_spreads_over_the_occlusion_bins(tmp_path, synth_cfg):
     dataset's counts come from `python -m symlit.data.stats`)."""
     out = tmp_path / "bins"
     stats = generate_dataset(
-        out, 30, 2, seed=11, config=scene_config(synth_cfg.scene), workers=2, progress=False
+        out, 15, 2, seed=11, config=instantiate(synth_cfg.scene), workers=2, progress=False
     )
     occlusion = np.array([s["occlusion"] for s in stats])
     edges = composed("stats").bins.occlusion

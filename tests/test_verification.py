@@ -8,11 +8,13 @@ import numpy as np
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
-from omegaconf import OmegaConf
+from hydra.utils import instantiate
 from scipy.spatial.transform import Rotation
 
+from symlit.axis_fusion import AxisFusionConfig
 from symlit.data.samples import depth_window
 from symlit.geometry import backproject, normal_angle_deg, plane_from_normal_point, project
+from symlit.inference import RansacConfig
 from symlit.metrics import match_planes
 from symlit.paths import CONFIG_DIR
 from symlit.testing import box_predictions
@@ -20,6 +22,7 @@ from symlit.verification import (
     ORIGIN_SCORES,
     PROPOSAL,
     InferenceConfig,
+    TemplateConfig,
     VerificationConfig,
     calibrated_confidence,
     class_plane_limits,
@@ -35,7 +38,7 @@ CENTRE = np.array([0.01, -0.02, 0.7])  # box centre, camera frame, metres (a wal
 def inference_config(name: str) -> InferenceConfig:
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose("evaluate", overrides=[f"inference={name}"])
-    return InferenceConfig.from_mapping(OmegaConf.to_container(cfg.inference, resolve=True))
+    return instantiate(cfg.inference)
 
 
 def box_view(seed: int, num_points: int = 1000, samples: int = 60):
@@ -254,6 +257,14 @@ def test_the_class_prior_keeps_at_most_the_annotated_planes():
     assert class_plane_limits([1, 3], torch.tensor([0, 5])).tolist() == [unlimited] * 2
 
 
-def test_an_inference_config_without_its_keys_is_refused():
-    with pytest.raises(ValueError, match="needs the keys"):
-        InferenceConfig.from_mapping({"ransac": {}})
+def test_every_inference_preset_builds_typed_configs_from_its_targets():
+    for name in ("default", "paper"):
+        config = inference_config(name)
+        assert isinstance(config, InferenceConfig) and isinstance(config.ransac, RansacConfig)
+        assert isinstance(config.axes, AxisFusionConfig)
+    verification = inference_config("default").verification
+    assert isinstance(verification.templates, TemplateConfig)
+    assert isinstance(verification.fit_radii, list) and isinstance(verification.calibration, dict)
+    # The registration ranks poses with the verification's own free-space margin.
+    assert verification.templates.registration.free_space_margin == verification.free_space_margin
+    assert inference_config("paper").verification is None

@@ -1,5 +1,6 @@
 # The geometric baseline after Ecins et al. (symlit.baselines.geometric.GeometricConfig;
 # DESIGN.md section 4): python -m symlit.evaluate method=geometric
+_target_: symlit.baselines.geometric.GeometricConfig
 num_points: 1536             # points per object, a random subset of its pixels
 normal_neighbours: 16        # k of the PCA normal estimate
 pair_samples: 2000           # random point pairs proposing mirror planes

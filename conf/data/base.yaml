@@ -17,6 +17,7 @@ cache_dir: ${oc.env:SYMLIT_CACHE_DIR,'~/.cache/symlit'}   # index (and rendered 
 holdout_classes: null        # classes (names or ids) left out of training and validation (experiment=holdout)
 test_classes: all            # the test split's classes: all | seen | holdout (symlit.evaluate split=seen|holdout sets it)
 augmentation:                # training split only
+  _target_: symlit.data.augment.Augmentation
   brightness: 0.2
   contrast: 0.2
   saturation: 0.2

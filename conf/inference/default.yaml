@@ -6,3 +6,5 @@ defaults:
   - /axis_fusion@axes: default
   - /verification@verification: default
   - _self_
+
+_target_: symlit.verification.InferenceConfig

@@ -5,4 +5,6 @@ defaults:
   - /axis_fusion@axes: default
   - _self_
 
+_target_: symlit.verification.InferenceConfig
+
 verification: null

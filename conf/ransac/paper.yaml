@@ -1,4 +1,5 @@
 # Three-step RANSAC fusion with the paper's constants (symlit.inference.RansacConfig; DESIGN.md section 4).
+_target_: symlit.inference.RansacConfig
 confidence_floor: 0.5        # candidate points: P > max(floor, mix * max P + (1 - mix) * mean P)
 confidence_mix: 0.5
 hypotheses: 10               # random proposals per round

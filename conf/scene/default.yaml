@@ -1,4 +1,6 @@
 # Synthetic scenes: layout, camera and sensor (symlit.synth.scene.SceneConfig).
+_target_: symlit.synth.scene.SceneConfig
+_convert_: all
 width: 640
 height: 480
 objects_per_scene: [3, 6]    # inclusive

@@ -1,4 +1,6 @@
 # Verification of candidate planes (symlit.verification.VerificationConfig).
+_target_: symlit.verification.VerificationConfig
+_convert_: all               # lists and mappings as Python's own
 evidence_points: 1000        # points per object the candidates are tested against (a random subset)
 scored_points: 400           # of those, points mirrored to score each candidate
 fit_points: 256              # of those, points mirrored in each symmetric-fitting step
@@ -20,6 +22,7 @@ min_pair_separation: 0.01    # m: ... at least this far apart
 cluster_angle: 6.0           # deg and m: the same plane when voting for modes
 cluster_distance: 0.006
 templates:                   # the class prior: the class's model registered to the view poses its planes (null: off)
+  _target_: symlit.verification.TemplateConfig.from_settings
   points: 300                # model points per class (drawn once; stored with the checkpoint)
   observed_points: 300       # observed points registered (a random subset)
   starts: 64                 # start rotations, drawn uniformly ...
@@ -34,6 +37,7 @@ templates:                   # the class prior: the class's model registered to 
   violation_weight: 2.0      # poses ranked by inliers - violation_weight x seen-through share
   agreement_angle: 10.0      # deg: a candidate within this angle ...
   agreement_distance: 0.01   # ... and offset (m, at the object) of a posed model plane agrees with it
+  free_space_margin: ${..free_space_margin}   # m: the verification's, for ranking the poses
 # confidence = sigmoid(bias + sum w_k feature_k), fitted on the validation split of
 # experiment=ycb's renders for its checkpoint:
 #   python benchmarks/calibrate_verification.py --ckpt <experiment=ycb run>/checkpoints/best.ckpt \

@@ -23,12 +23,12 @@ class Augmentation:
             a vector drawn uniformly from ``[-t, t]^3``, metres (DenseFusion uses 0.03).
     """
 
-    brightness: float = 0.0
-    contrast: float = 0.0
-    saturation: float = 0.0
-    hue: float = 0.0
-    depth_noise: float = 0.0
-    translation_noise: float = 0.0
+    brightness: float
+    contrast: float
+    saturation: float
+    hue: float
+    depth_noise: float
+    translation_noise: float
 
     def __post_init__(self) -> None:
         for name in ("brightness", "contrast", "saturation", "depth_noise", "translation_noise"):

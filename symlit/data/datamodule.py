@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -88,17 +88,17 @@ class SymmetryDataModule(L.LightningDataModule):
         circumference_band: float,
         depth_window: int,
         depth_window_scale: float,
-        crop_size: int | None = None,
-        batch_size: int = 8,
-        num_workers: int = 0,
-        augmentation: Augmentation | Mapping[str, float] | None = None,
-        seed: int = 0,
-        skip_bad_frames: bool = True,
-        cache_dir: str | Path | None = None,
         *,
+        crop_size: int | None,
+        batch_size: int,
+        num_workers: int,
+        augmentation: Augmentation | None,
+        seed: int,
+        skip_bad_frames: bool,
+        cache_dir: str | Path | None,
         prepare_instances: bool,
-        holdout_classes: Sequence[str | int] | None = None,
-        test_classes: str = "all",
+        holdout_classes: Sequence[str | int] | None,
+        test_classes: str,
     ) -> None:
         super().__init__()
         self.root = Path(root).expanduser()
@@ -127,8 +127,6 @@ class SymmetryDataModule(L.LightningDataModule):
             num_workers,
             "an integer >= 0",
         )
-        if isinstance(augmentation, Mapping):
-            augmentation = Augmentation(**augmentation)
         require(
             test_classes in ("all", "seen", "holdout"),
             "data.test_classes",

@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 import math
 import shutil
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from typing import Any
 
 import lightning as L
@@ -77,8 +77,8 @@ class SymmetryModule(L.LightningModule):
         image_log_points: points of the cloud drawn to TensorBoard each validation.
         pr_metric: plane-level evaluation run at every validation (the Table-1 figures of
             the planes detected with ``inference``), or None.
-        inference: how planes are detected from the outputs (``conf/inference/``; a
-            mapping or :class:`InferenceConfig`), needed with ``pr_metric``.
+        inference: how planes are detected from the outputs (``conf/inference/``),
+            needed with ``pr_metric``.
         pr_batches: the plane-level evaluation covers the first this many validation
             batches of each validation (None: all of them).
         compile_network: compile the network with ``torch.compile`` (inductor) when
@@ -105,7 +105,7 @@ class SymmetryModule(L.LightningModule):
         scheduler: Callable[..., Any] | None = None,
         image_log_points: int = 1000,
         pr_metric: SymmetryPR | None = None,
-        inference: InferenceConfig | dict[str, Any] | None = None,
+        inference: InferenceConfig | None = None,
         pr_batches: int | None = None,
         compile_network: bool = False,
         axes: bool = False,
@@ -140,8 +140,6 @@ class SymmetryModule(L.LightningModule):
         self.save_hyperparameters(
             ignore=["net", "optimizer", "scheduler", "pr_metric", "inference"]
         )
-        if isinstance(inference, Mapping):  # a dict, or Hydra's DictConfig
-            inference = InferenceConfig.from_mapping(inference)
         if pr_metric is not None and inference is None:
             raise ValueError("SymmetryModule: a pr_metric needs an inference config")
         self.inference = inference

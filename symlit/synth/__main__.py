@@ -13,7 +13,7 @@ from omegaconf import DictConfig
 
 from symlit.data.ycb import DatasetError
 from symlit.paths import CONFIG_PATH
-from symlit.synth import generate_dataset, scene_config
+from symlit.synth import generate_dataset
 
 
 @hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="synth")
@@ -24,7 +24,7 @@ def main(cfg: DictConfig) -> None:
             cfg.scenes,
             cfg.frames_per_scene,
             cfg.seed,
-            scene_config(cfg.scene),
+            hydra.utils.instantiate(cfg.scene),
             models_root=cfg.models_root,
             symmetries=cfg.symmetries,
             classes_file=cfg.classes,

@@ -7,7 +7,6 @@ import json
 import logging
 import os
 import shutil
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -15,7 +14,6 @@ from filelock import FileLock, Timeout
 
 from symlit.data.datamodule import SymmetryDataModule
 from symlit.data.ycb import DatasetError, frame_path, read_frame_list
-from symlit.synth import scene_config
 from symlit.synth.generate import GENERATOR_VERSION, generate_dataset
 from symlit.synth.scene import SceneConfig
 
@@ -84,7 +82,7 @@ class SyntheticDataModule(SymmetryDataModule):
 
     Args:
         scenes, frames_per_scene, generator_seed: dataset size and seed.
-        scene: layout, camera and sensor settings (:class:`SceneConfig` fields).
+        scene: layout, camera and sensor settings.
         models_root, symmetries, classes: render these real models instead of the
             procedural library (``symmetries`` is required with ``models_root``).
         render_workers: processes used for rendering.
@@ -99,7 +97,7 @@ class SyntheticDataModule(SymmetryDataModule):
         scenes: int,
         frames_per_scene: int,
         generator_seed: int,
-        scene: SceneConfig | Mapping[str, Any],
+        scene: SceneConfig,
         cache_dir: str | Path,
         png_compression: int,
         models_root: str | Path | None = None,
@@ -112,8 +110,6 @@ class SyntheticDataModule(SymmetryDataModule):
             raise ValueError("the synthetic dataset needs data.cache_dir to render into")
         if models_root is not None and symmetries is None:
             raise ValueError("data.models_root needs data.symmetries (the models' planes)")
-        if not isinstance(scene, SceneConfig):
-            scene = scene_config(scene)
         key = synth_cache_key(
             scenes,
             frames_per_scene,

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import colorsys
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import cv2
 import numpy as np
@@ -84,6 +84,14 @@ class SceneConfig:
     visibility_tolerance: float
     depth_factor: int
     cameras: tuple = YCB_INTRINSICS
+
+    def __post_init__(self) -> None:
+        # Ranges as tuples however they are given (YAML gives lists): the rendered
+        # dataset's cache key is this config's repr.
+        for item in fields(self):
+            value = getattr(self, item.name)
+            if isinstance(value, list):
+                object.__setattr__(self, item.name, tuple(value))
 
 
 @dataclass
