@@ -53,7 +53,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as out:
         frames = max(1, args.frames // 4)
         start = time.perf_counter()
-        render_scene(SceneJob(Path(out), 0, frames, 0), classes, config)
+        render_scene(SceneJob(Path(out), 0, frames, 0, cfg.png_compression), classes, config)
         write_fps = frames / (time.perf_counter() - start)
     fps = 1.0 / np.array(render_times)
     print(
