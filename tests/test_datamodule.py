@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import gc
 import logging
 import shutil
+import weakref
 from pathlib import Path
 
 import hydra
@@ -79,6 +81,27 @@ def test_batches_of_documented_shapes_with_two_workers(ycb_root):
         for class_id, mask in zip(batch["class_id"], batch["plane_mask"], strict=True)
     }
     assert plane_counts == {1: 1, 3: 3, 9: 3, 11: 1}
+
+
+def test_a_data_module_and_its_training_loader_are_freed_without_the_garbage_collector(
+    ycb_root,
+):
+    """No reference cycle keeps them: their persistent workers stop when the last
+    reference goes (a cycle left them to a later collection, whose worker shutdown
+    waited out two 5 s timeouts)."""
+    datamodule = make_datamodule(ycb_root, "data.batch_size=2", "data.num_workers=0")
+    datamodule.setup("fit")
+    loader = datamodule.train_dataloader()
+    assert len(list(loader)) == 2
+    owner, held = weakref.ref(datamodule), weakref.ref(loader)
+    collecting = gc.isenabled()
+    gc.disable()
+    try:
+        del datamodule, loader
+        assert owner() is None and held() is None
+    finally:
+        if collecting:
+            gc.enable()
 
 
 def test_choose_gathers_each_points_own_pixel_after_padding(ycb_root):

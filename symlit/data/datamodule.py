@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import logging
+import weakref
 from collections.abc import Sequence
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -237,7 +239,9 @@ class SymmetryDataModule(L.LightningDataModule):
         loader = ResumableLoader(
             dataset,
             sampler=FrameGroupedSampler(dataset.instances, self._shuffle_generator),
-            epoch_length=self._epoch_length,
+            # Weakly: the loader must not keep the data module (and through it, itself and
+            # its persistent workers) alive in a cycle that only the garbage collector ends.
+            epoch_length=partial(_epoch_length, weakref.ref(self)),
             batch_size=self.batch_size,
             num_workers=self.num_workers,
             collate_fn=collate_samples,
@@ -251,9 +255,6 @@ class SymmetryDataModule(L.LightningDataModule):
             self._order_state = None
         self._train_loader = loader
         return loader
-
-    def _epoch_length(self) -> int | float | None:
-        return None if self.trainer is None else self.trainer.num_training_batches
 
     def val_dataloader(self) -> DataLoader | list:
         return self._loader("validate") if self.lists["validate"] else []
@@ -286,3 +287,10 @@ class SymmetryDataModule(L.LightningDataModule):
             self._order_state = order
         else:
             self._train_loader.load_state_dict(order)
+
+
+def _epoch_length(owner: weakref.ref[SymmetryDataModule]) -> int | float | None:
+    """The training batches of an epoch of the data module's trainer (None without one)."""
+    datamodule = owner()
+    trainer = None if datamodule is None else datamodule.trainer
+    return None if trainer is None else trainer.num_training_batches
