@@ -8,8 +8,9 @@ Runs the network once on every instance of the evaluation split (by default the 
 real validation frames), then times :func:`symlit.verification.detect_network_planes` on
 those outputs in batches of ``data.batch_size`` for ``inference=paper`` (RANSAC alone),
 ``inference=default`` (RANSAC + verification, with the class templates registered to each
-object) and the default without the templates. Prints milliseconds per object (the best
-of ``--repeats`` passes).
+object) and the default without the templates, and the default's registration of the
+class templates alone (:func:`symlit.verification.template_candidates`). Prints
+milliseconds per object (the best of ``--repeats`` passes).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from hydra import compose, initialize_config_dir
 
 from symlit.checkpoints import load_module
 from symlit.paths import CONFIG_DIR
-from symlit.verification import class_plane_limits, detect_network_planes
+from symlit.verification import class_plane_limits, detect_network_planes, template_candidates
 
 REAL_VAL = [
     "data=ycb",
@@ -99,6 +100,23 @@ def main() -> None:
                     )
             best = min(best, time.perf_counter() - start)
         print(f"{name}: {1000 * best / objects:.2f} ms per object")
+    templates = configs["default"].verification.templates
+    best = float("inf")
+    for _ in range(args.repeats):
+        generator = torch.Generator().manual_seed(0)
+        start = time.perf_counter()
+        with torch.no_grad():
+            for batch, _ in batches:
+                template_candidates(
+                    batch["points"],
+                    module.templates_of(batch["class_id"]),
+                    batch["depth_window"],
+                    batch["window_intrinsics"],
+                    templates,
+                    generator,
+                )
+        best = min(best, time.perf_counter() - start)
+    print(f"the default's template registration: {1000 * best / objects:.2f} ms per object")
 
 
 if __name__ == "__main__":
