@@ -18,6 +18,7 @@ from symlit.geometry import (
     uniform_rotations,
     weighted_kabsch,
 )
+from symlit.geometry.registration import _nearest_facing
 from symlit.paths import CONFIG_DIR
 from symlit.verification import (
     TEMPLATE,
@@ -50,6 +51,33 @@ def box_template(count: int = 600) -> Templates:
 def registration(**changes) -> RegistrationConfig:
     values = dict(inference_config("default").verification.templates.registration.__dict__)
     return RegistrationConfig(**{**values, **changes})
+
+
+def test_each_observed_point_is_matched_to_its_nearest_camera_facing_model_point():
+    """The matching of the ICP against brute force: every pair's distance, the back of
+    the posed model left out (one pose sees no facing point at all: it matches nothing
+    within reach)."""
+    template = box_template(400)
+    model, normals = template.points[:, None], template.normals[:, None]  # (1, 1, T, 3)
+    generator = torch.Generator().manual_seed(1)
+    rotations = uniform_rotations(5, generator)[None]  # (1, 5, 3, 3)
+    translations = torch.tensor([0.0, 0.0, 0.7]).expand(1, 5, 3).clone()
+    translations[0, 4] = 0.0  # the camera inside the box: no face looks at it
+    observed = (torch.rand(1, 5, 64, 3, generator=generator) - 0.5) * 0.1
+    observed = observed + translations[:, :, None]
+    distance, index, posed, facing = _nearest_facing(
+        observed, model, normals, rotations, translations
+    )
+    expected_posed = model @ rotations.transpose(-1, -2) + translations[:, :, None]
+    torch.testing.assert_close(posed, expected_posed)
+    assert bool(facing[0, :4].any(-1).all())
+    pairs = torch.cdist(observed.double(), posed.double())  # (1, 5, N, T)
+    pairs = pairs.masked_fill(~facing[:, :, None, :], float("inf"))
+    best, best_index = pairs[0, :4].min(-1)
+    torch.testing.assert_close(distance[0, :4].double(), best, atol=2e-5, rtol=0)
+    assert torch.equal(index[0, :4], best_index)
+    assert bool(facing[0, :4].gather(-1, index[0, :4]).all())
+    assert not facing[0, 4].any() and bool((distance[0, 4] > 100).all())
 
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])

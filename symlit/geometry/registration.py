@@ -178,27 +178,31 @@ def _nearest_facing(
     """
     posed = transform_points(model, rotations, translations)
     facing = facing_camera(posed, normals @ rotations.transpose(-1, -2))
-    reachable = torch.where(facing[..., None], posed, posed + _FAR)
-    # |o - p|^2 = |p|^2 - 2 o.p + |o|^2 by one fused product (about the observed centroid,
-    # where the terms are small and float32 keeps sub-millimetre precision); |o|^2 does not
-    # change which p is nearest, so it is added to the minima only. One object at a time:
-    # its distance matrix stays in the cache.
+    # The facing points first (in their order, so that ties resolve as over all of them),
+    # cut to the most any pose has: the model's back, about half of it, never enters the
+    # distance matrices. Points of the back that remain are moved out of reach.
+    order = (~facing).to(torch.uint8).argsort(dim=-1, stable=True)
+    order = order[..., : max(int(facing.sum(-1).max()), 1)]
+    candidates = posed.gather(-2, order[..., None].expand(*order.shape, 3))
+    reachable = torch.where(facing.gather(-1, order)[..., None], candidates, candidates + _FAR)
+    # |o - p|^2 = |p|^2 - 2 o.p + |o|^2, the first two terms as one product of the
+    # augmented points (-2 o, 1) and (p, |p|^2) (about the observed centroid, where the
+    # terms are small and float32 keeps sub-millimetre precision); |o|^2 does not change
+    # which p is nearest, so it is added to the minima only. One object at a time: its
+    # distance matrix stays in the cache.
     centre = observed.mean(dim=-2, keepdim=True)
     observed = observed - centre
-    queries = observed.expand(*reachable.shape[:-2], -1, -1)
     reachable = reachable - centre
+    queries = torch.cat([-2.0 * observed, torch.ones_like(observed[..., :1])], dim=-1)
+    queries = queries.expand(*reachable.shape[:-2], -1, -1)
+    targets = torch.cat([reachable, reachable.square().sum(-1, keepdim=True)], dim=-1)
     nearest, index = [], []
-    for item_queries, item_targets in zip(queries, reachable, strict=True):
-        partial = torch.baddbmm(
-            item_targets.square().sum(-1)[:, None, :],
-            item_queries,
-            item_targets.transpose(-1, -2),
-            alpha=-2.0,
-        ).min(dim=-1)
+    for item_queries, item_targets in zip(queries, targets, strict=True):
+        partial = torch.bmm(item_queries, item_targets.transpose(-1, -2)).min(dim=-1)
         nearest.append(partial.values)
         index.append(partial.indices)
     nearest = torch.stack(nearest) + observed.square().sum(-1)
-    index = torch.stack(index)
+    index = order.gather(-1, torch.stack(index))
     return nearest.clamp_min(0).sqrt(), index, posed, facing
 
 
