@@ -40,7 +40,7 @@ from symlit.data.ycb import read_frame, read_frame_list
 from symlit.paths import CONFIG_DIR
 from symlit.predict import predict
 from symlit.predictors import GeometricPredictor
-from symlit.verification import InferenceConfig, class_plane_limits, detect_network_planes
+from symlit.verification import InferenceConfig
 
 
 def best_of(repeats: int, work: Callable[[], None]) -> float:
@@ -110,16 +110,7 @@ def main() -> None:
             generator = torch.Generator().manual_seed(0)
             with torch.inference_mode():
                 for batch in batches:
-                    detect_network_planes(
-                        batch["points"],
-                        module(batch),
-                        batch["depth_window"],
-                        batch["window_intrinsics"],
-                        inference,
-                        generator,
-                        class_plane_limits(module.planes_per_class, batch["class_id"]),
-                        module.templates_of(batch["class_id"]),
-                    )
+                    module.detect_planes(batch, module(batch), inference, generator)
 
         seconds = best_of(args.repeats, detect)
         print(

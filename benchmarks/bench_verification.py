@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
 
 import hydra
 import torch
@@ -24,7 +25,7 @@ from hydra import compose, initialize_config_dir
 
 from symlit.checkpoints import load_module
 from symlit.paths import CONFIG_DIR
-from symlit.verification import class_plane_limits, detect_network_planes, template_candidates
+from symlit.verification import template_candidates
 
 REAL_VAL = [
     "data=ycb",
@@ -38,6 +39,18 @@ def skipped(variant: str, override: str) -> bool:
     if variant == "paper":
         return "verification" in override
     return variant.endswith("without the class templates") and "templates." in override
+
+
+def best_time(work: Callable[[torch.Generator], None], repeats: int) -> float:
+    """The fastest of ``repeats`` runs of ``work`` (seconds), each with a generator seeded 0."""
+    best = float("inf")
+    for _ in range(repeats):
+        generator = torch.Generator().manual_seed(0)
+        start = time.perf_counter()
+        with torch.no_grad():
+            work(generator)
+        best = min(best, time.perf_counter() - start)
+    return best
 
 
 def main() -> None:
@@ -82,41 +95,27 @@ def main() -> None:
     objects = sum(len(batch["points"]) for batch, _ in batches)
     print(f"{objects} objects in {len(batches)} batches, {args.threads} thread(s)")
     for name, inference in configs.items():
-        best = float("inf")
-        for _ in range(args.repeats):
-            generator = torch.Generator().manual_seed(0)
-            start = time.perf_counter()
-            with torch.no_grad():
-                for batch, outputs in batches:
-                    detect_network_planes(
-                        batch["points"],
-                        outputs,
-                        batch["depth_window"],
-                        batch["window_intrinsics"],
-                        inference,
-                        generator,
-                        class_plane_limits(module.planes_per_class, batch["class_id"]),
-                        module.templates_of(batch["class_id"]),
-                    )
-            best = min(best, time.perf_counter() - start)
-        print(f"{name}: {1000 * best / objects:.2f} ms per object")
-    templates = configs["default"].verification.templates
-    best = float("inf")
-    for _ in range(args.repeats):
-        generator = torch.Generator().manual_seed(0)
-        start = time.perf_counter()
-        with torch.no_grad():
-            for batch, _ in batches:
-                template_candidates(
-                    batch["points"],
-                    module.templates_of(batch["class_id"]),
-                    batch["depth_window"],
-                    batch["window_intrinsics"],
-                    templates,
-                    generator,
-                )
-        best = min(best, time.perf_counter() - start)
-    print(f"the default's template registration: {1000 * best / objects:.2f} ms per object")
+
+        def detect(generator: torch.Generator, inference=inference) -> None:
+            for batch, outputs in batches:
+                module.detect_planes(batch, outputs, inference, generator)
+
+        seconds = best_time(detect, args.repeats)
+        print(f"{name}: {1000 * seconds / objects:.2f} ms per object")
+
+    def register(generator: torch.Generator) -> None:
+        for batch, _ in batches:
+            template_candidates(
+                batch["points"],
+                module.templates_of(batch["class_id"]),
+                batch["depth_window"],
+                batch["window_intrinsics"],
+                configs["default"].verification.templates,
+                generator,
+            )
+
+    seconds = best_time(register, args.repeats)
+    print(f"the default's template registration: {1000 * seconds / objects:.2f} ms per object")
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ from torch import Tensor
 from torchmetrics import CatMetric, MetricCollection
 from torchmetrics.classification import BinaryPrecision, BinaryRecall
 
-from symlit.detections import Detections, FusedAxes
+from symlit.detections import Detections, FusedAxes, FusedPlanes
 from symlit.errors import is_number, require
 from symlit.geometry import Templates, normal_angle_deg
 from symlit.losses import (
@@ -310,18 +310,9 @@ class SymmetryModule(L.LightningModule):
             self.val_angles.update(normal_angle_deg(result["normals"][labels], target[labels]))
         if self.pr_metric is not None and (self.pr_batches is None or batch_idx < self.pr_batches):
             generator = torch.Generator(device=self.device).manual_seed(batch_idx)
+            planes = self.detect_planes(batch, result["outputs"], self.inference, generator)
             # The fusion measures millimetres: float32 even under mixed precision.
             with torch.autocast(self.device.type, enabled=False):
-                planes = detect_network_planes(
-                    batch["points"],
-                    result["outputs"],
-                    batch["depth_window"],
-                    batch["window_intrinsics"],
-                    self.inference,
-                    generator,
-                    plane_limits=class_plane_limits(self.planes_per_class, batch["class_id"]),
-                    templates=self.templates_of(batch["class_id"]),
-                )
                 self.pr_metric.update(
                     batch["plane_normals"],
                     batch["plane_points"],
@@ -431,20 +422,32 @@ class SymmetryModule(L.LightningModule):
         if batch is None:
             return None
         outputs = self(batch)
+        planes = self.detect_planes(batch, outputs, self.inference, self._prediction_generator)
+        with torch.autocast(self.device.type, enabled=False):
+            axes = detect_network_axes(batch["points"], outputs, self.inference)
+        return Detections.of_batch(batch, planes, axes)
+
+    def detect_planes(
+        self,
+        batch: dict[str, Any],
+        outputs: dict[str, Tensor],
+        inference: InferenceConfig,
+        generator: torch.Generator,
+    ) -> FusedPlanes:
+        """The planes of a batch from the network's ``outputs`` by ``inference``, with this
+        module's class priors (plane counts and templates of the batch's classes)."""
         # The fusion measures millimetres: float32 even under mixed precision.
         with torch.autocast(self.device.type, enabled=False):
-            planes = detect_network_planes(
+            return detect_network_planes(
                 batch["points"],
                 outputs,
                 batch["depth_window"],
                 batch["window_intrinsics"],
-                self.inference,
-                self._prediction_generator,
+                inference,
+                generator,
                 plane_limits=class_plane_limits(self.planes_per_class, batch["class_id"]),
                 templates=self.templates_of(batch["class_id"]),
             )
-            axes = detect_network_axes(batch["points"], outputs, self.inference)
-        return Detections.of_batch(batch, planes, axes)
 
     def templates_of(self, class_ids: Tensor) -> Templates | None:
         """Each object's class template (:attr:`class_templates` rows), if there are any; a
