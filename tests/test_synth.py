@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -12,14 +13,22 @@ import pytest
 import scipy.io
 import torch
 from hydra import compose, initialize_config_dir
-from hydra.utils import instantiate
 
-from symlit.data import ObjectLibrary, SampleConfig, build_sample, read_frame, read_frame_list
+from symlit.data import (
+    DatasetError,
+    ObjectLibrary,
+    SampleConfig,
+    build_sample,
+    read_frame,
+    read_frame_list,
+)
 from symlit.data.samples import annotate_instance
+from symlit.errors import instantiate
 from symlit.geometry import plane_from_normal_point, reflect_points, transform_points
 from symlit.paths import CONFIG_DIR
 from symlit.synth import generate_dataset
 from symlit.synth.__main__ import main as synth_main
+from symlit.synth.datamodule import synth_cache_key
 from symlit.synth.shapes import PointModel, procedural_library
 
 from .conftest import REPO_ROOT
@@ -321,6 +330,27 @@ def test_synthetic_datamodule_renders_once_and_rerenders_on_change(tmp_path):
     assert (again.root / "synth.json").stat().st_mtime_ns == stamp
     changed = datamodule("data.scene.depth_noise=0.002")
     assert changed.root != first.root and not changed.is_rendered
+
+
+def test_the_cache_key_follows_the_models_contents_not_their_place_or_times(tmp_path, ycb_root):
+    """The same model files elsewhere, written anew, keep the rendered dataset; a changed
+    model file renders a new one; a missing models folder is named before any work."""
+    scene = instantiate(composed("stats").data.scene)
+
+    def key(models: Path) -> str:
+        return synth_cache_key(1, 1, 0, scene, models, ycb_root / "symmetries.txt", None, 0)
+
+    copy = tmp_path / "models"
+    shutil.copytree(ycb_root / "models", copy)
+    assert key(copy) == key(ycb_root / "models")
+    points = next(copy.rglob("points.xyz"))
+    points.write_text(points.read_text() + "0 0 0\n")
+    assert key(copy) != key(ycb_root / "models")
+    cfg = composed("stats", f"data.cache_dir={tmp_path}", f"data.models_root={tmp_path}/none")
+    missing = f"data.models_root={tmp_path}/none: no such file or folder"
+    with pytest.raises(DatasetError) as failed:
+        instantiate(cfg.data, symmetries=str(ycb_root / "symmetries.txt"))
+    assert str(failed.value) == missing
 
 
 def test_default_dataset_spreads_over_the_occlusion_bins(tmp_path, synth_cfg):

@@ -23,12 +23,18 @@ _COMPLETE = ".complete"
 
 
 def _source_stamp(path: str | Path | None) -> Any:
-    """Identify a source file or folder by path and modification times."""
+    """Identify a source file or folder by its files' contents (names relative to it and
+    SHA-1s): a copy elsewhere, or the same files written anew, keeps the cache."""
     if path is None:
         return None
-    path = Path(path).expanduser().resolve()
-    files = sorted(path.rglob("*")) if path.is_dir() else [path]
-    return [str(path), [(str(f), f.stat().st_mtime_ns) for f in files if f.is_file()]]
+    path = Path(path).expanduser()
+    if not path.is_dir():
+        return [(path.name, hashlib.sha1(path.read_bytes()).hexdigest())]
+    files = [f for f in sorted(path.rglob("*")) if f.is_file()]
+    return [
+        (file.relative_to(path).as_posix(), hashlib.sha1(file.read_bytes()).hexdigest())
+        for file in files
+    ]
 
 
 def synth_cache_key(
@@ -110,6 +116,9 @@ class SyntheticDataModule(SymmetryDataModule):
             raise ValueError("the synthetic dataset needs data.cache_dir to render into")
         if models_root is not None and symmetries is None:
             raise ValueError("data.models_root needs data.symmetries (the models' planes)")
+        for name, path in (("models_root", models_root), ("symmetries", symmetries)):
+            if path is not None and not Path(path).expanduser().exists():
+                raise DatasetError(f"data.{name}={path}: no such file or folder")
         key = synth_cache_key(
             scenes,
             frames_per_scene,
