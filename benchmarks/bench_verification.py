@@ -107,7 +107,7 @@ def main() -> None:
         for batch, _ in batches:
             template_candidates(
                 batch["points"],
-                module.templates_of(batch["class_id"]),
+                module.templates_of(batch["class_id"], configs["default"].verification),
                 batch["depth_window"],
                 batch["window_intrinsics"],
                 configs["default"].verification.templates,

@@ -57,7 +57,7 @@ def collect(cfg, ckpt: str, split: str, seed: int) -> tuple[torch.Tensor, torch.
                 batch["window_intrinsics"],
                 inference,
                 generator,
-                templates=module.templates_of(batch["class_id"]),
+                templates=module.templates_of(batch["class_id"], inference.verification),
             )
         _, matched = match_planes(
             candidates.normals,

@@ -508,8 +508,7 @@ def template_candidates(
     starts = uniform_rotations(config.registration.starts, fixed).to(points)
     fit = fit_template(
         observed,
-        templates.points.to(points),
-        templates.normals.to(points),
+        templates.to(points.device, points.dtype),
         starts,
         depth,
         intrinsics,

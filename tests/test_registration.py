@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import hydra
 import pytest
 import torch
@@ -12,7 +14,9 @@ from symlit.data.objects import ObjectLibrary
 from symlit.geometry import (
     RegistrationConfig,
     Templates,
+    facing_camera,
     fit_template,
+    model_grid,
     normal_angle_deg,
     plane_match_errors,
     uniform_rotations,
@@ -53,31 +57,99 @@ def registration(**changes) -> RegistrationConfig:
     return RegistrationConfig(**{**values, **changes})
 
 
-def test_each_observed_point_is_matched_to_its_nearest_camera_facing_model_point():
-    """The matching of the ICP against brute force: every pair's distance, the back of
-    the posed model left out (one pose sees no facing point at all: it matches nothing
-    within reach)."""
+def brute_force_facing_match(observed, template, rotations, translations):
+    """(distance, index) of the nearest camera-facing posed model point, every pair."""
+    posed = template.points[:, None] @ rotations.transpose(-1, -2) + translations[:, :, None]
+    facing = facing_camera(posed, template.normals[:, None] @ rotations.transpose(-1, -2))
+    pairs = torch.cdist(observed.double(), posed.double())  # (1, H, N, T)
+    return pairs.masked_fill(~facing[:, :, None, :], float("inf")).min(-1)
+
+
+def facing_match_case():
+    """A box model, five poses in front of the camera and one with the camera inside the
+    box (no face looks at it), and observed points around each pose."""
     template = box_template(400)
-    model, normals = template.points[:, None], template.normals[:, None]  # (1, 1, T, 3)
     generator = torch.Generator().manual_seed(1)
     rotations = uniform_rotations(5, generator)[None]  # (1, 5, 3, 3)
     translations = torch.tensor([0.0, 0.0, 0.7]).expand(1, 5, 3).clone()
-    translations[0, 4] = 0.0  # the camera inside the box: no face looks at it
+    translations[0, 4] = 0.0  # the camera inside the box
     observed = (torch.rand(1, 5, 64, 3, generator=generator) - 0.5) * 0.1
-    observed = observed + translations[:, :, None]
-    distance, index, posed, facing = _nearest_facing(
-        observed, model, normals, rotations, translations
+    return template, rotations, translations, observed + translations[:, :, None]
+
+
+def test_with_every_model_point_in_each_cell_the_match_is_the_brute_force_one():
+    """The grid's candidates are all the points: the matching of the ICP is exactly the
+    nearest camera-facing model point (the back of the posed model left out); a pose that
+    sees no facing point matches nothing within reach."""
+    template, rotations, translations, observed = facing_match_case()
+    indexed = template.with_grid(4, template.points.shape[1])
+    distance, index = _nearest_facing(observed, indexed, rotations, translations)
+    best, best_index = brute_force_facing_match(observed, template, rotations, translations)
+    torch.testing.assert_close(distance[0, :4].double(), best[0, :4], atol=2e-5, rtol=0)
+    assert torch.equal(index[0, :4], best_index[0, :4])
+    assert bool((distance[0, 4] > 100).all())
+
+
+def test_the_grid_match_is_mostly_the_nearest_and_never_nearer_than_it():
+    """Observed points on the camera-facing surface of the posed box (2 mm noise), with the
+    default grid (8 candidates per cell): most get their true nearest facing point, the
+    others a facing point less than a cell farther, never a nearer one, or (a few by the
+    silhouette, where a cell's nearest points are on a face turned away) none within reach."""
+    template, rotations, translations, _ = facing_match_case()
+    view = box_template(2000)
+    rotations, translations = rotations[:, :4], translations[:, :4]
+    surface = view.points[:, None] @ rotations.transpose(-1, -2) + translations[:, :, None]
+    facing = facing_camera(surface, view.normals[:, None] @ rotations.transpose(-1, -2))
+    noise = 0.002 * torch.randn(1, 4, 100, 3, generator=torch.Generator().manual_seed(2))
+    observed = (
+        torch.stack([pose[seen][:100] for pose, seen in zip(surface[0], facing[0], strict=True)])[
+            None
+        ]
+        + noise
     )
-    expected_posed = model @ rotations.transpose(-1, -2) + translations[:, :, None]
-    torch.testing.assert_close(posed, expected_posed)
-    assert bool(facing[0, :4].any(-1).all())
-    pairs = torch.cdist(observed.double(), posed.double())  # (1, 5, N, T)
-    pairs = pairs.masked_fill(~facing[:, :, None, :], float("inf"))
-    best, best_index = pairs[0, :4].min(-1)
-    torch.testing.assert_close(distance[0, :4].double(), best, atol=2e-5, rtol=0)
-    assert torch.equal(index[0, :4], best_index)
-    assert bool(facing[0, :4].gather(-1, index[0, :4]).all())
-    assert not facing[0, 4].any() and bool((distance[0, 4] > 100).all())
+    config = registration()
+    indexed = template.with_grid(config.grid_cells, config.grid_neighbours)
+    distance, index = _nearest_facing(observed, indexed, rotations, translations)
+    best, best_index = brute_force_facing_match(observed, template, rotations, translations)
+    distance = distance.double()
+    assert bool((distance >= best - 2e-5).all())
+    assert float((index == best_index).double().mean()) > 0.95
+    unmatched = distance > 100
+    assert float(unmatched.double().mean()) < 0.02
+    assert float((distance - best)[~unmatched].max()) < float(indexed.grid.cell[0])
+
+
+def test_the_model_grid_keeps_each_cells_nearest_model_points_nearest_first():
+    generator = torch.Generator().manual_seed(3)
+    points = torch.rand(2, 50, 3, generator=generator) * torch.tensor([0.1, 0.2, 0.05])
+    grid = model_grid(points, 6, 5)
+    assert grid.index.shape == (2, 6, 6, 6, 5) and (grid.cells, grid.neighbours) == (6, 5)
+    # The cube holds every point, with a cell to spare on each side of the longest side.
+    low, high = grid.origin, grid.origin + 6 * grid.cell[:, None]
+    assert bool((points.amin(1) >= low).all() and (points.amax(1) <= high).all())
+    torch.testing.assert_close(grid.cell, (points.amax(1) - points.amin(1)).amax(-1) / 4)
+    steps = torch.arange(6) + 0.5
+    lattice = torch.stack(torch.meshgrid(steps, steps, steps, indexing="ij"), -1).reshape(-1, 3)
+    for row in range(2):
+        centres = grid.origin[row] + lattice * grid.cell[row]
+        distances = torch.cdist(centres.double(), points[row].double())
+        expected = distances.topk(5, dim=-1, largest=False).indices
+        assert torch.equal(grid.index[row].reshape(-1, 5).long(), expected)
+
+
+def test_templates_carry_their_grid_through_rows_and_devices_but_do_not_store_it():
+    template = box_template(100)
+    assert template.grid is None
+    indexed = template.with_grid(8, 4)
+    assert indexed.with_grid(8, 4) is indexed and indexed.with_grid(8, 5) is not indexed
+    picked = indexed.rows(torch.tensor([0, 0]))
+    assert picked.grid.index.shape == (2, 8, 8, 8, 4)
+    assert torch.equal(picked.grid.index[1], indexed.grid.index[0])
+    moved = indexed.to("cpu", torch.float64)
+    assert moved.points.dtype == torch.float64 and moved.grid.cell.dtype == torch.float64
+    assert moved.plane_mask.dtype == torch.bool and moved.grid.index.dtype == torch.int32
+    stored = {"points", "normals", "plane_normals", "plane_points", "plane_mask"}
+    assert set(indexed.state()) == stored
 
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
@@ -112,10 +184,7 @@ def test_the_box_model_registered_to_its_partial_view_poses_its_true_planes(seed
     template = box_template(3000)  # dense: 2 mm spacing, well inside the inlier distance
     config = registration()
     starts = uniform_rotations(config.starts, torch.Generator().manual_seed(0))
-    fit = fit_template(
-        points[None], template.points, template.normals, starts, window[None], camera[None],
-        config,
-    )  # fmt: skip
+    fit = fit_template(points[None], template, starts, window[None], camera[None], config)
     assert fit.rotations.shape == (1, config.poses, 3, 3)
     # The best pose explains most of the view, and the camera hardly sees through it.
     assert float(fit.inliers[0, 0]) > 0.9
@@ -266,6 +335,10 @@ def test_a_module_adopts_the_class_priors_of_the_data_it_is_scored_on(ycb_root):
     assert module.planes_per_class == objects.planes_per_class()
     assert module.class_templates.points.shape == (objects.num_classes + 1, 300, 3)
     assert not module.adopt_classes(objects, verification)  # the data's own: kept
+    sparser = replace(verification, templates=replace(verification.templates, points=200))
+    assert module.adopt_classes(objects, sparser)  # another number of model points
+    assert module.class_templates.points.shape == (objects.num_classes + 1, 200, 3)
+    assert module.adopt_classes(objects, verification)
     module.class_names = ["another library's class"] * objects.num_classes
     module.planes_per_class = [3] * objects.num_classes
     assert module.adopt_classes(objects, verification)
@@ -276,5 +349,8 @@ def test_a_module_adopts_the_class_priors_of_the_data_it_is_scored_on(ycb_root):
     restored.on_load_checkpoint(state)
     assert restored.class_names == objects.names
     assert torch.equal(restored.class_templates.normals, module.class_templates.normals)
-    assert restored.templates_of(torch.tensor([5])).plane_mask.sum() == 2  # mustard: 2 planes
-    assert not bool(restored.templates_of(torch.tensor([0, 99])).plane_mask.any())  # unknown
+    assert restored.templates_of(torch.tensor([5]), None) is None  # no templates wanted
+    mustard = restored.templates_of(torch.tensor([5]), verification)
+    assert mustard.plane_mask.sum() == 2  # mustard: 2 planes
+    assert mustard.grid.cells == verification.templates.registration.grid_cells
+    assert not bool(restored.templates_of(torch.tensor([0, 99]), verification).plane_mask.any())

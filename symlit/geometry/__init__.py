@@ -24,11 +24,13 @@ from symlit.geometry.planes import (
     transform_points,
 )
 from symlit.geometry.registration import (
+    ModelGrid,
     RegistrationConfig,
     TemplateFit,
     Templates,
     facing_camera,
     fit_template,
+    model_grid,
     uniform_rotations,
     weighted_kabsch,
 )
@@ -57,6 +59,7 @@ from symlit.geometry.visibility import (
 
 __all__ = [
     "MirrorEvidence",
+    "ModelGrid",
     "RegistrationConfig",
     "TemplateFit",
     "Templates",
@@ -73,6 +76,7 @@ __all__ = [
     "mirror_correspondences",
     "mirror_evidence",
     "mirror_pair_planes",
+    "model_grid",
     "near_plane_mask",
     "nearest_neighbours",
     "normal_angle_deg",

@@ -4,8 +4,11 @@ A partial view sees only the model's surface that faces the camera, so the model
 registered by trimmed point-to-point ICP from many start rotations, each observed point
 matched to the nearest posed model point that faces the camera, and the poses are ranked
 by how much of the view they explain against how much of the posed model lies in space
-the depth image saw as empty. Batched over objects ``B`` and start rotations ``H``;
-camera frame (camera at the origin), metres.
+the depth image saw as empty. The nearest points are looked up in a grid over each model
+(:class:`ModelGrid`, built once per class): an observed point, taken into the model's
+frame, is matched among the few model points nearest its cell's centre, not against
+every model point. Batched over objects ``B`` and start rotations ``H``; camera frame
+(camera at the origin), metres.
 """
 
 from __future__ import annotations
@@ -64,17 +67,65 @@ def weighted_kabsch(source: Tensor, target: Tensor, weights: Tensor) -> tuple[Te
 
 
 @dataclass(frozen=True)
+class ModelGrid:
+    """The nearest model points of every cell of a cube around each model (``R`` rows):
+    a nearest-neighbour query is one cell lookup and ``K`` distances.
+
+    Attributes:
+        origin: (R, 3) the corner of cell (0, 0, 0), model frame, metres.
+        cell: (R,) the cells' side, metres.
+        index: (R, G, G, G, K) int32, the ``K`` model points nearest each cell's centre,
+            nearest first.
+    """
+
+    origin: Tensor
+    cell: Tensor
+    index: Tensor
+
+    @property
+    def cells(self) -> int:
+        """``G``, the cells along each side."""
+        return self.index.shape[1]
+
+    @property
+    def neighbours(self) -> int:
+        """``K``, the model points kept per cell."""
+        return self.index.shape[-1]
+
+    def rows(self, index: Tensor) -> ModelGrid:
+        return ModelGrid(self.origin[index], self.cell[index], self.index[index])
+
+
+def model_grid(points: Tensor, cells: int, neighbours: int) -> ModelGrid:
+    """The :class:`ModelGrid` of models ``points`` (R, T, 3): ``cells`` cells along each side
+    of a cube one cell wider on each side than the model's bounding box's longest side."""
+    low, high = points.amin(1), points.amax(1)
+    cell = ((high - low).amax(-1) / max(cells - 2, 1)).clamp_min(1e-6)
+    origin = (low + high) / 2 - cell[:, None] * (cells / 2)
+    steps = torch.arange(cells, dtype=points.dtype, device=points.device) + 0.5
+    lattice = torch.stack(torch.meshgrid(steps, steps, steps, indexing="ij"), dim=-1)
+    keep = min(neighbours, points.shape[1])
+    index = []
+    for row_points, row_origin, row_cell in zip(points, origin, cell, strict=True):
+        centres = (row_origin + lattice * row_cell).reshape(-1, 3)
+        nearest = torch.cdist(centres, row_points).topk(keep, dim=-1, largest=False).indices
+        index.append(nearest.reshape(cells, cells, cells, keep).to(torch.int32))
+    return ModelGrid(origin, cell, torch.stack(index))
+
+
+@dataclass(frozen=True)
 class Templates:
     """Model points and annotated reflective planes, model frame, one row per class or
     per object (``R`` rows; :meth:`rows` picks them).
 
     Attributes:
-        points: (R, T, 3) model points, metres, in random order (the coarse
-            registration steps use the first ones).
+        points: (R, T, 3) model points, metres.
         normals: (R, T, 3) their outward unit normals.
         plane_normals: (R, K, 3) unit normals of the annotated planes.
         plane_points: (R, K, 3) a point on each, metres.
         plane_mask: (R, K) bool, the real planes (a row without planes has none).
+        grid: the points' nearest-neighbour grid (:meth:`with_grid`), or None. Derived
+            from the points, so not part of :meth:`state`.
     """
 
     points: Tensor
@@ -82,14 +133,33 @@ class Templates:
     plane_normals: Tensor
     plane_points: Tensor
     plane_mask: Tensor
+    grid: ModelGrid | None = None
 
     def rows(self, index: Tensor) -> Templates:
         """The rows ``index`` (any shape of int64 indices, e.g. (B,) class ids)."""
         index = index.to(self.points.device)
-        return Templates(**{name: value[index] for name, value in self.state().items()})
+        grid = None if self.grid is None else self.grid.rows(index)
+        return Templates(**{name: value[index] for name, value in self.state().items()}, grid=grid)
 
-    def to(self, device: torch.device | str) -> Templates:
-        return Templates(**{name: value.to(device) for name, value in self.state().items()})
+    def to(self, device: torch.device | str, dtype: torch.dtype | None = None) -> Templates:
+        """On ``device``, the floating-point tensors in ``dtype`` (where given)."""
+
+        def moved(value: Tensor) -> Tensor:
+            cast = dtype if dtype is not None and value.is_floating_point() else None
+            return value.to(device, cast)
+
+        grid = self.grid
+        if grid is not None:
+            grid = ModelGrid(moved(grid.origin), moved(grid.cell), grid.index.to(device))
+        return Templates(**{name: moved(value) for name, value in self.state().items()}, grid=grid)
+
+    def with_grid(self, cells: int, neighbours: int) -> Templates:
+        """These templates with a :class:`ModelGrid` of ``cells`` and ``neighbours`` (the
+        same object where they have one already)."""
+        grid = self.grid
+        if grid is not None and (grid.cells, grid.neighbours) == (cells, neighbours):
+            return self
+        return Templates(**self.state(), grid=model_grid(self.points, cells, neighbours))
 
     def state(self) -> dict[str, Tensor]:
         """The tensors by field name (stored in checkpoints; ``Templates(**state)``)."""
@@ -133,10 +203,9 @@ class RegistrationConfig:
     Attributes:
         starts: start rotations, drawn uniformly.
         coarse_points: the first this many observed points register every start ...
-        coarse_model_points: ... to the first this many model points ...
         coarse_iterations: ... in this many ICP steps ...
         refined_starts: ... after which this many best poses ...
-        iterations: ... run this many more steps between all the points.
+        iterations: ... run this many more steps with all the points.
         poses: poses returned per object, best first.
         trim: matches beyond ``trim`` x the median match distance are outliers.
         inlier_distance: an observed point this close to the posed model is explained
@@ -145,11 +214,13 @@ class RegistrationConfig:
             contradicts the pose, metres.
         violation_weight: weight of the violation share in the ranking of the poses
             (``inliers - violation_weight * violation``).
+        grid_cells, grid_neighbours: the :class:`ModelGrid` of the nearest-point
+            queries: an observed point is matched among the ``grid_neighbours`` model
+            points nearest the centre of its cell of a ``grid_cells``-cube.
     """
 
     starts: int
     coarse_points: int
-    coarse_model_points: int
     coarse_iterations: int
     refined_starts: int
     iterations: int
@@ -158,6 +229,8 @@ class RegistrationConfig:
     inlier_distance: float
     free_space_margin: float
     violation_weight: float
+    grid_cells: int
+    grid_neighbours: int
 
     def __post_init__(self) -> None:
         if not 1 <= self.poses <= self.refined_starts <= self.starts:
@@ -165,74 +238,81 @@ class RegistrationConfig:
                 "registration needs 1 <= poses <= refined_starts <= starts, got "
                 f"{self.poses}, {self.refined_starts}, {self.starts}"
             )
+        if self.grid_cells < 3 or self.grid_neighbours < 1:
+            raise ValueError(
+                "registration needs grid_cells >= 3 and grid_neighbours >= 1, got "
+                f"{self.grid_cells}, {self.grid_neighbours}"
+            )
 
 
 def _nearest_facing(
-    observed: Tensor, model: Tensor, normals: Tensor, rotations: Tensor, translations: Tensor
-) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-    """Pose the models and match every observed point to its nearest facing model point.
+    observed: Tensor, templates: Templates, rotations: Tensor, translations: Tensor
+) -> tuple[Tensor, Tensor]:
+    """Match every observed point to the nearest camera-facing point of the posed model
+    among the grid's candidates of its cell.
 
-    Shapes: observed (B, H, N, 3), model and normals (B, 1, T, 3), rotations (B, H, 3, 3),
-    translations (B, H, 3). Returns the distance (B, H, N), the matched model index
-    (B, H, N), the posed model (B, H, T, 3) and its facing mask (B, H, T).
+    Shapes: observed (B, H, N, 3) camera frame, ``templates`` one row per object (with
+    its grid), rotations (B, H, 3, 3), translations (B, H, 3). Returns the distance
+    (B, H, N), metres (:data:`_FAR` or more where no candidate faces the camera), and
+    the matched model index (B, H, N).
     """
-    posed = transform_points(model, rotations, translations)
-    facing = facing_camera(posed, normals @ rotations.transpose(-1, -2))
-    # The facing points first (in their order, so that ties resolve as over all of them),
-    # cut to the most any pose has: the model's back, about half of it, never enters the
-    # distance matrices. Points of the back that remain are moved out of reach.
-    order = (~facing).to(torch.uint8).argsort(dim=-1, stable=True)
-    order = order[..., : max(int(facing.sum(-1).max()), 1)]
-    candidates = posed.gather(-2, order[..., None].expand(*order.shape, 3))
-    reachable = torch.where(facing.gather(-1, order)[..., None], candidates, candidates + _FAR)
-    # |o - p|^2 = |p|^2 - 2 o.p + |o|^2, the first two terms as one product of the
-    # augmented points (-2 o, 1) and (p, |p|^2) (about the observed centroid, where the
-    # terms are small and float32 keeps sub-millimetre precision); |o|^2 does not change
-    # which p is nearest, so it is added to the minima only. One object at a time: its
-    # distance matrix stays in the cache.
-    centre = observed.mean(dim=-2, keepdim=True)
-    observed = observed - centre
-    reachable = reachable - centre
-    queries = torch.cat([-2.0 * observed, torch.ones_like(observed[..., :1])], dim=-1)
-    queries = queries.expand(*reachable.shape[:-2], -1, -1)
-    targets = torch.cat([reachable, reachable.square().sum(-1, keepdim=True)], dim=-1)
-    nearest, index = [], []
-    for item_queries, item_targets in zip(queries, targets, strict=True):
-        partial = torch.bmm(item_queries, item_targets.transpose(-1, -2)).min(dim=-1)
-        nearest.append(partial.values)
-        index.append(partial.indices)
-    nearest = torch.stack(nearest) + observed.square().sum(-1)
-    index = order.gather(-1, torch.stack(index))
-    return nearest.clamp_min(0).sqrt(), index, posed, facing
+    grid = templates.grid
+    if grid is None:
+        raise ValueError("the registration needs templates with a grid (Templates.with_grid)")
+    batch, hypotheses, count, _ = observed.shape
+    size, cells, neighbours = templates.points.shape[1], grid.cells, grid.neighbours
+    # Everything in the model frame: x = R^T (y - t); the camera sits at -R^T t.
+    local = (observed - translations[:, :, None]) @ rotations
+    camera = -(translations[:, :, None] @ rotations)  # (B, H, 1, 3)
+    facing = ((templates.points[:, None] - camera) * templates.normals[:, None]).sum(-1) < 0
+    cell = ((local - grid.origin[:, None, None]) / grid.cell[:, None, None, None]).floor()
+    cell = cell.long().clamp_(0, cells - 1)
+    flat = (cell[..., 0] * cells + cell[..., 1]) * cells + cell[..., 2]  # (B, H, N)
+    rows = torch.arange(batch, device=observed.device)[:, None, None]
+    # Row lookups by index_select and embedding: several times faster than indexing.
+    table = grid.index.reshape(-1, neighbours)
+    candidates = table.index_select(0, (flat + rows * cells**3).reshape(-1))
+    candidates = candidates.long().reshape(batch, hypotheses, count * neighbours)
+    candidate_facing = facing.gather(2, candidates).reshape(batch, hypotheses, count, neighbours)
+    # |x - m|^2 = |m|^2 - 2 x.m + |x|^2, the last added to the minimum only.
+    model = templates.points
+    table = torch.cat([model, model.square().sum(-1, keepdim=True)], dim=-1).reshape(-1, 4)
+    points = torch.nn.functional.embedding((candidates + rows * size).reshape(-1), table)
+    points = points.reshape(batch, hypotheses, count, neighbours, 4)
+    queries = torch.cat([-2.0 * local, torch.ones_like(local[..., :1])], dim=-1)
+    squared = (points @ queries[..., None])[..., 0]
+    squared = torch.where(candidate_facing, squared, squared + _FAR**2)
+    nearest = squared.min(dim=-1)
+    index = candidates.reshape(batch, hypotheses, count, neighbours)
+    distance = (nearest.values + local.square().sum(-1)).clamp_min(0).sqrt()
+    return distance, index.gather(-1, nearest.indices[..., None])[..., 0]
 
 
 def _icp(
     observed: Tensor,
-    model: Tensor,
-    normals: Tensor,
+    templates: Templates,
     rotations: Tensor,
     translations: Tensor,
     steps: int,
     config: RegistrationConfig,
 ) -> tuple[Tensor, Tensor]:
-    """``steps`` of trimmed point-to-point ICP (shapes of :func:`_nearest_facing`)."""
+    """``steps`` of trimmed point-to-point ICP (shapes of :func:`_nearest_facing`, the
+    observed points (B, N, 3))."""
     hypotheses = rotations.shape[1]
     targets = observed[:, None].expand(-1, hypotheses, -1, -1)
+    model = templates.points[:, None].expand(-1, hypotheses, -1, -1)
     for _ in range(steps):
-        distance, index, _, _ = _nearest_facing(targets, model, normals, rotations, translations)
+        distance, index = _nearest_facing(targets, templates, rotations, translations)
         median = distance.median(dim=-1, keepdim=True).values
         weights = distance <= (config.trim * median).clamp_min(config.inlier_distance)
-        matched = model.expand(-1, hypotheses, -1, -1).gather(
-            2, index[..., None].expand(-1, -1, -1, 3)
-        )
+        matched = model.gather(2, index[..., None].expand(-1, -1, -1, 3))
         rotations, translations = weighted_kabsch(matched, targets, weights.to(observed.dtype))
     return rotations, translations
 
 
 def _score(
     observed: Tensor,
-    model: Tensor,
-    normals: Tensor,
+    templates: Templates,
     rotations: Tensor,
     translations: Tensor,
     depth: Tensor,
@@ -241,8 +321,10 @@ def _score(
 ) -> tuple[Tensor, Tensor, Tensor]:
     """Inlier share, violation share and ranking score of every pose, (B, H) each."""
     targets = observed[:, None].expand(-1, rotations.shape[1], -1, -1)
-    distance, _, posed, facing = _nearest_facing(targets, model, normals, rotations, translations)
+    distance, _ = _nearest_facing(targets, templates, rotations, translations)
     inliers = (distance <= config.inlier_distance).to(observed.dtype).mean(-1)
+    posed = transform_points(templates.points[:, None], rotations, translations)
+    facing = facing_camera(posed, templates.normals[:, None] @ rotations.transpose(-1, -2))
     seen_through = free_space_violations(posed, depth, intrinsics, config.free_space_margin)
     violation = (seen_through & facing).to(observed.dtype).sum(-1) / facing.sum(-1).clamp_min(1)
     return inliers, violation, inliers - config.violation_weight * violation
@@ -257,8 +339,7 @@ def _take(tensor: Tensor, index: Tensor) -> Tensor:
 
 def fit_template(
     observed: Tensor,
-    model: Tensor,
-    model_normals: Tensor,
+    templates: Templates,
     start_rotations: Tensor,
     depth: Tensor,
     intrinsics: Tensor,
@@ -268,14 +349,14 @@ def fit_template(
 
     Each start places the model so that the centroid of its camera-facing points meets
     the observed centroid; every start runs ``coarse_iterations`` steps of trimmed ICP
-    from the first ``coarse_points`` observed points to the first ``coarse_model_points``
-    model points (pass both in random order), the ``refined_starts`` best ``iterations``
-    more between all of them, and the ``poses`` best are returned.
+    with the first ``coarse_points`` observed points (pass them in random order), the
+    ``refined_starts`` best ``iterations`` more with all of them, and the ``poses`` best
+    are returned.
 
     Args:
         observed: (B, N, 3) observed points, camera frame, metres.
-        model: (B, T, 3) model points of each object's class, model frame, metres.
-        model_normals: (B, T, 3) their outward unit normals.
+        templates: each object's class model (one row per object), model frame; its grid
+            is built (:meth:`Templates.with_grid`) where it has none of ``config``'s size.
         start_rotations: (H, 3, 3) model-to-camera start rotations.
         depth: (B, S, S) depth windows, metres (0: no reading); intrinsics (B, 3, 3).
         config: settings.
@@ -283,9 +364,10 @@ def fit_template(
     Returns:
         the best poses of each object (:class:`TemplateFit`).
     """
+    templates = templates.with_grid(config.grid_cells, config.grid_neighbours)
     batch = observed.shape[0]
     rotations = start_rotations.to(observed).expand(batch, -1, -1, -1).contiguous()
-    model, model_normals = model[:, None], model_normals[:, None]
+    model, model_normals = templates.points[:, None], templates.normals[:, None]
     centroid = observed.mean(dim=1)
     rotated = model @ rotations.transpose(-1, -2)  # (B, H, T, 3), about the model origin
     facing = facing_camera(
@@ -294,22 +376,17 @@ def fit_template(
     facing_mean = (rotated * facing[..., None]).sum(-2) / facing.sum(-1, keepdim=True).clamp_min(1)
     translations = centroid[:, None] - facing_mean
     scene = (depth, intrinsics, config)
-    posed = (model, model_normals)
     coarse = observed[:, : config.coarse_points]
-    sparse = (
-        model[:, :, : config.coarse_model_points],
-        model_normals[:, :, : config.coarse_model_points],
-    )
     rotations, translations = _icp(
-        coarse, *sparse, rotations, translations, config.coarse_iterations, config
+        coarse, templates, rotations, translations, config.coarse_iterations, config
     )
-    ranking = _score(coarse, *sparse, rotations, translations, *scene)[2]
+    ranking = _score(coarse, templates, rotations, translations, *scene)[2]
     kept = ranking.topk(config.refined_starts, dim=1).indices
     rotations, translations = _take(rotations, kept), _take(translations, kept)
     rotations, translations = _icp(
-        observed, *posed, rotations, translations, config.iterations, config
+        observed, templates, rotations, translations, config.iterations, config
     )
-    inliers, violation, ranking = _score(observed, *posed, rotations, translations, *scene)
+    inliers, violation, ranking = _score(observed, templates, rotations, translations, *scene)
     best = ranking.topk(config.poses, dim=1).indices
     return TemplateFit(
         rotations=_take(rotations, best),

@@ -446,14 +446,22 @@ class SymmetryModule(L.LightningModule):
                 inference,
                 generator,
                 plane_limits=class_plane_limits(self.planes_per_class, batch["class_id"]),
-                templates=self.templates_of(batch["class_id"]),
+                templates=self.templates_of(batch["class_id"], inference.verification),
             )
 
-    def templates_of(self, class_ids: Tensor) -> Templates | None:
-        """Each object's class template (:attr:`class_templates` rows), if there are any; a
-        class id the templates do not cover gets row 0 (unknown: no planes)."""
-        if self.class_templates is None:
+    def templates_of(
+        self, class_ids: Tensor, verification: VerificationConfig | None
+    ) -> Templates | None:
+        """Each object's class template (:attr:`class_templates` rows) with the grid of
+        ``verification``'s registration, or None where it uses no templates or there are
+        none; a class id the templates do not cover gets row 0 (unknown: no planes)."""
+        if self.class_templates is None or verification is None or verification.templates is None:
             return None
+        registration = verification.templates.registration
+        # Built once per grid size, for every class: the batches only pick rows.
+        self.class_templates = self.class_templates.with_grid(
+            registration.grid_cells, registration.grid_neighbours
+        )
         known = (class_ids >= 0) & (class_ids < len(self.class_templates.points))
         return self.class_templates.rows(torch.where(known, class_ids, 0))
 
@@ -472,10 +480,12 @@ class SymmetryModule(L.LightningModule):
     def adopt_classes(self, objects: Any, verification: VerificationConfig | None) -> bool:
         """:meth:`use_classes` where the priors held are not those of ``objects`` (other
         class names, or a checkpoint written before they were stored) or lack the
-        templates ``verification`` uses; returns whether they were replaced."""
-        wants_templates = verification is not None and verification.templates is not None
+        templates ``verification`` uses (none, or another number of model points);
+        returns whether they were replaced."""
+        templates = None if verification is None else verification.templates
+        held = self.class_templates
         if self.class_names == list(objects.names) and (
-            self.class_templates is not None or not wants_templates
+            templates is None or (held is not None and held.points.shape[1] == templates.points)
         ):
             return False
         log.info("class priors (plane counts, templates) from the data's class library")
