@@ -110,7 +110,7 @@ def main() -> None:
             generator = torch.Generator().manual_seed(0)
             with torch.inference_mode():
                 for batch in batches:
-                    module.detect_planes(batch, module(batch), inference, generator)
+                    module.detect(batch, module(batch), inference, generator)
 
         seconds = best_of(args.repeats, detect)
         print(

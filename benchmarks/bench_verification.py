@@ -5,7 +5,7 @@
         real validation frames' data settings]
 
 Runs the network once on every instance of the evaluation split (by default the shared
-real validation frames), then times :func:`symlit.verification.detect_network_planes` on
+real validation frames), then times :func:`symlit.verification.detect_network` on
 those outputs in batches of ``data.batch_size`` for ``inference=paper`` (RANSAC alone),
 ``inference=default`` (RANSAC + verification, with the class templates registered to each
 object) and the default without the templates, and the default's registration of the
@@ -98,7 +98,7 @@ def main() -> None:
 
         def detect(generator: torch.Generator, inference=inference) -> None:
             for batch, outputs in batches:
-                module.detect_planes(batch, outputs, inference, generator)
+                module.detect(batch, outputs, inference, generator)
 
         seconds = best_time(detect, args.repeats)
         print(f"{name}: {1000 * seconds / objects:.2f} ms per object")

@@ -313,7 +313,7 @@ class SymmetryPR(_BinnedPR):
     """Precision-recall of reflective-plane detection per bin and distance threshold.
 
     ``update`` takes detected planes with confidences (:class:`FusedPlanes`, e.g. from
-    :func:`symlit.verification.detect_network_planes`) together with the GT. ``compute``
+    :func:`symlit.verification.detect_network`) together with the GT. ``compute``
     returns, per bin key of :data:`BIN_KEYS` and ``d_th``, the precision and recall at the
     threshold maximising their product, that product, AP and the GT count, plus the curves.
 

@@ -53,6 +53,7 @@ from symlit.geometry import (
     same_plane,
     select_planes,
     symmetric_fit,
+    transform_points,
     uniform_rotations,
 )
 from symlit.inference import RansacConfig, fuse_planes
@@ -478,6 +479,26 @@ class InferenceConfig:
     axes: AxisFusionConfig | None
 
 
+@dataclass(frozen=True)
+class TemplateCandidates:
+    """What the class templates' registration gives each object (:func:`template_candidates`).
+
+    Attributes:
+        planes: (B, P * K, 4) the annotated planes of the P best poses, camera frame.
+        mask: (B, P * K) the real ones.
+        inliers, violation: (B, P * K) each candidate's pose's inlier and violation shares.
+        axes: (B, 1) the annotated rotation axis posed by the best pose, confidence its
+            inlier share times (1 - its violation share); none where the class has no axis;
+            None where the templates do not know the axes.
+    """
+
+    planes: Tensor
+    mask: Tensor
+    inliers: Tensor
+    violation: Tensor
+    axes: FusedAxes | None
+
+
 def template_candidates(
     points: Tensor,
     templates: Templates,
@@ -485,8 +506,9 @@ def template_candidates(
     intrinsics: Tensor,
     config: TemplateConfig,
     generator: torch.Generator | None = None,
-) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-    """The annotated planes of each object's model, posed by its best registrations.
+) -> TemplateCandidates:
+    """The annotated planes and axis of each object's model, posed by its best
+    registrations.
 
     Args:
         points: (B, N, 3) observed points, camera frame, metres.
@@ -494,10 +516,6 @@ def template_candidates(
         depth: (B, S, S) depth windows, metres; intrinsics (B, 3, 3).
         config: settings.
         generator: draws the registered subset of the points.
-
-    Returns:
-        planes (B, P * K, 4) camera frame (P poses of K planes), mask (B, P * K) real
-        ones, and per candidate its pose's inlier and violation shares (B, P * K).
     """
     batch, count, _ = points.shape
     keep = min(config.observed_points, count)
@@ -506,28 +524,34 @@ def template_candidates(
     # A fixed set of start rotations: the registration does not depend on the draws.
     fixed = torch.Generator().manual_seed(0)
     starts = uniform_rotations(config.registration.starts, fixed).to(points)
-    fit = fit_template(
-        observed,
-        templates.to(points.device, points.dtype),
-        starts,
-        depth,
-        intrinsics,
-        config.registration,
-    )
+    templates = templates.to(points.device, points.dtype)
+    fit = fit_template(observed, templates, starts, depth, intrinsics, config.registration)
     normals, centres = pose_planes(  # (B, P, K, 3) each
-        templates.plane_normals.to(points)[:, None],
-        templates.plane_points.to(points)[:, None],
+        templates.plane_normals[:, None],
+        templates.plane_points[:, None],
         fit.rotations,
         fit.translations,
     )
     planes = plane_from_normal_point(normals, centres).flatten(1, 2)
     poses, planes_per_pose = fit.inliers.shape[1], templates.plane_mask.shape[1]
     mask = templates.plane_mask[:, None].expand(-1, poses, -1).flatten(1)
-    return (
-        planes,
-        mask.to(points.device),
-        fit.inliers[..., None].expand(-1, -1, planes_per_pose).flatten(1),
-        fit.violation[..., None].expand(-1, -1, planes_per_pose).flatten(1),
+    axes = None
+    if templates.axis_mask is not None:
+        rotation, translation = fit.rotations[:, 0], fit.translations[:, 0]
+        has_axis = templates.axis_mask[:, None]
+        confidence = fit.inliers[:, :1] * (1 - fit.violation[:, :1])
+        axes = FusedAxes(
+            directions=(rotation @ templates.axis_directions[..., None])[..., 0][:, None],
+            points=transform_points(templates.axis_points[:, None], rotation, translation),
+            confidence=torch.where(has_axis, confidence, 0.0),
+            mask=has_axis,
+        )
+    return TemplateCandidates(
+        planes=planes,
+        mask=mask,
+        inliers=fit.inliers[..., None].expand(-1, -1, planes_per_pose).flatten(1),
+        violation=fit.violation[..., None].expand(-1, -1, planes_per_pose).flatten(1),
+        axes=axes,
     )
 
 
@@ -537,10 +561,10 @@ def candidate_planes(
     proposal_normals: Tensor | None,
     proposal_points: Tensor | None,
     principal: bool,
-    template: tuple[Tensor, Tensor, Tensor, Tensor] | None = None,
+    template: TemplateCandidates | None = None,
 ) -> tuple[Tensor, Tensor, Tensor, dict[str, Tensor]]:
     """Every candidate of each object: the RANSAC planes, the proposals, the principal
-    planes and the model's planes (``template``: what :func:`template_candidates` returns).
+    planes and the model's posed planes (``template``).
 
     Returns:
         planes (B, H, 4) camera frame, mask (B, H), source codes (B, H), and the
@@ -563,13 +587,12 @@ def candidate_planes(
         for name in ORIGIN_SCORES:
             scores[name].append(torch.zeros_like(planes[..., 0]))
     if template is not None:
-        planes, mask, inliers, violation = template
-        parts.append(planes)
-        masks.append(mask)
-        codes.append(torch.full_like(mask, TEMPLATE, dtype=torch.int64))
-        scores["ransac_score"].append(torch.zeros_like(inliers))
-        scores["template_inliers"].append(inliers)
-        scores["template_violation"].append(violation)
+        parts.append(template.planes)
+        masks.append(template.mask)
+        codes.append(torch.full_like(template.mask, TEMPLATE, dtype=torch.int64))
+        scores["ransac_score"].append(torch.zeros_like(template.inliers))
+        scores["template_inliers"].append(template.inliers)
+        scores["template_violation"].append(template.violation)
     return (
         torch.cat(parts, 1),
         torch.cat(masks, 1),
@@ -606,6 +629,23 @@ def verify_network_planes(
         what :func:`verify_planes` returns: the kept planes, every scored candidate and the
         candidates' features.
     """
+    return _verify(points, outputs, depth, intrinsics, config, generator, plane_limits, templates)[
+        :3
+    ]
+
+
+def _verify(
+    points: Tensor,
+    outputs: Mapping[str, Tensor],
+    depth: Tensor,
+    intrinsics: Tensor,
+    config: InferenceConfig,
+    generator: torch.Generator | None,
+    plane_limits: Tensor | None,
+    templates: Templates | None,
+) -> tuple[FusedPlanes, FusedPlanes, CandidateFeatures, TemplateCandidates | None]:
+    """:func:`verify_network_planes`, and what the templates' registration gave (None
+    without templates)."""
     verification = config.verification
     if verification is None:
         raise ValueError("verify_network_planes needs an inference config with verification")
@@ -621,7 +661,7 @@ def verify_network_planes(
     planes, mask, sources, scores = candidate_planes(
         points, fused, *proposals, verification.principal_planes, template
     )
-    return verify_planes(
+    verified = verify_planes(
         points,
         onplane,
         normals,
@@ -635,6 +675,7 @@ def verify_network_planes(
         generator,
         plane_limits,
     )
+    return (*verified, template)
 
 
 def _fuse_outputs(
@@ -654,7 +695,7 @@ def _fuse_outputs(
     )
 
 
-def detect_network_planes(
+def detect_network(
     points: Tensor,
     outputs: Mapping[str, Tensor],
     depth: Tensor,
@@ -663,16 +704,33 @@ def detect_network_planes(
     generator: torch.Generator | None = None,
     plane_limits: Tensor | None = None,
     templates: Templates | None = None,
-) -> FusedPlanes:
-    """The network's planes: RANSAC fusion of its votes, then (unless
-    ``config.verification`` is None) verification of every candidate
-    (:func:`verify_network_planes`; the arguments are its own)."""
+) -> tuple[FusedPlanes, FusedAxes | None]:
+    """The network's planes and axes (the arguments are :func:`verify_network_planes`').
+
+    Planes: RANSAC fusion of the votes, then (unless ``config.verification`` is None)
+    verification of every candidate. Axes: an object of a known class with templates
+    registered (that know the axes) gets its class's annotated axis as posed by the best
+    registration (or no axis, where the class has none); the others the fused votes of
+    the axis head (:func:`detect_network_axes`); None where neither gives any.
+    """
+    head = detect_network_axes(points, outputs, config)
     if config.verification is None:
-        return _fuse_outputs(points, outputs, config, generator)[0]
-    detected, _, _ = verify_network_planes(
+        return _fuse_outputs(points, outputs, config, generator)[0], head
+    detected, _, _, template = _verify(
         points, outputs, depth, intrinsics, config, generator, plane_limits, templates
     )
-    return detected
+    if template is None or template.axes is None:
+        return detected, head
+    if head is None:
+        return detected, template.axes
+    known = template.mask.any(-1, keepdim=True) | template.axes.mask  # (B, 1)
+    prior, votes = template.axes, head
+    return detected, FusedAxes(
+        directions=torch.where(known[..., None], prior.directions, votes.directions),
+        points=torch.where(known[..., None], prior.points, votes.points),
+        confidence=torch.where(known, prior.confidence, votes.confidence),
+        mask=torch.where(known, prior.mask, votes.mask),
+    )
 
 
 def detect_network_axes(

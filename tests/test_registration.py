@@ -19,6 +19,7 @@ from symlit.geometry import (
     model_grid,
     normal_angle_deg,
     plane_match_errors,
+    point_line_distance,
     uniform_rotations,
     weighted_kabsch,
 )
@@ -26,16 +27,17 @@ from symlit.geometry.registration import _nearest_facing
 from symlit.paths import CONFIG_DIR
 from symlit.verification import (
     TEMPLATE,
-    detect_network_planes,
+    detect_network,
     template_candidates,
     verify_network_planes,
 )
 from tests.test_verification import CENTRE, SIZE, box_view, inference_config
 
 
-def box_template(count: int = 600) -> Templates:
+def box_template(count: int = 600, with_axis: bool = False) -> Templates:
     """The box of :func:`box_view` in its model frame: points on its faces with their
-    outward normals, and its three symmetry planes x = 0, y = 0, z = 0 (one row)."""
+    outward normals, its three symmetry planes x = 0, y = 0, z = 0 and, ``with_axis``, its
+    two-fold rotation axis along z through the centre (one row)."""
     generator = torch.Generator().manual_seed(0)
     face = torch.randint(0, 6, (count,), generator=generator)
     axis, side = face // 2, (face % 2).float() * 2 - 1
@@ -49,12 +51,26 @@ def box_template(count: int = 600) -> Templates:
         plane_normals=torch.eye(3)[None],
         plane_points=torch.zeros(1, 3, 3),
         plane_mask=torch.ones(1, 3, dtype=torch.bool),
+        axis_directions=torch.tensor([[0.0, 0.0, 1.0]]),
+        axis_points=torch.zeros(1, 3),
+        axis_mask=torch.tensor([with_axis]),
     )
 
 
 def registration(**changes) -> RegistrationConfig:
     values = dict(inference_config("default").verification.templates.registration.__dict__)
     return RegistrationConfig(**{**values, **changes})
+
+
+def uninformative_outputs(count: int, seed: int) -> dict[str, torch.Tensor]:
+    """Network outputs that say nothing: on-plane probability 0.5 and random normals for
+    ``count`` points of one object."""
+    generator = torch.Generator().manual_seed(seed)
+    normals = torch.randn(1, count, 3, generator=generator)
+    return {
+        "onplane_logits": torch.zeros(1, count),
+        "normals": torch.nn.functional.normalize(normals, dim=-1),
+    }
 
 
 def brute_force_facing_match(observed, template, rotations, translations):
@@ -149,7 +165,7 @@ def test_templates_carry_their_grid_through_rows_and_devices_but_do_not_store_it
     assert moved.points.dtype == torch.float64 and moved.grid.cell.dtype == torch.float64
     assert moved.plane_mask.dtype == torch.bool and moved.grid.index.dtype == torch.int32
     stored = {"points", "normals", "plane_normals", "plane_points", "plane_mask"}
-    assert set(indexed.state()) == stored
+    assert set(indexed.state()) == stored | {"axis_directions", "axis_points", "axis_mask"}
 
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
@@ -209,16 +225,63 @@ def test_template_candidates_are_every_pose_times_every_annotated_plane():
     template = box_template(3000)
     template.plane_mask[0, 2] = False  # a class with two annotated planes
     config = inference_config("default").verification.templates
-    candidates, mask, inliers, violation = template_candidates(
-        points[None], template, window[None], camera[None], config
-    )
+    found = template_candidates(points[None], template, window[None], camera[None], config)
     poses = config.registration.poses
-    assert candidates.shape == (1, poses * 3, 4) and mask.shape == (1, poses * 3)
-    assert mask[0].tolist() == [True, True, False] * poses
-    assert bool((inliers[0, :3] == inliers[0, 0]).all()) and bool((violation >= 0).all())
-    angles = normal_angle_deg(candidates[0, :2, None, :3], planes[None, :, :3])
+    assert found.planes.shape == (1, poses * 3, 4) and found.mask.shape == (1, poses * 3)
+    assert found.mask[0].tolist() == [True, True, False] * poses
+    assert bool((found.inliers[0, :3] == found.inliers[0, 0]).all())
+    assert bool((found.violation >= 0).all())
+    angles = normal_angle_deg(found.planes[0, :2, None, :3], planes[None, :, :3])
     assert float(angles.min(dim=1).values.max()) < 5.0  # the best pose's two planes are true
     assert TEMPLATE == 4
+    assert not bool(found.axes.mask.any()) and float(found.axes.confidence.abs().sum()) == 0
+    unknown = replace(template, axis_directions=None, axis_points=None, axis_mask=None)
+    found = template_candidates(points[None], unknown, window[None], camera[None], config)
+    assert found.axes is None
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_the_registered_template_poses_its_annotated_axis(seed):
+    """The box's two-fold axis along its model z comes back along its camera-frame z axis
+    (within 5 degrees, as its planes) through the box's centre (within Table 1's 1 cm,
+    the registration's accuracy), confident by the pose's inlier and violation shares."""
+    points, window, camera, planes = box_view(seed, samples=150)
+    config = inference_config("default").verification.templates
+    template = box_template(3000, with_axis=True)
+    generator = torch.Generator().manual_seed(seed)
+    found = template_candidates(
+        points[None], template, window[None], camera[None], config, generator
+    )
+    assert found.axes.directions.shape == (1, 1, 3) and bool(found.axes.mask.all())
+    direction, point = found.axes.directions[0, 0], found.axes.points[0, 0]
+    assert float(normal_angle_deg(direction, planes[2, :3])) < 5.0  # the box's z axis
+    centre = torch.tensor(CENTRE).float()
+    assert float(point_line_distance(centre[None], point, direction)[0]) < 0.01  # d_th
+    best = found.inliers[0, 0] * (1 - found.violation[0, 0])
+    torch.testing.assert_close(found.axes.confidence[0, 0], best)
+    assert float(best) > 0.8
+
+
+def test_network_axes_come_from_the_class_template_where_the_class_is_known():
+    """With templates, a known class's axis is its posed annotated axis (none for a class
+    without one), whatever the votes; without templates or an axis head there are none."""
+    points, window, camera, planes = box_view(0, samples=150)
+    outputs = uninformative_outputs(len(points), 0)
+    config = inference_config("default")
+
+    def axes_of(template):
+        return detect_network(
+            points[None], outputs, window[None], camera[None], config,
+            torch.Generator().manual_seed(0), templates=template,
+        )[1]  # fmt: skip
+
+    assert axes_of(None) is None  # no axis head, no templates
+    with_axis = axes_of(box_template(1000, with_axis=True))
+    assert bool(with_axis.mask.all())
+    assert float(normal_angle_deg(with_axis.directions[0, 0], planes[2, :3])) < 5.0
+    assert not bool(axes_of(box_template(1000)).mask.any())  # a class without an axis
+    unknown = replace(box_template(1000), axis_directions=None, axis_points=None, axis_mask=None)
+    assert axes_of(unknown) is None  # templates that do not know the axes
 
 
 def test_the_class_library_builds_one_template_row_per_class(ycb_root):
@@ -229,6 +292,10 @@ def test_the_class_library_builds_one_template_row_per_class(ycb_root):
     rows = objects.num_classes + 1
     assert templates.points.shape == (rows, 200, 3) and templates.plane_mask.shape[0] == rows
     assert not bool(templates.plane_mask[0].any())  # row 0: the unknown class
+    assert templates.axis_mask[1:].tolist() == objects.axis_per_class()
+    assert not bool(templates.axis_mask[0]) and sum(objects.axis_per_class()) == 5  # YCB's
+    can = objects.axis_per_class().index(True) + 1  # 002_master_chef_can
+    torch.testing.assert_close(templates.axis_directions[can].norm(), torch.tensor(1.0))
     assert templates.plane_mask.sum(1)[1:].tolist() == objects.planes_per_class()
     # Outward normals: they point away from the model's centroid on average.
     centred = templates.points - templates.points.mean(dim=1, keepdim=True)
@@ -261,17 +328,11 @@ def test_the_registered_template_gives_every_plane_where_the_votes_say_nothing(s
     """Uninformative votes (on-plane 0.5, random normals): with the class template the
     verified default finds all three planes of the box."""
     points, window, camera, planes = box_view(seed, samples=150)
-    generator = torch.Generator().manual_seed(seed)
-    outputs = {
-        "onplane_logits": torch.zeros(1, len(points)),
-        "normals": torch.nn.functional.normalize(
-            torch.randn(1, len(points), 3, generator=generator), dim=-1
-        ),
-    }
+    outputs = uninformative_outputs(len(points), seed)
     config = inference_config("default")
     found = {}
     for name, template in (("with", box_template(1000)), ("without", None)):
-        detected = detect_network_planes(
+        detected, _ = detect_network(
             points[None], outputs, window[None], camera[None], config,
             torch.Generator().manual_seed(0), templates=template,
         )  # fmt: skip
@@ -282,13 +343,7 @@ def test_the_registered_template_gives_every_plane_where_the_votes_say_nothing(s
 
 def test_candidates_agree_with_the_posed_model_planes_within_the_thresholds():
     points, window, camera, _ = box_view(2, samples=150)
-    generator = torch.Generator().manual_seed(2)
-    outputs = {
-        "onplane_logits": torch.zeros(1, len(points)),
-        "normals": torch.nn.functional.normalize(
-            torch.randn(1, len(points), 3, generator=generator), dim=-1
-        ),
-    }
+    outputs = uninformative_outputs(len(points), 2)
     config = inference_config("default")
     thresholds = config.verification.templates
     features = {}
@@ -354,3 +409,13 @@ def test_a_module_adopts_the_class_priors_of_the_data_it_is_scored_on(ycb_root):
     assert mustard.plane_mask.sum() == 2  # mustard: 2 planes
     assert mustard.grid.cells == verification.templates.registration.grid_cells
     assert not bool(restored.templates_of(torch.tensor([0, 99]), verification).plane_mask.any())
+    # A checkpoint written before the templates held axes: loads without axes, and the
+    # data's library (which has them) replaces its templates, the same points drawn.
+    for name in ("axis_directions", "axis_points", "axis_mask"):
+        del state["class_templates"][name]
+    older = hydra.utils.instantiate(cfg.model)
+    older.on_load_checkpoint(state)
+    assert older.class_templates.axis_mask is None  # unknown, not "no axes"
+    assert older.adopt_classes(objects, verification)
+    assert older.class_templates.axis_mask[1:].tolist() == objects.axis_per_class()
+    assert torch.equal(older.class_templates.points, module.class_templates.points)

@@ -26,7 +26,7 @@ from symlit.verification import (
     VerificationConfig,
     calibrated_confidence,
     class_plane_limits,
-    detect_network_planes,
+    detect_network,
     verify_planes,
 )
 
@@ -181,11 +181,11 @@ def test_calibrated_confidence_is_higher_for_matching_candidates():
 
 
 def detect_on_boxes(batch: int, num_points: int, seed: int, inference: str, limits=None):
-    """detect_network_planes on network-style predictions for complete boxes
+    """detect_network's planes on network-style predictions for complete boxes
     (:func:`symlit.testing.box_predictions`), without depth readings (no free-space
     evidence). Returns the planes and the boxes' GT normals (B, 3, 3)."""
     points, confidence, normals, gt_normals, _ = box_predictions(batch, num_points, 5.0, seed)
-    planes = detect_network_planes(
+    planes, _ = detect_network(
         points,
         {"onplane_logits": torch.logit(confidence), "normals": normals},
         torch.zeros(batch, 8, 8),

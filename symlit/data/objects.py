@@ -131,6 +131,10 @@ class ObjectLibrary:
         (index 0 is class id 1)."""
         return [int(annotation.normals.shape[0]) for annotation in self.symmetries]
 
+    def axis_per_class(self) -> list[bool]:
+        """Whether each class has an annotated rotation axis, in class-id order."""
+        return [annotation.axis is not None for annotation in self.symmetries]
+
     def check_class_id(self, class_id: int, source: str | Path) -> None:
         """Raise a :class:`DatasetError` naming ``source`` if ``class_id`` is unknown."""
         if not 1 <= class_id <= self.num_classes:
@@ -181,7 +185,7 @@ class ObjectLibrary:
 
     def templates(self, count: int, neighbours: int) -> Templates:
         """Every class's model as a registration template: row ``c`` is class id ``c``
-        (row 0, the unknown class, has no planes).
+        (row 0, the unknown class, has no planes and no axis).
 
         Each class keeps ``count`` of its model points (:meth:`sampled_points`), with
         normals by PCA of ``neighbours`` neighbours, oriented away from the model's
@@ -192,8 +196,14 @@ class ObjectLibrary:
         plane_normals = torch.zeros(rows, MAX_PLANES, 3)
         plane_points = torch.zeros(rows, MAX_PLANES, 3)
         plane_mask = torch.zeros(rows, MAX_PLANES, dtype=torch.bool)
+        axis_directions, axis_points = torch.zeros(rows, 3), torch.zeros(rows, 3)
+        axis_mask = torch.zeros(rows, dtype=torch.bool)
         for class_id in range(1, rows):
             annotation = self.symmetries[class_id - 1]
+            if annotation.axis is not None:
+                axis_directions[class_id] = torch.as_tensor(annotation.axis).float()
+                axis_points[class_id] = torch.as_tensor(annotation.center).float()
+                axis_mask[class_id] = True
             normals = torch.as_tensor(annotation.normals, dtype=torch.float32).reshape(-1, 3)
             planes = len(normals)
             plane_normals[class_id, :planes] = normals
@@ -207,4 +217,7 @@ class ObjectLibrary:
             plane_normals=plane_normals,
             plane_points=plane_points,
             plane_mask=plane_mask,
+            axis_directions=axis_directions,
+            axis_points=axis_points,
+            axis_mask=axis_mask,
         )

@@ -124,6 +124,10 @@ class Templates:
         plane_normals: (R, K, 3) unit normals of the annotated planes.
         plane_points: (R, K, 3) a point on each, metres.
         plane_mask: (R, K) bool, the real planes (a row without planes has none).
+        axis_directions: (R, 3) unit direction of the annotated rotation axis.
+        axis_points: (R, 3) a point on it, metres.
+        axis_mask: (R,) bool, the rows with an axis. The three are None where the axes
+            are not known (templates stored before they held them).
         grid: the points' nearest-neighbour grid (:meth:`with_grid`), or None. Derived
             from the points, so not part of :meth:`state`.
     """
@@ -133,6 +137,9 @@ class Templates:
     plane_normals: Tensor
     plane_points: Tensor
     plane_mask: Tensor
+    axis_directions: Tensor | None = None
+    axis_points: Tensor | None = None
+    axis_mask: Tensor | None = None
     grid: ModelGrid | None = None
 
     def rows(self, index: Tensor) -> Templates:
@@ -162,14 +169,19 @@ class Templates:
         return Templates(**self.state(), grid=model_grid(self.points, cells, neighbours))
 
     def state(self) -> dict[str, Tensor]:
-        """The tensors by field name (stored in checkpoints; ``Templates(**state)``)."""
-        return {
+        """The tensors by field name, the grid and unknown axes left out (stored in
+        checkpoints; ``Templates(**state)``)."""
+        state = {
             "points": self.points,
             "normals": self.normals,
             "plane_normals": self.plane_normals,
             "plane_points": self.plane_points,
             "plane_mask": self.plane_mask,
+            "axis_directions": self.axis_directions,
+            "axis_points": self.axis_points,
+            "axis_mask": self.axis_mask,
         }
+        return {name: value for name, value in state.items() if value is not None}
 
 
 def facing_camera(points: Tensor, normals: Tensor) -> Tensor:

@@ -31,8 +31,7 @@ from symlit.verification import (
     InferenceConfig,
     VerificationConfig,
     class_plane_limits,
-    detect_network_axes,
-    detect_network_planes,
+    detect_network,
 )
 
 log = logging.getLogger(__name__)
@@ -310,7 +309,7 @@ class SymmetryModule(L.LightningModule):
             self.val_angles.update(normal_angle_deg(result["normals"][labels], target[labels]))
         if self.pr_metric is not None and (self.pr_batches is None or batch_idx < self.pr_batches):
             generator = torch.Generator(device=self.device).manual_seed(batch_idx)
-            planes = self.detect_planes(batch, result["outputs"], self.inference, generator)
+            planes, axes = self.detect(batch, result["outputs"], self.inference, generator)
             # The fusion measures millimetres: float32 even under mixed precision.
             with torch.autocast(self.device.type, enabled=False):
                 self.pr_metric.update(
@@ -321,7 +320,6 @@ class SymmetryModule(L.LightningModule):
                     batch["visible_circumference"],
                     planes=planes,
                 )
-                axes = detect_network_axes(batch["points"], result["outputs"], self.inference)
                 if self.axis_metric is not None and axes is not None:
                     self._update_axes(batch, axes)
         if batch_idx == 0:
@@ -422,23 +420,22 @@ class SymmetryModule(L.LightningModule):
         if batch is None:
             return None
         outputs = self(batch)
-        planes = self.detect_planes(batch, outputs, self.inference, self._prediction_generator)
-        with torch.autocast(self.device.type, enabled=False):
-            axes = detect_network_axes(batch["points"], outputs, self.inference)
+        planes, axes = self.detect(batch, outputs, self.inference, self._prediction_generator)
         return Detections.of_batch(batch, planes, axes)
 
-    def detect_planes(
+    def detect(
         self,
         batch: dict[str, Any],
         outputs: dict[str, Tensor],
         inference: InferenceConfig,
         generator: torch.Generator,
-    ) -> FusedPlanes:
-        """The planes of a batch from the network's ``outputs`` by ``inference``, with this
-        module's class priors (plane counts and templates of the batch's classes)."""
+    ) -> tuple[FusedPlanes, FusedAxes | None]:
+        """The planes and axes of a batch from the network's ``outputs`` by ``inference``
+        (:func:`symlit.verification.detect_network`), with this module's class priors
+        (plane counts and templates of the batch's classes)."""
         # The fusion measures millimetres: float32 even under mixed precision.
         with torch.autocast(self.device.type, enabled=False):
-            return detect_network_planes(
+            return detect_network(
                 batch["points"],
                 outputs,
                 batch["depth_window"],
@@ -480,12 +477,19 @@ class SymmetryModule(L.LightningModule):
     def adopt_classes(self, objects: Any, verification: VerificationConfig | None) -> bool:
         """:meth:`use_classes` where the priors held are not those of ``objects`` (other
         class names, or a checkpoint written before they were stored) or lack the
-        templates ``verification`` uses (none, or another number of model points);
+        templates ``verification`` uses (none, another number of model points, or no axes
+        where the library has them: a checkpoint written before they were stored);
         returns whether they were replaced."""
         templates = None if verification is None else verification.templates
         held = self.class_templates
         if self.class_names == list(objects.names) and (
-            templates is None or (held is not None and held.points.shape[1] == templates.points)
+            templates is None
+            or (
+                held is not None
+                and held.points.shape[1] == templates.points
+                and held.axis_mask is not None
+                and held.axis_mask[1:].tolist() == objects.axis_per_class()
+            )
         ):
             return False
         log.info("class priors (plane counts, templates) from the data's class library")
