@@ -37,11 +37,10 @@ from symlit.data.samples import observed_points
 from symlit.data.ycb import DatasetError
 from symlit.detections import Detections
 from symlit.errors import exit_on_bad_input, instantiate, is_integer, is_number, require
-from symlit.metrics import BIN_KEYS, AxisPR, SymmetryPR
+from symlit.metrics import AxisPR, SymmetryPR, occlusion_labels
 from symlit.paths import CONFIG_PATH
 from symlit.plane_errors import (
     ANGLE_LIMITS,
-    OCCLUSION_KEYS,
     PlaneErrors,
     ReflectionPR,
     ShrecScores,
@@ -60,9 +59,6 @@ from symlit.visualize import draw_instance_planes
 
 log = logging.getLogger(__name__)
 
-
-#: The printed names of the occlusion bins.
-BIN_LABELS = {"all": "all", "occ_lt60": "< 60 %", "occ_60_80": "60-80 %", "occ_ge80": ">= 80 %"}
 
 #: The sections of ``metrics.json`` that ``metrics=[...]`` chooses from (Table 1, the
 #: bin keys, is always there).
@@ -217,7 +213,7 @@ class Scoring:
         ``names[id - 1]``; ``axes`` only where the method detected axes), and Table 1's full
         result with its curves (for the plots)."""
         result = self.metric.compute()
-        metrics: dict[str, Any] = {key: result[key] for key in BIN_KEYS}
+        metrics: dict[str, Any] = {key: result[key] for key in self.metric.bin_keys}
         errors = self.errors.compute()
         sections = {
             "fscore": lambda: errors["fscore"],
@@ -226,7 +222,9 @@ class Scoring:
             "shrec": self.shrec.compute,
             "sde": self.sde.compute,
             "axis_planes": lambda: {
-                key: value for key, value in self.axis_metric.compute().items() if key in BIN_KEYS
+                key: value
+                for key, value in self.axis_metric.compute().items()
+                if key in self.metric.bin_keys
             },
             "axes": lambda: {
                 key: value for key, value in self.axes.compute().items() if key != "curves"
@@ -283,12 +281,16 @@ def print_table(
     metrics: dict[str, Any],
     reference: DictConfig | None,
     d_th: str,
+    labels: dict[str, str],
     console,
     variant: str = "",
     items: str = "planes",
 ) -> None:
-    """Table 1: P, R, PxR (and AP) per occlusion bin at ``d_th``, the paper's in brackets
-    (where ``reference`` gives it); of planes, or with ``items="axes"`` of axes."""
+    """Table 1: P, R, PxR (and AP) per occlusion bin (``labels``:
+    :func:`symlit.metrics.occlusion_labels`) at ``d_th``, the paper's in brackets (where
+    ``reference`` gives it); of planes, or with ``items="axes"`` of axes."""
+    if reference is not None and not set(reference) & set(labels):
+        reference = None  # other bins than the paper's
     paper = "; the paper's on YCB-Video in brackets" if reference is not None else ""
     heading = "Table 1" if items == "planes" else "Rotation axes (Table 1's bins)"
     table = Table(
@@ -298,8 +300,8 @@ def print_table(
     for column in ("occlusion", "P", "R", "PxR", "AP", f"GT {items}"):
         table.add_column(column, justify="right")
     # Table 1's order: the occlusion bins, then all.
-    labels = {key: BIN_LABELS[key] for key in (*OCCLUSION_KEYS[1:], "all")}
-    for key, label in labels.items():
+    for key in (*list(labels)[1:], "all"):
+        label = labels[key]
         row = metrics[key][d_th]
         paper = None if reference is None else reference.get(key)
         cells = []
@@ -312,14 +314,14 @@ def print_table(
     console.print(table)
 
 
-def print_errors(metrics: dict[str, Any], d_th: str, console) -> None:
+def print_errors(metrics: dict[str, Any], d_th: str, labels: dict[str, str], console) -> None:
     """The one-to-one F1 and the matched planes' errors per occlusion bin."""
     table = Table(
         title=f"One-to-one F1 (Hungarian) and errors of the matched planes, d_th = {d_th} m"
     )
     for column in ("occlusion", "F1", "P", "R", "matched", "angle", "offset", "<= 5/10/15 deg"):
         table.add_column(column, justify="right")
-    for key, label in BIN_LABELS.items():
+    for key, label in labels.items():
         f1, error = metrics["fscore"][key], metrics["errors"][key]
         if error["matched"]:
             shares = "/".join(f"{error[f'within_{k:g}_deg']:.2f}" for k in ANGLE_LIMITS)
@@ -340,7 +342,9 @@ def print_errors(metrics: dict[str, Any], d_th: str, console) -> None:
     console.print(table)
 
 
-def print_symmetrynet(section: dict[str, Any], error_angle: float, console) -> None:
+def print_symmetrynet(
+    section: dict[str, Any], error_angle: float, labels: dict[str, str], console
+) -> None:
     """SymmetryNet's protocol per occlusion bin."""
     table = Table(
         title=f"SymmetryNet's dense reflective error <= tan({error_angle:g} deg): "
@@ -348,14 +352,16 @@ def print_symmetrynet(section: dict[str, Any], error_angle: float, console) -> N
     )
     for column in ("occlusion", "P", "R", "PxR", "F1", "AP", "GT planes"):
         table.add_column(column, justify="right")
-    for key, label in BIN_LABELS.items():
+    for key, label in labels.items():
         row = section[key]
         figures = [f"{row[name]:.3f}" for name in ("precision", "recall", "pxr", "f1", "ap")]
         table.add_row(label, *figures, str(row["num_gt"]))
     console.print(table)
 
 
-def print_shrec(section: dict[str, Any], settings: DictConfig, console) -> None:
+def print_shrec(
+    section: dict[str, Any], settings: DictConfig, labels: dict[str, str], console
+) -> None:
     """SHREC / Symmetria MAP and PHC per occlusion bin."""
     table = Table(
         title=f"SHREC / Symmetria: 1 - |n . n_gt| <= {settings.theta:g}, offset <= "
@@ -363,14 +369,14 @@ def print_shrec(section: dict[str, Any], settings: DictConfig, console) -> None:
     )
     for column in ("occlusion", "MAP", "PHC", "instances"):
         table.add_column(column, justify="right")
-    for key, label in BIN_LABELS.items():
+    for key, label in labels.items():
         row = section[key]
         cells = ["-" if row[name] is None else f"{row[name]:.3f}" for name in ("map", "phc")]
         table.add_row(label, *cells, str(row["instances"]))
     console.print(table)
 
 
-def print_sde(section: dict[str, Any], d_th: str, console) -> None:
+def print_sde(section: dict[str, Any], d_th: str, labels: dict[str, str], console) -> None:
     """The symmetry distance error of matched predictions and of the GT planes."""
     table = Table(
         title=f"Symmetry distance error on the posed model (mm): matched predictions "
@@ -382,7 +388,7 @@ def print_sde(section: dict[str, Any], d_th: str, console) -> None:
     def mm(value: float | None) -> str:
         return "-" if value is None else f"{value:.1f}"
 
-    for key, label in BIN_LABELS.items():
+    for key, label in labels.items():
         predicted, truth = section[key]["predicted"], section[key]["gt"]
         table.add_row(
             label,
@@ -515,28 +521,29 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
         for frame, instance, why in dataset.skipped
     ]
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-    for key in BIN_KEYS:
+    for key in metric.bin_keys:
         figure = metric.plot(result, bins=[key])
         figure.savefig(out / f"pr_{key}.png", dpi=110)
         plt.close(figure)
     draw_examples(dataset, written, cfg.figures, out)
     first = f"{metric.distance_thresholds[0]:.2f}"
     console = Console(width=120)
-    print_table(metrics, cfg.paper_table1, first, console)
+    labels = occlusion_labels(metric.occlusion_edges)
+    print_table(metrics, cfg.paper_table1, first, labels, console)
     if "fscore" in metrics and "errors" in metrics:
-        print_errors(metrics, first, console)
+        print_errors(metrics, first, labels, console)
     if "symmetrynet" in metrics:
-        print_symmetrynet(metrics["symmetrynet"], cfg.symmetrynet.error_angle, console)
+        print_symmetrynet(metrics["symmetrynet"], cfg.symmetrynet.error_angle, labels, console)
     if "shrec" in metrics:
-        print_shrec(metrics["shrec"], cfg.shrec, console)
+        print_shrec(metrics["shrec"], cfg.shrec, labels, console)
     if "sde" in metrics:
-        print_sde(metrics["sde"], first, console)
+        print_sde(metrics["sde"], first, labels, console)
     if "axis_planes" in metrics:
         variant = "; with planes through a GT rotation axis counted correct"
-        print_table(metrics["axis_planes"], cfg.paper_table1, first, console, variant)
+        print_table(metrics["axis_planes"], cfg.paper_table1, first, labels, console, variant)
     if "axes" in metrics:
         variant = "; the lines' distance measured over the object's extent"
-        print_table(metrics["axes"], None, first, console, variant, items="axes")
+        print_table(metrics["axes"], None, first, labels, console, variant, items="axes")
     elif "axes" in chosen:
         print("axes: none detected (a network without the axis head, or a predictions file)")
     if cfg.per_class:

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from itertools import pairwise
 from typing import Any
 
 import torch
@@ -27,13 +28,51 @@ from torchmetrics import Metric
 from torchmetrics.classification import BinaryAUROC
 
 from symlit.detections import FusedAxes, FusedPlanes
+from symlit.errors import require
 from symlit.geometry import axis_match_errors, extent_along, plane_match_errors
 
-#: Bin keys of the metrics file (DESIGN.md section 5), in order.
-BIN_KEYS = ("all", "occ_lt60", "occ_60_80", "occ_ge80", "circ_lt10", "circ_10_15", "circ_ge15")
-#: All instances, then the occlusion bins: the bins of the figures per instance (axes
-#: have no visible circumference).
-OCCLUSION_KEYS = BIN_KEYS[:4]
+
+def bin_edges(edges: Sequence[float], key: str) -> list[float]:
+    """``edges`` as floats, checked: at least one, strictly increasing (``key`` names
+    the config entry in the error)."""
+    values = [float(edge) for edge in edges]
+    increasing = bool(values) and all(a < b for a, b in pairwise(values))
+    require(increasing, key, list(edges), "one or more increasing bin edges")
+    return values
+
+
+def bin_keys(edges: Sequence[float], prefix: str, scale: float) -> tuple[str, ...]:
+    """The keys of the bins split at ``edges`` (shown times ``scale``), e.g. (0.6, 0.8),
+    ``"occ"``, 100: ``occ_lt60``, ``occ_60_80``, ``occ_ge80`` (DESIGN.md section 5)."""
+    names = [f"{edge * scale:.6g}".replace(".", "p") for edge in edges]
+    inner = [f"{prefix}_{low}_{high}" for low, high in pairwise(names)]
+    return (f"{prefix}_lt{names[0]}", *inner, f"{prefix}_ge{names[-1]}")
+
+
+def bin_labels(edges: Sequence[float], scale: float, unit: str) -> tuple[str, ...]:
+    """The printed names of the same bins, e.g. ``< 60 %``, ``60-80 %``, ``>= 80 %``."""
+    names = [f"{edge * scale:.6g}" for edge in edges]
+    inner = [f"{low}-{high} {unit}" for low, high in pairwise(names)]
+    return (f"< {names[0]} {unit}", *inner, f">= {names[-1]} {unit}")
+
+
+def occlusion_keys(edges: Sequence[float]) -> tuple[str, ...]:
+    """``all``, then the occlusion bins (edges as fractions): the bins of the figures per
+    instance (axes have no visible circumference)."""
+    return ("all", *bin_keys(edges, "occ", 100))
+
+
+def occlusion_labels(edges: Sequence[float]) -> dict[str, str]:
+    """The printed name of each of :func:`occlusion_keys`."""
+    return dict(zip(occlusion_keys(edges), ("all", *bin_labels(edges, 100, "%")), strict=True))
+
+
+def table_keys(
+    occlusion_edges: Sequence[float], circumference_edges: Sequence[float]
+) -> tuple[str, ...]:
+    """The bins of Table 1's plane figures in the metrics file, in order: ``all``, the
+    occlusion bins, the visible-circumference bins (edges in metres, keys in cm)."""
+    return (*occlusion_keys(occlusion_edges), *bin_keys(circumference_edges, "circ", 100))
 
 
 def match_planes(
@@ -101,7 +140,8 @@ def bin_membership(values: Tensor, edges: Sequence[float]) -> Tensor:
 
 
 def occlusion_membership(occlusion: Tensor, edges: Sequence[float]) -> Tensor:
-    """(B, 4) bool: which of :data:`OCCLUSION_KEYS` each instance is in (``all`` always)."""
+    """(B, 1 + bins) bool: which of :func:`occlusion_keys` each instance is in (``all``
+    always)."""
     everything = torch.ones_like(occlusion, dtype=torch.bool)[:, None]
     return torch.cat([everything, bin_membership(occlusion, edges)], dim=1)
 
@@ -214,12 +254,16 @@ class _BinnedPR(Metric):
     is_differentiable = False
     higher_is_better = True
     full_state_update = False
-    bin_keys: tuple[str, ...] = BIN_KEYS
 
     def __init__(
-        self, distance_thresholds: Sequence[float], num_thresholds: int, **kwargs: Any
+        self,
+        bin_keys: Sequence[str],
+        distance_thresholds: Sequence[float],
+        num_thresholds: int,
+        **kwargs: Any,
     ) -> None:
         super().__init__(**kwargs)
+        self.bin_keys = tuple(bin_keys)
         self.distance_thresholds = [float(d) for d in distance_thresholds]
         self.num_thresholds = num_thresholds
         shape = (len(self.bin_keys), len(self.distance_thresholds), num_thresholds + 1)
@@ -314,7 +358,7 @@ class SymmetryPR(_BinnedPR):
 
     ``update`` takes detected planes with confidences (:class:`FusedPlanes`, e.g. from
     :func:`symlit.verification.detect_network`) together with the GT. ``compute``
-    returns, per bin key of :data:`BIN_KEYS` and ``d_th``, the precision and recall at the
+    returns, per bin key of :func:`table_keys` and ``d_th``, the precision and recall at the
     threshold maximising their product, that product, AP and the GT count, plus the curves.
 
     Args:
@@ -339,12 +383,14 @@ class SymmetryPR(_BinnedPR):
         axis_planes: bool = False,
         **kwargs: Any,
     ) -> None:
-        super().__init__(distance_thresholds, num_thresholds, **kwargs)
-        if len(occlusion_edges) != 2 or len(circumference_edges) != 2:
-            raise ValueError("SymmetryPR bins need two occlusion and two circumference edges")
+        occlusion = bin_edges(occlusion_edges, "bins.occlusion")
+        circumference = bin_edges(circumference_edges, "bins.circumference")
+        super().__init__(
+            table_keys(occlusion, circumference), distance_thresholds, num_thresholds, **kwargs
+        )
         self.angle_threshold = float(angle_threshold)
-        self.occlusion_edges = [float(e) for e in occlusion_edges]
-        self.circumference_edges = [float(e) for e in circumference_edges]
+        self.occlusion_edges = occlusion
+        self.circumference_edges = circumference
         self.axis_planes = axis_planes
 
     def update(
@@ -460,7 +506,7 @@ class AxisPR(_BinnedPR):
     predicted axes that match it (:func:`match_axes`), 0 if none; every other predicted axis
     of an annotated instance (on an instance without an axis, or not matching) is a false
     positive at its confidence. ``compute`` gives the same table as :class:`SymmetryPR`
-    for :data:`OCCLUSION_KEYS`.
+    for :func:`occlusion_keys`.
 
     Args:
         distance_thresholds: d_th values, metres.
@@ -468,8 +514,6 @@ class AxisPR(_BinnedPR):
         occlusion_edges: occlusion bin edges (0.6, 0.8).
         num_thresholds: confidence grid size.
     """
-
-    bin_keys = OCCLUSION_KEYS
 
     def __init__(
         self,
@@ -479,11 +523,10 @@ class AxisPR(_BinnedPR):
         num_thresholds: int = 1000,
         **kwargs: Any,
     ) -> None:
-        super().__init__(distance_thresholds, num_thresholds, **kwargs)
-        if len(occlusion_edges) != 2:
-            raise ValueError("AxisPR bins need two occlusion edges")
+        occlusion = bin_edges(occlusion_edges, "bins.occlusion")
+        super().__init__(occlusion_keys(occlusion), distance_thresholds, num_thresholds, **kwargs)
         self.angle_threshold = float(angle_threshold)
-        self.occlusion_edges = [float(e) for e in occlusion_edges]
+        self.occlusion_edges = occlusion
 
     def update(
         self,

@@ -37,7 +37,7 @@
   prediction; and, as the floor a real model allows (no model is exactly symmetric), the
   SDE of the GT planes themselves. Median and mean.
 
-All per occlusion bin (``all``, ``occ_lt60``, ``occ_60_80``, ``occ_ge80``).
+All per occlusion bin (``all`` and the configured bins: ``occ_lt60``, ``occ_60_80``, ``occ_ge80``).
 """
 
 from __future__ import annotations
@@ -60,7 +60,8 @@ from symlit.geometry import (
     transform_points,
 )
 from symlit.metrics import (
-    OCCLUSION_KEYS,
+    bin_edges,
+    occlusion_keys,
     occlusion_membership,
     pr_from_histograms,
     score_bins,
@@ -187,9 +188,10 @@ class PlaneErrors(Metric):
         super().__init__(**kwargs)
         self.distance_threshold = float(distance_threshold)
         self.angle_threshold = float(angle_threshold)
-        self.occlusion_edges = [float(e) for e in occlusion_edges]
+        self.occlusion_edges = bin_edges(occlusion_edges, "bins.occlusion")
+        self.bin_keys = occlusion_keys(self.occlusion_edges)
         self.num_thresholds = num_thresholds
-        shape = (len(OCCLUSION_KEYS), num_thresholds, 3)
+        shape = (len(self.bin_keys), num_thresholds, 3)
         self.add_state("counts", torch.zeros(shape, dtype=torch.long), dist_reduce_fx="sum")
         self.add_state("angles", [], dist_reduce_fx="cat")
         self.add_state("offsets", [], dist_reduce_fx="cat")
@@ -243,9 +245,9 @@ class PlaneErrors(Metric):
         """``{"fscore": {bin: {f1, precision, recall, threshold}}, "errors": {bin: ...}}``."""
         angles = _cat(self.angles)
         offsets = _cat(self.offsets)
-        bins = _cat(self.bins).reshape(-1, len(OCCLUSION_KEYS)).bool()
+        bins = _cat(self.bins).reshape(-1, len(self.bin_keys)).bool()
         fscore, errors = {}, {}
-        for index, key in enumerate(OCCLUSION_KEYS):
+        for index, key in enumerate(self.bin_keys):
             fscore[key] = best_f1(self.counts[index])
             errors[key] = error_summary(angles[bins[:, index]], offsets[bins[:, index]])
         return {"fscore": fscore, "errors": errors}
@@ -328,13 +330,14 @@ class ReflectionPR(Metric):
         if not 0 < error_angle < 90:
             raise ValueError(f"error_angle must be in (0, 90) degrees, got {error_angle}")
         self.error_angle = float(error_angle)
-        self.occlusion_edges = [float(e) for e in occlusion_edges]
+        self.occlusion_edges = bin_edges(occlusion_edges, "bins.occlusion")
+        self.bin_keys = occlusion_keys(self.occlusion_edges)
         self.num_thresholds = num_thresholds
-        shape = (len(OCCLUSION_KEYS), num_thresholds + 1)
+        shape = (len(self.bin_keys), num_thresholds + 1)
         self.add_state("gt_hist", torch.zeros(shape, dtype=torch.long), dist_reduce_fx="sum")
         self.add_state("fp_hist", torch.zeros(shape, dtype=torch.long), dist_reduce_fx="sum")
         self.add_state(
-            "num_gt", torch.zeros(len(OCCLUSION_KEYS), dtype=torch.long), dist_reduce_fx="sum"
+            "num_gt", torch.zeros(len(self.bin_keys), dtype=torch.long), dist_reduce_fx="sum"
         )
 
     def update(
@@ -374,7 +377,7 @@ class ReflectionPR(Metric):
         gt_bins = score_bins(gt_score, self.num_thresholds)
         confidence_bins = score_bins(planes.confidence, self.num_thresholds)
         size = self.num_thresholds + 1
-        for index in range(len(OCCLUSION_KEYS)):
+        for index in range(len(self.bin_keys)):
             members = gt_mask & membership[:, index : index + 1]
             self.num_gt[index] += members.sum()
             self.gt_hist[index] += torch.bincount(gt_bins[members], minlength=size)
@@ -386,7 +389,7 @@ class ReflectionPR(Metric):
         best F1, AP and the GT count."""
         curves = pr_from_histograms(self.gt_hist, self.fp_hist, self.num_gt)
         table = {}
-        for index, key in enumerate(OCCLUSION_KEYS):
+        for index, key in enumerate(self.bin_keys):
             f1 = best_f1_of_curve(curves["precision"][index], curves["recall"][index])
             table[key] = {
                 "precision": float(curves["best_precision"][index]),
@@ -446,7 +449,8 @@ class ShrecScores(Metric):
         super().__init__(**kwargs)
         self.theta = float(theta)
         self.epsilon = float(epsilon)
-        self.occlusion_edges = [float(e) for e in occlusion_edges]
+        self.occlusion_edges = bin_edges(occlusion_edges, "bins.occlusion")
+        self.bin_keys = occlusion_keys(self.occlusion_edges)
         self.add_state("ap", [], dist_reduce_fx="cat")
         self.add_state("top_hit", [], dist_reduce_fx="cat")
         self.add_state("bins", [], dist_reduce_fx="cat")
@@ -487,14 +491,14 @@ class ShrecScores(Metric):
             kept.append(b)
         self.ap.append(torch.tensor(aps, dtype=torch.float64))
         self.top_hit.append(torch.tensor(hits, dtype=torch.float64))
-        self.bins.append(membership[kept].reshape(-1, len(OCCLUSION_KEYS)))
+        self.bins.append(membership[kept].reshape(-1, len(self.bin_keys)))
 
     def compute(self) -> dict[str, dict[str, float | int | None]]:
         """Per bin: ``map``, ``phc`` (None where the bin has no instance) and ``instances``."""
         ap, hit = _cat(self.ap), _cat(self.top_hit)
-        bins = _cat(self.bins).reshape(-1, len(OCCLUSION_KEYS)).bool()
+        bins = _cat(self.bins).reshape(-1, len(self.bin_keys)).bool()
         table: dict[str, dict[str, float | int | None]] = {}
-        for index, key in enumerate(OCCLUSION_KEYS):
+        for index, key in enumerate(self.bin_keys):
             members = bins[:, index]
             count = int(members.sum())
             table[key] = {
@@ -558,7 +562,8 @@ class SymmetryDistance(Metric):
         super().__init__(**kwargs)
         self.distance_threshold = float(distance_threshold)
         self.angle_threshold = float(angle_threshold)
-        self.occlusion_edges = [float(e) for e in occlusion_edges]
+        self.occlusion_edges = bin_edges(occlusion_edges, "bins.occlusion")
+        self.bin_keys = occlusion_keys(self.occlusion_edges)
         for name in ("predicted", "predicted_bins", "truth", "truth_bins"):
             self.add_state(name, [], dist_reduce_fx="cat")
 
@@ -605,7 +610,7 @@ class SymmetryDistance(Metric):
 
     def compute(self) -> dict[str, dict[str, dict[str, float | int | None]]]:
         """Per bin: ``predicted`` and ``gt`` SDE summaries (count, median and mean, mm)."""
-        keys = len(OCCLUSION_KEYS)
+        keys = len(self.bin_keys)
         predicted, truth = _cat(self.predicted), _cat(self.truth)
         predicted_bins = _cat(self.predicted_bins).reshape(-1, keys).bool()
         truth_bins = _cat(self.truth_bins).reshape(-1, keys).bool()
@@ -614,5 +619,5 @@ class SymmetryDistance(Metric):
                 "predicted": distance_summary(predicted[predicted_bins[:, index]]),
                 "gt": distance_summary(truth[truth_bins[:, index]]),
             }
-            for index, key in enumerate(OCCLUSION_KEYS)
+            for index, key in enumerate(self.bin_keys)
         }

@@ -17,11 +17,11 @@ from symlit.data.samples import SampleConfig
 from symlit.data.ycb import DatasetError, read_frame
 from symlit.errors import ConfigError
 from symlit.evaluate import evaluate
-from symlit.metrics import BIN_KEYS
 from symlit.paths import CONFIG_DIR
 from symlit.train import check_finite, train
 
 from .conftest import TINY
+from .test_metrics import PAPER_BIN_KEYS
 
 SAMPLE = "data/sample/000002"
 
@@ -305,5 +305,5 @@ def test_the_chosen_metrics_are_the_sections_written(ycb_root, tmp_path):
     metrics = evaluate(
         compose_evaluate(ycb_root, f"predictions={source}", f"out={out}", "metrics=[shrec]")
     )
-    assert set(metrics) == {*BIN_KEYS, "shrec", "skipped"}
+    assert set(metrics) == {*PAPER_BIN_KEYS, "shrec", "skipped"}
     assert set(json.loads((out / "metrics.json").read_text())) == set(metrics)

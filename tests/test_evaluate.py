@@ -19,13 +19,14 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 from symlit.evaluate import evaluate as run_evaluate
 from symlit.evaluate import main as evaluate_main
 from symlit.inference import fuse_planes
-from symlit.metrics import BIN_KEYS, SymmetryPR
+from symlit.metrics import SymmetryPR
 from symlit.paths import CONFIG_DIR
 from symlit.plane_errors import PlaneErrors
 from symlit.testing import box_predictions
 
 from .conftest import REPO_ROOT, TINY, train_here
 from .test_inference import ransac_config
+from .test_metrics import PAPER_BIN_KEYS
 from .test_ycb_reader import inspect_here
 
 
@@ -43,7 +44,7 @@ def flat(tree: dict, prefix: str = "") -> dict[str, float]:
 
 #: The sections of a default evaluation's metrics.json.
 WRITTEN_KEYS = {
-    *BIN_KEYS,
+    *PAPER_BIN_KEYS,
     "fscore",
     "errors",
     "symmetrynet",
@@ -175,9 +176,11 @@ def test_scoring_a_predictions_file_of_the_gt_itself(ycb_root, tmp_path, capsys)
         assert row["num_gt"] == total
         assert row["precision"] == 1.0
         assert row["recall"] == pytest.approx((total - 1) / total)
-    occlusion_total = sum(metrics[k]["0.01"]["num_gt"] for k in BIN_KEYS[1:4])
+    occlusion_total = sum(metrics[k]["0.01"]["num_gt"] for k in PAPER_BIN_KEYS[1:4])
     assert occlusion_total == total
-    assert sorted(p.name for p in out.glob("pr_*.png")) == sorted(f"pr_{k}.png" for k in BIN_KEYS)
+    assert sorted(p.name for p in out.glob("pr_*.png")) == sorted(
+        f"pr_{k}.png" for k in PAPER_BIN_KEYS
+    )
     printed = capsys.readouterr().out
     assert "Table 1" in printed and "0.346" in printed
     assert "SymmetryNet's dense reflective error" in printed
@@ -219,7 +222,9 @@ def test_geometric_baseline_evaluation_of_the_real_sample(ycb_root, tmp_path):
     assert metrics["all"]["0.05"]["num_gt"] == total
     # Real planes are found on the real frame (seeded, so this is stable).
     assert metrics["all"]["0.05"]["recall"] > 0
-    assert sorted(p.name for p in out.glob("pr_*.png")) == sorted(f"pr_{k}.png" for k in BIN_KEYS)
+    assert sorted(p.name for p in out.glob("pr_*.png")) == sorted(
+        f"pr_{k}.png" for k in PAPER_BIN_KEYS
+    )
     # Drawings of the planes: one per instance here (the default asks for up to 6).
     assert len(list(out.glob("planes_*.png"))) == min(6, len(entries))
     # Its predictions file scores to the same figures.
@@ -319,7 +324,7 @@ def _metric() -> tuple[SymmetryPR, PlaneErrors]:
 def _results(metrics: tuple[SymmetryPR, PlaneErrors]) -> dict:
     pr, errors = metrics
     result = pr.compute()
-    return {**{k: result[k] for k in BIN_KEYS}, **errors.compute()}
+    return {**{k: result[k] for k in PAPER_BIN_KEYS}, **errors.compute()}
 
 
 def _rank(rank: int, port: int, out: str) -> None:

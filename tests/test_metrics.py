@@ -9,19 +9,32 @@ import torch
 
 from symlit.detections import FusedPlanes
 from symlit.inference import fuse_planes
-from symlit.metrics import BIN_KEYS, BinnedAUROC, SymmetryPR, pr_from_histograms
+from symlit.metrics import (
+    AxisPR,
+    BinnedAUROC,
+    SymmetryPR,
+    bin_labels,
+    occlusion_labels,
+    pr_from_histograms,
+)
 
 from .test_inference import ransac_config
 
 X, Y, Z = torch.eye(3)
 
 
-def make_metric() -> SymmetryPR:
+#: The bins of the paper's Table 1 (conf/bins/paper.yaml) as the metrics file names them.
+PAPER_BIN_KEYS = (
+    "all", "occ_lt60", "occ_60_80", "occ_ge80", "circ_lt10", "circ_10_15", "circ_ge15",
+)  # fmt: skip
+
+
+def make_metric(occlusion_edges=(0.6, 0.8), circumference_edges=(0.10, 0.15)) -> SymmetryPR:
     return SymmetryPR(
         distance_thresholds=[0.01, 0.02, 0.03, 0.04, 0.05],
         angle_threshold=20.0,
-        occlusion_edges=[0.6, 0.8],
-        circumference_edges=[0.10, 0.15],
+        occlusion_edges=occlusion_edges,
+        circumference_edges=circumference_edges,
     )
 
 
@@ -128,7 +141,8 @@ def test_flipped_gt_normal_and_duplicates_change_nothing():
     prediction = [[(X, [0.004, 0, 0], 0.7), (X, [0.0, 0.1, 0], 0.6)]]
     update(base, prediction, [[(X, [0, 0, 0], 0.2)]], [0.3])
     update(flipped, prediction, [[(-X, [0, 0.2, 0], 0.2)]], [0.3])
-    for key in BIN_KEYS:
+    assert base.bin_keys == PAPER_BIN_KEYS
+    for key in PAPER_BIN_KEYS:
         assert base.compute()[key]["0.01"] == pytest.approx(
             flipped.compute()[key]["0.01"], nan_ok=True
         )
@@ -227,3 +241,29 @@ def test_planes_through_a_gt_axis_are_no_false_positives_in_the_axis_variant():
         SymmetryPR([0.01], 20.0, [0.6, 0.8], [0.1, 0.15], axis_planes=True).update(
             normals, points, mask, torch.tensor([0.3]), circumference, planes=planes(predictions)
         )
+
+
+def test_the_bins_are_named_by_their_configured_edges():
+    assert occlusion_labels([0.6, 0.8]) == {
+        "all": "all", "occ_lt60": "< 60 %", "occ_60_80": "60-80 %", "occ_ge80": ">= 80 %",
+    }  # fmt: skip
+    assert bin_labels([0.10, 0.125, 0.15], 100, "cm") == (
+        "< 10 cm", "10-12.5 cm", "12.5-15 cm", ">= 15 cm",
+    )  # fmt: skip
+    metric = make_metric(occlusion_edges=[0.5], circumference_edges=[0.10, 0.125, 0.15])
+    assert metric.bin_keys == (
+        "all", "occ_lt50", "occ_ge50", "circ_lt10", "circ_10_12p5", "circ_12p5_15", "circ_ge15",
+    )  # fmt: skip
+    # Instances at occlusion 0.3 (found, circumference 0.2 m) and 0.7 (missed, 0.12 m).
+    gt = [[(X, [0, 0, 0], 0.2)], [(X, [0, 0, 0], 0.12)]]
+    update(metric, [[(X, [0, 0, 0], 0.9)], []], gt, [0.3, 0.7])
+    result = {key: value["0.01"] for key, value in metric.compute().items() if key != "curves"}
+    assert (result["occ_lt50"]["num_gt"], result["occ_lt50"]["recall"]) == (1, 1.0)
+    assert (result["occ_ge50"]["num_gt"], result["occ_ge50"]["recall"]) == (1, 0.0)
+    counts = [result[key]["num_gt"] for key in metric.bin_keys[3:]]
+    assert counts == [0, 1, 0, 1]  # < 10, 10-12.5, 12.5-15, >= 15 cm
+    axes = AxisPR([0.01], 20.0, occlusion_edges=[0.4, 0.6, 0.9])
+    assert axes.bin_keys == ("all", "occ_lt40", "occ_40_60", "occ_60_90", "occ_ge90")
+    for edges in ([], [0.8, 0.6], [0.6, 0.6]):
+        with pytest.raises(ValueError, match=r"bins.occlusion: expected one or more increasing"):
+            make_metric(occlusion_edges=edges)

@@ -25,7 +25,7 @@ from symlit.losses import (
     plane_distances,
     plane_set_loss,
 )
-from symlit.metrics import AxisPR, BinnedAUROC, SymmetryPR
+from symlit.metrics import AxisPR, BinnedAUROC, SymmetryPR, occlusion_keys
 from symlit.model.network import SymmetryNet
 from symlit.verification import (
     InferenceConfig,
@@ -380,7 +380,7 @@ class SymmetryModule(L.LightningModule):
         table = self.pr_metric.compute()
         first = f"{self.pr_metric.distance_thresholds[0]:.2f}"
         scalars = {}
-        for key in ("all", "occ_lt60", "occ_60_80", "occ_ge80"):
+        for key in occlusion_keys(self.pr_metric.occlusion_edges):
             for name in ("precision", "recall", "pxr", "ap"):
                 scalars[f"val_planes/{key}/{name}@{first}"] = table[key][first][name]
         self.log_dict(scalars)
