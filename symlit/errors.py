@@ -22,7 +22,9 @@ class ConfigError(ValueError):
 
 def instantiate(config: Any, **kwargs: Any) -> Any:
     """``hydra.utils.instantiate``, re-raising a :class:`ConfigError` or
-    :class:`DatasetError` of the constructor as itself (Hydra wraps it in an
+    :class:`DatasetError` of the constructor as itself, and a ``ValueError`` or
+    ``TypeError`` (a value out of range, a key the constructor does not take) as a
+    :class:`ConfigError` prefixed by the config node (Hydra wraps them in an
     ``InstantiationException`` whose message holds a traceback-like chain)."""
     try:
         return hydra.utils.instantiate(config, **kwargs)
@@ -32,6 +34,10 @@ def instantiate(config: Any, **kwargs: Any) -> Any:
             cause = cause.__cause__
         if isinstance(cause, ConfigError | DatasetError):
             raise cause from None
+        if isinstance(cause, ValueError | TypeError):
+            message = str(error)
+            node = message.rpartition("full_key: ")[2].strip() if "full_key: " in message else ""
+            raise ConfigError(f"{node}: {cause}" if node else str(cause)) from None
         raise
 
 

@@ -286,6 +286,12 @@ def test_non_finite_validation_figures_are_an_error_not_a_metrics_file():
         ("symmetrynet.error_angle=90", r"symmetrynet\.error_angle: expected degrees in \(0, 90\)"),
         ("shrec.theta=0", r"shrec\.theta: expected a number in \(0, 1\), got 0"),
         ("sde.model_points=0", r"sde\.model_points: expected an integer >= 1, got 0"),
+        (
+            "bins.occlusion=[0.8,0.6]",
+            r"bins\.occlusion: expected one or more increasing bin edges, got \[0\.8, 0\.6\]",
+        ),
+        # Raised by a config class inside Hydra's instantiate: named by its node.
+        ("+baseline.magic=1", r"^baseline: .*unexpected keyword argument 'magic'$"),
     ],
 )
 def test_an_evaluation_setting_out_of_range_is_named_before_any_work(
