@@ -14,6 +14,43 @@ from symlit.model.module import SymmetryModule
 
 log = logging.getLogger(__name__)
 
+#: What a ``model_config`` key meant in checkpoints written before the key existed: the
+#: network and training system of those versions (the paper's network; no axes, no
+#: proposals). Only keys missing from a stored config are filled; ``conf/model/`` holds
+#: today's values.
+LEGACY_MODEL_DEFAULTS: dict[str, Any] = {
+    "pos_weight": None,
+    "scheduler": None,
+    "image_log_points": 1000,
+    "pr_batches": None,
+    "compile_network": False,
+    "axes": False,
+    "axis_weight": 0.0,
+    "axis_offset_scale": 0.01,
+    "net": {
+        "point_widths": [64, 128, 512, 1024],
+        "head_widths": [640, 256, 128],
+        "per_class_heads": True,
+        "class_embedding": 0,
+        "neighbours": 0,
+        "use_color": True,
+        "principal_axes": False,
+        "length_unit": 1.0,
+        "plane_proposals": 0,
+        "global_pool": "mean",
+        "batch_norm": False,
+        "axes": False,
+    },
+}
+
+
+def with_legacy_defaults(config: dict[str, Any]) -> dict[str, Any]:
+    """A stored ``model_config`` with the keys it lacks set to :data:`LEGACY_MODEL_DEFAULTS`
+    (a new dict; the keys it has are kept)."""
+    legacy = LEGACY_MODEL_DEFAULTS
+    net = {**legacy["net"], **config.get("net", {})}
+    return {**{key: value for key, value in legacy.items() if key != "net"}, **config, "net": net}
+
 
 def read_checkpoint(path: str | Path, device: torch.device | str = "cpu") -> dict[str, Any]:
     """A checkpoint written by ``symlit.train``, opened safely (``weights_only``).
@@ -54,7 +91,7 @@ def load_module(
     config = checkpoint.get("model_config")
     if config is None:
         raise DatasetError(f"{path}: no 'model_config' (expected a checkpoint of symlit.train)")
-    module: SymmetryModule = hydra.utils.instantiate(config)
+    module: SymmetryModule = hydra.utils.instantiate(with_legacy_defaults(config))
     module.load_state_dict(checkpoint["state_dict"])
     module.on_load_checkpoint(checkpoint)
     priors = {

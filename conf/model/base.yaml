@@ -13,6 +13,7 @@ axes: false                  # the rotation-axis head and its loss L_ax (symlit'
 axis_weight: 1.0             # weight of L_ax
 axis_offset_scale: 0.01      # m: foot-offset error that costs as much as an L1 direction error of 1
 pr_batches: 8                # validation batches whose planes are detected and scored each validation (null: all)
+image_log_points: 1000       # points of the cloud drawn to TensorBoard each validation
 optimizer:
   _target_: torch.optim.Adam
   _partial_: true

@@ -81,11 +81,10 @@ class SymmetryModule(L.LightningModule):
         pr_batches: the plane-level evaluation covers the first this many validation
             batches of each validation (None: all of them).
         compile_network: compile the network with ``torch.compile`` (inductor) when
-            fitting starts; without a C++ compiler it warns and stays eager. False in
-            checkpoints written before the option existed.
+            fitting starts; without a C++ compiler it warns and stays eager.
         axes: the network has the axis head: train ``L_ax``
-            (:func:`symlit.losses.axis_loss`), score and detect axes. False in checkpoints
-            written before axes existed (and so the defaults of the two below).
+            (:func:`symlit.losses.axis_loss`), score and detect axes. (What these meant
+            in checkpoints written before them: :data:`symlit.checkpoints.LEGACY_MODEL_DEFAULTS`.)
         axis_weight: weight of ``L_ax``.
         axis_offset_scale: its foot-offset scale, metres.
     """
@@ -100,16 +99,16 @@ class SymmetryModule(L.LightningModule):
         normal_weight: float,
         proposal_weight: float,
         proposal_offset_scale: float,
-        pos_weight: float | None = None,
-        scheduler: Callable[..., Any] | None = None,
-        image_log_points: int = 1000,
+        pos_weight: float | None,
+        scheduler: Callable[..., Any] | None,
+        image_log_points: int,
+        pr_batches: int | None,
+        compile_network: bool,
+        axes: bool,
+        axis_weight: float,
+        axis_offset_scale: float,
         pr_metric: SymmetryPR | None = None,
         inference: InferenceConfig | None = None,
-        pr_batches: int | None = None,
-        compile_network: bool = False,
-        axes: bool = False,
-        axis_weight: float = 0.0,
-        axis_offset_scale: float = 0.01,
     ) -> None:
         super().__init__()
         if axes != (net.axis_head is not None):
