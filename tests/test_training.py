@@ -339,6 +339,10 @@ def test_train_command_writes_checkpoints_logs_and_metrics(tiny_cache, trained, 
     checkpoint = torch.load(runs[0] / "checkpoints" / "last.ckpt", weights_only=True)
     assert checkpoint["stage"] == 2
     assert checkpoint["model_config"]["_target_"] == "symlit.model.SymmetryModule"
+    # The data settings, plain (the file opened with weights_only above): reader and renderer.
+    data = checkpoint["datamodule_hyper_parameters"]
+    assert (data["num_points"], data["scenes"], data["cache_dir"]) == (256, 3, str(tiny_cache))
+    assert data["augmentation"]["translation_noise"] >= 0 and isinstance(data["scene"], dict)
     # The class prior of the verification: the plane counts of the training annotation.
     (root,) = [path for path in (tiny_cache / "synth").iterdir() if (path / ".complete").is_file()]
     objects = ObjectLibrary(root / "classes.txt", root / "symmetries.txt", root / "models", 0.004)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import weakref
 from collections.abc import Sequence
@@ -34,6 +35,20 @@ def resolve_list(root: Path, list_file: str | Path) -> Path:
             return candidate
     tried = " or ".join(str(c) for c in candidates)
     raise MissingFileError(f"frame list {list_file!s} not found (looked for {tried})")
+
+
+def plain_values(value: Any) -> Any:
+    """``value`` as plain Python (paths as strings, dataclasses as dicts, sequences as
+    lists, recursively), fit for a checkpoint opened with ``weights_only``."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        value = {field.name: getattr(value, field.name) for field in dataclasses.fields(value)}
+    if isinstance(value, dict):
+        return {str(key): plain_values(item) for key, item in value.items()}
+    if isinstance(value, list | tuple):
+        return [plain_values(item) for item in value]
+    if value is None or isinstance(value, bool | int | float | str):
+        return value
+    return str(value)
 
 
 class SymmetryDataModule(L.LightningDataModule):
@@ -102,7 +117,12 @@ class SymmetryDataModule(L.LightningDataModule):
         holdout_classes: Sequence[str | int] | None,
         test_classes: str,
     ) -> None:
+        arguments = {
+            name: value for name, value in locals().items() if name not in ("self", "__class__")
+        }
         super().__init__()
+        # The settings in the checkpoints (plain values: they load with weights_only).
+        self.save_hyperparameters(plain_values(arguments))
         self.root = Path(root).expanduser()
         self.lists = {"fit": train_list, "validate": val_list, "test": test_list}
         self.classes = Path(classes).expanduser()

@@ -12,7 +12,7 @@ from typing import Any
 
 from filelock import FileLock, Timeout
 
-from symlit.data.datamodule import SymmetryDataModule
+from symlit.data.datamodule import SymmetryDataModule, plain_values
 from symlit.data.ycb import DatasetError, frame_path, read_frame_list
 from symlit.synth.generate import GENERATOR_VERSION, generate_dataset
 from symlit.synth.scene import SceneConfig
@@ -112,6 +112,16 @@ class SyntheticDataModule(SymmetryDataModule):
         render_workers: int = 2,
         **reader: Any,
     ) -> None:
+        generator = {
+            "scenes": scenes,
+            "frames_per_scene": frames_per_scene,
+            "generator_seed": generator_seed,
+            "scene": scene,
+            "png_compression": png_compression,
+            "models_root": models_root,
+            "symmetries": symmetries,
+            "classes": classes,
+        }
         if cache_dir is None:
             raise ValueError("the synthetic dataset needs data.cache_dir to render into")
         if models_root is not None and symmetries is None:
@@ -141,6 +151,8 @@ class SyntheticDataModule(SymmetryDataModule):
             cache_dir=cache_dir,
             **reader,
         )
+        # The checkpoints' settings: the reader's and the renderer's, by their config keys.
+        self.save_hyperparameters(plain_values({**self.hparams, **generator}))
         self.generator = {
             "scenes": scenes,
             "frames_per_scene": frames_per_scene,
