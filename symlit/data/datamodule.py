@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import logging
 import weakref
 from collections.abc import Sequence
@@ -121,8 +122,10 @@ class SymmetryDataModule(L.LightningDataModule):
             name: value for name, value in locals().items() if name not in ("self", "__class__")
         }
         super().__init__()
-        # The settings in the checkpoints (plain values: they load with weights_only).
-        self.save_hyperparameters(plain_values(arguments))
+        # The settings in the checkpoints (plain values: they load with weights_only). Given
+        # this frame, Lightning makes no frame object of its own, whose reference cycle
+        # would keep this module (and its loaders' workers) alive until a collection.
+        self.save_hyperparameters(plain_values(arguments), frame=inspect.currentframe())
         self.root = Path(root).expanduser()
         self.lists = {"fit": train_list, "validate": val_list, "test": test_list}
         self.classes = Path(classes).expanduser()

@@ -282,14 +282,14 @@ def _nearest_facing(
     flat = (cell[..., 0] * cells + cell[..., 1]) * cells + cell[..., 2]  # (B, H, N)
     rows = torch.arange(batch, device=observed.device)[:, None, None]
     # Row lookups by index_select and embedding: several times faster than indexing.
-    table = grid.index.reshape(-1, neighbours)
-    candidates = table.index_select(0, (flat + rows * cells**3).reshape(-1))
+    cell_table = grid.index.reshape(-1, neighbours)
+    candidates = cell_table.index_select(0, (flat + rows * cells**3).reshape(-1))
     candidates = candidates.long().reshape(batch, hypotheses, count * neighbours)
     candidate_facing = facing.gather(2, candidates).reshape(batch, hypotheses, count, neighbours)
     # |x - m|^2 = |m|^2 - 2 x.m + |x|^2, the last added to the minimum only.
     model = templates.points
-    table = torch.cat([model, model.square().sum(-1, keepdim=True)], dim=-1).reshape(-1, 4)
-    points = torch.nn.functional.embedding((candidates + rows * size).reshape(-1), table)
+    point_table = torch.cat([model, model.square().sum(-1, keepdim=True)], -1).reshape(-1, 4)
+    points = torch.nn.functional.embedding((candidates + rows * size).reshape(-1), point_table)
     points = points.reshape(batch, hypotheses, count, neighbours, 4)
     queries = torch.cat([-2.0 * local, torch.ones_like(local[..., :1])], dim=-1)
     squared = (points @ queries[..., None])[..., 0]

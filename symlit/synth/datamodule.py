@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import inspect
 import json
 import logging
 import os
@@ -152,7 +153,9 @@ class SyntheticDataModule(SymmetryDataModule):
             **reader,
         )
         # The checkpoints' settings: the reader's and the renderer's, by their config keys.
-        self.save_hyperparameters(plain_values({**self.hparams, **generator}))
+        self.save_hyperparameters(
+            plain_values({**self.hparams, **generator}), frame=inspect.currentframe()
+        )
         self.generator = {
             "scenes": scenes,
             "frames_per_scene": frames_per_scene,
