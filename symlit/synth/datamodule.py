@@ -107,10 +107,10 @@ class SyntheticDataModule(SymmetryDataModule):
         scene: SceneConfig,
         cache_dir: str | Path,
         png_compression: int,
-        models_root: str | Path | None = None,
-        symmetries: str | Path | None = None,
-        classes: str | Path | None = None,
-        render_workers: int = 2,
+        models_root: str | Path | None,
+        symmetries: str | Path | None,
+        classes: str | Path | None,
+        render_workers: int,
         **reader: Any,
     ) -> None:
         generator = {
