@@ -53,7 +53,6 @@ from symlit.geometry import (
     same_plane,
     select_planes,
     symmetric_fit,
-    transform_points,
     uniform_rotations,
 )
 from symlit.inference import RansacConfig, fuse_planes
@@ -537,12 +536,18 @@ def template_candidates(
     mask = templates.plane_mask[:, None].expand(-1, poses, -1).flatten(1)
     axes = None
     if templates.axis_mask is not None:
-        rotation, translation = fit.rotations[:, 0], fit.translations[:, 0]
+        # A line poses like a plane: direction R a through R c + t (the best pose).
+        directions, through = pose_planes(
+            templates.axis_directions[:, None],
+            templates.axis_points[:, None],
+            fit.rotations[:, 0],
+            fit.translations[:, 0],
+        )
         has_axis = templates.axis_mask[:, None]
         confidence = fit.inliers[:, :1] * (1 - fit.violation[:, :1])
         axes = FusedAxes(
-            directions=(rotation @ templates.axis_directions[..., None])[..., 0][:, None],
-            points=transform_points(templates.axis_points[:, None], rotation, translation),
+            directions=directions,
+            points=through,
             confidence=torch.where(has_axis, confidence, 0.0),
             mask=has_axis,
         )
