@@ -158,6 +158,8 @@ def test_templates_carry_their_grid_through_rows_and_devices_but_do_not_store_it
     assert template.grid is None
     indexed = template.with_grid(8, 4)
     assert indexed.with_grid(8, 4) is indexed and indexed.with_grid(8, 5) is not indexed
+    sparse = box_template(6).with_grid(8, 12)  # fewer points than asked for: all 6 kept
+    assert sparse.grid.neighbours == 6 and sparse.with_grid(8, 12) is sparse
     picked = indexed.rows(torch.tensor([0, 0]))
     assert picked.grid.index.shape == (2, 8, 8, 8, 4)
     assert torch.equal(picked.grid.index[1], indexed.grid.index[0])

@@ -161,10 +161,11 @@ class Templates:
         return Templates(**{name: moved(value) for name, value in self.state().items()}, grid=grid)
 
     def with_grid(self, cells: int, neighbours: int) -> Templates:
-        """These templates with a :class:`ModelGrid` of ``cells`` and ``neighbours`` (the
-        same object where they have one already)."""
+        """These templates with a :class:`ModelGrid` of ``cells`` and ``neighbours`` (at
+        most the model's point count; the same object where they have that grid already)."""
         grid = self.grid
-        if grid is not None and (grid.cells, grid.neighbours) == (cells, neighbours):
+        wanted = (cells, min(neighbours, self.points.shape[1]))
+        if grid is not None and (grid.cells, grid.neighbours) == wanted:
             return self
         return Templates(**self.state(), grid=model_grid(self.points, cells, neighbours))
 
