@@ -12,6 +12,7 @@ import shutil
 from pathlib import Path
 
 import pytest
+import torch
 from hydra import compose, initialize_config_dir
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, open_dict
@@ -20,6 +21,14 @@ from symlit.paths import CONFIG_DIR
 from symlit.train import train
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
+
+# Under pytest-xdist (the default ``-n auto``) each worker gets its share of the cores, for
+# its own work and for the commands it starts: threads of every worker contending for all
+# cores made the run slower than one process.
+if "PYTEST_XDIST_WORKER_COUNT" in os.environ:
+    _threads = max(1, len(os.sched_getaffinity(0)) // int(os.environ["PYTEST_XDIST_WORKER_COUNT"]))
+    os.environ["OMP_NUM_THREADS"] = str(_threads)
+    torch.set_num_threads(_threads)
 
 #: Overrides of a tiny synthetic training run: 3 scenes of 2 frames, small crops.
 TINY = [
@@ -109,3 +118,14 @@ def compose_data_config(root: Path, *overrides: str) -> DictConfig:
             ]
         )
     return cfg.data
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The slow tests first, then those that train on :data:`TINY`: with several workers,
+    a long test then does not end the run on one worker while the others wait."""
+    items.sort(
+        key=lambda item: (
+            item.get_closest_marker("slow") is None,
+            "tiny_cache" not in getattr(item, "fixturenames", ()),
+        )
+    )

@@ -358,7 +358,7 @@ def test_default_dataset_spreads_over_the_occlusion_bins(tmp_path, synth_cfg):
     dataset's counts come from `python -m symlit.data.stats`)."""
     out = tmp_path / "bins"
     stats = generate_dataset(
-        out, 15, 2, seed=11, config=instantiate(synth_cfg.scene), workers=2, progress=False
+        out, 15, 2, seed=11, config=instantiate(synth_cfg.scene), workers=1, progress=False
     )
     occlusion = np.array([s["occlusion"] for s in stats])
     edges = composed("stats").bins.occlusion
