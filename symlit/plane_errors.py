@@ -71,6 +71,16 @@ from symlit.metrics import (
 ANGLE_LIMITS = (5.0, 10.0, 15.0)
 
 
+class OcclusionBinnedMetric(Metric):
+    """A metric reported per occlusion bin: its checked ``occlusion_edges`` and the
+    ``bin_keys`` named from them (``all`` first)."""
+
+    def __init__(self, occlusion_edges: Sequence[float], **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.occlusion_edges = bin_edges(occlusion_edges, "bins.occlusion")
+        self.bin_keys = occlusion_keys(self.occlusion_edges)
+
+
 def paper_matches(
     planes: FusedPlanes,
     gt_normals: Tensor,
@@ -161,7 +171,7 @@ def error_summary(angles: Tensor, offsets: Tensor) -> dict[str, float | int | No
     return summary
 
 
-class PlaneErrors(Metric):
+class PlaneErrors(OcclusionBinnedMetric):
     """One-to-one F1 and the errors of matched planes (see the module docstring), per
     occlusion bin, at one distance threshold. DDP-safe: TP / FP / FN per threshold are
     summed, the matched planes' errors concatenated.
@@ -185,11 +195,9 @@ class PlaneErrors(Metric):
         num_thresholds: int,
         **kwargs: Any,
     ) -> None:
-        super().__init__(**kwargs)
+        super().__init__(occlusion_edges, **kwargs)
         self.distance_threshold = float(distance_threshold)
         self.angle_threshold = float(angle_threshold)
-        self.occlusion_edges = bin_edges(occlusion_edges, "bins.occlusion")
-        self.bin_keys = occlusion_keys(self.occlusion_edges)
         self.num_thresholds = num_thresholds
         shape = (len(self.bin_keys), num_thresholds, 3)
         self.add_state("counts", torch.zeros(shape, dtype=torch.long), dist_reduce_fx="sum")
@@ -304,7 +312,7 @@ def best_f1_of_curve(precision: Tensor, recall: Tensor) -> dict[str, float]:
     }
 
 
-class ReflectionPR(Metric):
+class ReflectionPR(OcclusionBinnedMetric):
     """SymmetryNet's protocol (see the module docstring) per occlusion bin. DDP-safe: two
     histograms of scores over the confidence grid and GT counts, summed.
 
@@ -326,12 +334,10 @@ class ReflectionPR(Metric):
         num_thresholds: int,
         **kwargs: Any,
     ) -> None:
-        super().__init__(**kwargs)
+        super().__init__(occlusion_edges, **kwargs)
         if not 0 < error_angle < 90:
             raise ValueError(f"error_angle must be in (0, 90) degrees, got {error_angle}")
         self.error_angle = float(error_angle)
-        self.occlusion_edges = bin_edges(occlusion_edges, "bins.occlusion")
-        self.bin_keys = occlusion_keys(self.occlusion_edges)
         self.num_thresholds = num_thresholds
         shape = (len(self.bin_keys), num_thresholds + 1)
         self.add_state("gt_hist", torch.zeros(shape, dtype=torch.long), dist_reduce_fx="sum")
@@ -429,7 +435,7 @@ def ranked_precision(correct: np.ndarray, num_gt: int) -> tuple[float, bool]:
     return total / num_gt, first
 
 
-class ShrecScores(Metric):
+class ShrecScores(OcclusionBinnedMetric):
     """MAP and PHC of the SHREC / Symmetria rule (see the module docstring) per occlusion
     bin. DDP-safe: each instance's AP and top hit, concatenated.
 
@@ -446,11 +452,9 @@ class ShrecScores(Metric):
     def __init__(
         self, theta: float, epsilon: float, occlusion_edges: Sequence[float], **kwargs: Any
     ) -> None:
-        super().__init__(**kwargs)
+        super().__init__(occlusion_edges, **kwargs)
         self.theta = float(theta)
         self.epsilon = float(epsilon)
-        self.occlusion_edges = bin_edges(occlusion_edges, "bins.occlusion")
-        self.bin_keys = occlusion_keys(self.occlusion_edges)
         self.add_state("ap", [], dist_reduce_fx="cat")
         self.add_state("top_hit", [], dist_reduce_fx="cat")
         self.add_state("bins", [], dist_reduce_fx="cat")
@@ -538,7 +542,7 @@ def distance_summary(values: Tensor) -> dict[str, float | int | None]:
     }
 
 
-class SymmetryDistance(Metric):
+class SymmetryDistance(OcclusionBinnedMetric):
     """The SDE of matched predictions and of the GT planes (see the module docstring) per
     occlusion bin. DDP-safe: the values and their bins, concatenated.
 
@@ -559,11 +563,9 @@ class SymmetryDistance(Metric):
         occlusion_edges: Sequence[float],
         **kwargs: Any,
     ) -> None:
-        super().__init__(**kwargs)
+        super().__init__(occlusion_edges, **kwargs)
         self.distance_threshold = float(distance_threshold)
         self.angle_threshold = float(angle_threshold)
-        self.occlusion_edges = bin_edges(occlusion_edges, "bins.occlusion")
-        self.bin_keys = occlusion_keys(self.occlusion_edges)
         for name in ("predicted", "predicted_bins", "truth", "truth_bins"):
             self.add_state(name, [], dist_reduce_fx="cat")
 

@@ -165,6 +165,10 @@ def annotate_instance(
         visibility_tolerance,
     )[0]
     normals, points = pose_planes(model.plane_normals, model.plane_points, rotation, translation)
+    axis = axis_point = None
+    if model.axis is not None:  # a line poses like a plane: R a through R c + t
+        axes, axis_points = pose_planes(model.axis[None], model.center[None], rotation, translation)
+        axis, axis_point = axes[0], axis_points[0]
     return InstanceAnnotation(
         class_id=class_id,
         valid_pixels=int(valid_pixel_mask(frame, instance).sum()),
@@ -175,8 +179,8 @@ def annotate_instance(
         visible_circumference=visible_circumference(
             model.circumference, model.near_plane, visible.expand_as(model.near_plane)
         ),
-        axis=None if model.axis is None else rotation @ model.axis,
-        axis_point=None if model.axis is None else rotation @ model.center + translation,
+        axis=axis,
+        axis_point=axis_point,
         pose=pose,
     )
 
