@@ -29,7 +29,8 @@ overlay:
   faint: true          # ... or, with false, left out
   band: 0.003          # m: the object's pixels this close to a plane draw its line
 data:
-  root: null           # the YCB-Video-layout root of frames=LIST
+  root: null           # the YCB-Video-layout root of frames=LIST; where it holds classes.txt, symmetries.txt
+                       # and models/ (any frame form), the network's class templates come from them, as in evaluate
   augmentation: null
 
 hydra:

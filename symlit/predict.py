@@ -34,6 +34,7 @@ from symlit.checkpoints import load_module
 from symlit.data.collate import collate_samples
 from symlit.data.datamodule import resolve_list
 from symlit.data.dataset import FrameInstanceDataset, FrameReader, skipped_report
+from symlit.data.objects import ObjectLibrary
 from symlit.data.rgbd import read_rgbd_frame
 from symlit.data.samples import SampleConfig, observed_points, valid_pixel_mask
 from symlit.data.ycb import (
@@ -102,6 +103,19 @@ def open_frames(cfg: DictConfig, num_classes: int | None) -> tuple[list[str], Fr
         return read_frame(root, frame_id, num_classes, load_color, annotated=False)
 
     return frame_ids, read
+
+
+def class_library(cfg: DictConfig) -> ObjectLibrary | None:
+    """The class models and annotation under ``data.root`` (``data.classes``,
+    ``data.symmetries``, ``data.models_root``) where it has all three, else None."""
+    if cfg.data.root is None:
+        return None
+    files = [Path(cfg.data[key]).expanduser() for key in ("classes", "symmetries", "models_root")]
+    missing = [str(path) for path in files if not path.exists()]
+    if missing:
+        log.info("no class library (missing %s): the checkpoint's class priors", ", ".join(missing))
+        return None
+    return ObjectLibrary(*files, cfg.data.circumference_band)
 
 
 def instance_labels(cfg: DictConfig) -> dict[int, str]:
@@ -227,6 +241,9 @@ def predict(cfg: DictConfig) -> list[dict[str, Any]]:
     if module is not None:
         inference = instantiate(cfg.inference)
         trainer = prediction_trainer(cfg.device, cfg.precision)
+        library = class_library(cfg)
+        if library is not None:  # as symlit.evaluate does, e.g. for an older checkpoint
+            module.adopt_classes(library, inference.verification)
         predictor = NetworkPredictor(module, inference, trainer, cfg.seed)
     else:
         predictor = GeometricPredictor(instantiate(cfg.baseline), cfg.seed, dataset.frame)

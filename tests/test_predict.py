@@ -15,6 +15,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig, OmegaConf
 
+from symlit.data.objects import ObjectLibrary
 from symlit.data.rgbd import read_rgbd_frame
 from symlit.data.ycb import DatasetError, read_camera
 from symlit.evaluate import evaluate
@@ -82,7 +83,10 @@ def test_both_entry_forms_give_the_same_planes_with_an_overlay_per_frame(
     )
     plain = predict(
         compose_predict(
-            f"ckpt_path={checkpoint}", *plain_frame_overrides(ycb_root), f"out={tmp_path / 'plain'}"
+            f"ckpt_path={checkpoint}",
+            *plain_frame_overrides(ycb_root),
+            f"data.root={ycb_root}",  # the class library of the layout form's run
+            f"out={tmp_path / 'plain'}",
         )
     )
     classes = instances_with_pixels(ycb_root)
@@ -218,3 +222,31 @@ def test_the_command_reports_bad_input_in_one_line(ycb_root, tmp_path, checkpoin
     assert result.returncode == 1
     errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
     assert len(errors) == 1 and "mask.png" in errors[0] and "Traceback" not in result.stderr
+
+
+def test_the_class_library_of_data_root_gives_an_older_checkpoint_its_templates(
+    ycb_root, checkpoint, tmp_path
+):
+    """A checkpoint without class templates (as written before they held axes) predicts
+    with those of ``data.root``'s class library, as evaluate scores it: each class with
+    an annotated axis gets the posed axis; without the library, the network (no axis
+    head) gives none."""
+    layout = ["frames=image_sets/sample.txt", "views=[]"]
+    rows = predict(
+        compose_predict(
+            f"ckpt_path={checkpoint}", *layout, f"data.root={ycb_root}", f"out={tmp_path / 'a'}"
+        )
+    )
+    library = ObjectLibrary(
+        ycb_root / "classes.txt", ycb_root / "symmetries.txt", ycb_root / "models", 0.004
+    )
+    has_axis = [library.axis_per_class()[row["class_id"] - 1] for row in rows]
+    assert any(has_axis) and not all(has_axis)
+    assert [len(row["axes"]) for row in rows] == [int(known) for known in has_axis]
+    plain = predict(
+        compose_predict(
+            f"ckpt_path={checkpoint}", *plain_frame_overrides(ycb_root), f"out={tmp_path / 'b'}"
+        )
+    )
+    assert [row["class_id"] for row in plain] == [row["class_id"] for row in rows]
+    assert not any(row.get("axes") for row in plain)
