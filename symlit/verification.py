@@ -75,6 +75,8 @@ class TemplateConfig:
         registration: the settings of :func:`fit_template`.
         agreement_angle, agreement_distance: a candidate agrees with a posed model plane
             within this angle (degrees) and offset at the object (metres).
+        start_seed: seed of the one draw of the registration's start rotations (the
+            same for every object and evaluation seed).
     """
 
     points: int
@@ -82,6 +84,7 @@ class TemplateConfig:
     registration: RegistrationConfig
     agreement_angle: float
     agreement_distance: float
+    start_seed: int
 
     @classmethod
     def from_settings(
@@ -91,6 +94,7 @@ class TemplateConfig:
         observed_points: int,
         agreement_angle: float,
         agreement_distance: float,
+        start_seed: int,
         **registration: Any,
     ) -> TemplateConfig:
         """From the flat ``verification.templates`` node: the keys of this class, the rest
@@ -101,6 +105,7 @@ class TemplateConfig:
             registration=RegistrationConfig(**registration),
             agreement_angle=agreement_angle,
             agreement_distance=agreement_distance,
+            start_seed=start_seed,
         )
 
 
@@ -520,8 +525,8 @@ def template_candidates(
     keep = min(config.observed_points, count)
     order = torch.rand(batch, count, generator=generator, device=points.device).argsort(dim=1)
     observed = points.gather(1, order[:, :keep, None].expand(-1, -1, 3))
-    # A fixed set of start rotations: the registration does not depend on the draws.
-    fixed = torch.Generator().manual_seed(0)
+    # One fixed set of start rotations: the registration does not depend on the draws.
+    fixed = torch.Generator().manual_seed(config.start_seed)
     starts = uniform_rotations(config.registration.starts, fixed).to(points)
     templates = templates.to(points.device, points.dtype)
     fit = fit_template(observed, templates, starts, depth, intrinsics, config.registration)
