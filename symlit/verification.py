@@ -57,8 +57,10 @@ from symlit.geometry import (
 )
 from symlit.inference import RansacConfig, fuse_planes
 
-#: Where a candidate comes from (the ``sources`` codes of :func:`verify_planes`).
-RANSAC, PROPOSAL, PRINCIPAL, MIRROR_PAIRS, TEMPLATE = 0, 1, 2, 3, 4
+#: Where a candidate comes from (the ``sources`` codes of :func:`verify_planes`): the
+#: RANSAC, a plane proposal, a principal plane, a mirror-pair mode, an annotated plane of
+#: the class model in the registration's best pose or in one of its later poses.
+RANSAC, PROPOSAL, PRINCIPAL, MIRROR_PAIRS, TEMPLATE, TEMPLATE_LATER = 0, 1, 2, 3, 4, 5
 
 #: The per-candidate scores its origin gives (0 for candidates of other origins).
 ORIGIN_SCORES = ("ransac_score", "template_inliers", "template_violation")
@@ -212,10 +214,11 @@ class CandidateFeatures:
         template_inliers: for a model's plane, the share of the observed points its
             model's pose explains (0 for other candidates) ...
         template_violation: ... and the share of the posed model the camera saw through.
-        template_agreement: 1 where the candidate is one of the posed model planes (as
-            posed) within the agreement thresholds, else 0 (0 without templates).
+        template_agreement: 1 where the candidate is one of the model planes of the best
+            pose (as posed) within the agreement thresholds, else 0 (0 without templates);
+            the later poses' planes are candidates, but lend no agreement.
         is_ransac, is_proposal, is_principal, is_pair, is_template: the candidate's
-            origin, 0 or 1.
+            origin, 0 or 1 (is_template: a model plane of any pose).
         is_refined: 1 for a candidate after symmetric fitting, 0 as proposed.
     """
 
@@ -329,8 +332,8 @@ def verify_planes(
         onplane: (B, N) the network's on-plane probabilities; predicted_normals (B, N, 3).
         candidates: (B, H, 4) camera-frame planes; candidate_mask (B, H) real ones.
         sources: (B, H) int64 origin codes (:data:`RANSAC`, :data:`PROPOSAL`,
-            :data:`PRINCIPAL`, :data:`TEMPLATE`; the :data:`MIRROR_PAIRS` candidates are
-            added here).
+            :data:`PRINCIPAL`, :data:`TEMPLATE`, :data:`TEMPLATE_LATER`; the
+            :data:`MIRROR_PAIRS` candidates are added here).
         origin_scores: (B, H) each, the scores of :data:`ORIGIN_SCORES` (0 where the
             candidate's origin gives none).
         depth: (B, S, S) each object's depth window, metres (0: no reading);
@@ -429,7 +432,7 @@ def verify_planes(
         is_proposal=(sources == PROPOSAL).to(dtype),
         is_principal=(sources == PRINCIPAL).to(dtype),
         is_pair=(sources == MIRROR_PAIRS).to(dtype),
-        is_template=(sources == TEMPLATE).to(dtype),
+        is_template=((sources == TEMPLATE) | (sources == TEMPLATE_LATER)).to(dtype),
         is_refined=refined,
     )
     confidence = calibrated_confidence(features, config.calibration)
@@ -488,9 +491,11 @@ class TemplateCandidates:
     """What the class templates' registration gives each object (:func:`template_candidates`).
 
     Attributes:
-        planes: (B, P * K, 4) the annotated planes of the P best poses, camera frame.
+        planes: (B, P * K, 4) the annotated planes of the P best poses (best first),
+            camera frame.
         mask: (B, P * K) the real ones.
         inliers, violation: (B, P * K) each candidate's pose's inlier and violation shares.
+        planes_per_pose: K.
         axes: (B, 1) the annotated rotation axis posed by the best pose, confidence its
             inlier share times (1 - its violation share); none where the class has no axis;
             None where the templates do not know the axes.
@@ -501,6 +506,7 @@ class TemplateCandidates:
     inliers: Tensor
     violation: Tensor
     axes: FusedAxes | None
+    planes_per_pose: int
 
 
 def template_candidates(
@@ -562,6 +568,7 @@ def template_candidates(
         inliers=fit.inliers[..., None].expand(-1, -1, planes_per_pose).flatten(1),
         violation=fit.violation[..., None].expand(-1, -1, planes_per_pose).flatten(1),
         axes=axes,
+        planes_per_pose=planes_per_pose,
     )
 
 
@@ -599,7 +606,9 @@ def candidate_planes(
     if template is not None:
         parts.append(template.planes)
         masks.append(template.mask)
-        codes.append(torch.full_like(template.mask, TEMPLATE, dtype=torch.int64))
+        later = torch.arange(template.mask.shape[1], device=template.mask.device)
+        later = later >= template.planes_per_pose  # poses best first
+        codes.append(torch.where(later, TEMPLATE_LATER, TEMPLATE).expand_as(template.mask))
         scores["ransac_score"].append(torch.zeros_like(template.inliers))
         scores["template_inliers"].append(template.inliers)
         scores["template_violation"].append(template.violation)

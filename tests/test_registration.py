@@ -26,12 +26,16 @@ from symlit.geometry import (
 from symlit.geometry.registration import _nearest_facing
 from symlit.paths import CONFIG_DIR
 from symlit.verification import (
+    ORIGIN_SCORES,
+    RANSAC,
     TEMPLATE,
+    TEMPLATE_LATER,
     detect_network,
     template_candidates,
     verify_network_planes,
+    verify_planes,
 )
-from tests.test_verification import CENTRE, SIZE, box_view, inference_config
+from tests.test_verification import CENTRE, SIZE, box_view, inference_config, tilted
 
 
 def box_template(count: int = 600, with_axis: bool = False) -> Templates:
@@ -344,7 +348,7 @@ def test_the_registered_template_gives_every_plane_where_the_votes_say_nothing(s
 
 
 def test_candidates_agree_with_the_posed_model_planes_within_the_thresholds():
-    points, window, camera, _ = box_view(2, samples=150)
+    points, window, camera, planes = box_view(2, samples=150)
     outputs = uninformative_outputs(len(points), 2)
     config = inference_config("default")
     thresholds = config.verification.templates
@@ -358,8 +362,13 @@ def test_candidates_agree_with_the_posed_model_planes_within_the_thresholds():
             scored = candidates
     assert not bool(features["without"].template_agreement.any())
     agreement, mask = features["with"].template_agreement[0], scored.mask[0]
+    # The box's best pose is its true pose: every one of its planes agrees with a posed one.
     posed = mask & (features["with"].is_template[0] == 1) & (features["with"].is_refined[0] == 0)
-    assert bool(posed.any()) and bool((agreement[posed] == 1).all())
+    true_planes = plane_match_errors(
+        scored.normals[:, posed], scored.points[:, posed], planes[None, :, :3],
+        planes[None, :, :3] * -planes[None, :, 3:],
+    )[0][0].min(1).values < 5.0  # fmt: skip
+    assert bool(true_planes.any()) and bool((agreement[posed][true_planes] == 1).all())
     # Every other candidate: 1 exactly when some posed plane is within both thresholds
     # (offsets at the candidates' points, the planes' closest to the object's centroid).
     angles, offsets = plane_match_errors(
@@ -421,3 +430,25 @@ def test_a_module_adopts_the_class_priors_of_the_data_it_is_scored_on(ycb_root):
     assert older.adopt_classes(objects, verification)
     assert older.class_templates.axis_mask[1:].tolist() == objects.axis_per_class()
     assert torch.equal(older.class_templates.points, module.class_templates.points)
+
+
+def test_only_the_best_poses_planes_lend_agreement():
+    """Two poses' planes among the candidates: a candidate beside a plane of the best pose
+    (TEMPLATE) agrees, one beside a plane of a later pose (TEMPLATE_LATER) does not."""
+    points, window, camera, planes = box_view(1, samples=150)
+    config = inference_config("default").verification
+    best, later = planes[0], planes[1]
+    candidates = torch.stack([best, later, tilted(best, 3.0, 0.002), tilted(later, 3.0, 0.002)])
+    sources = torch.tensor([[TEMPLATE, TEMPLATE_LATER, RANSAC, RANSAC]])
+    scores = {name: torch.zeros(1, 4) for name in ORIGIN_SCORES}
+    scores["template_inliers"][0, :2] = 0.9
+    _, _, features = verify_planes(
+        points[None],
+        torch.full((1, points.shape[0]), 0.5),
+        torch.nn.functional.normalize(torch.ones(1, points.shape[0], 3), dim=-1),
+        candidates[None], torch.ones(1, 4, dtype=torch.bool), sources, scores,
+        window[None], camera[None], config, torch.Generator().manual_seed(0),
+    )  # fmt: skip
+    # The candidates as given (before the mirror-pair modes and the refined copies).
+    assert features.template_agreement[0, :4].tolist() == [1.0, 0.0, 1.0, 0.0]
+    assert features.is_template[0, :4].tolist() == [1.0, 1.0, 0.0, 0.0]

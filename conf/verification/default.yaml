@@ -45,22 +45,22 @@ templates:                   # the class prior: the class's model registered to 
 #   python benchmarks/calibrate_verification.py --ckpt <experiment=ycb run>/checkpoints/best.ckpt \
 #       data.models_root=../shared/ycb/models data.symmetries=../shared/ycb/symmetries.txt
 calibration:
-  bias: -3.975
-  fit: 0.609
-  violation: -1.408
-  informative: 0.675
-  onplane: 3.493
-  support: 2.758
-  ransac_score: 0.130
-  template_inliers: -0.260
-  template_violation: -0.143
-  template_agreement: 2.231
-  is_ransac: 0.223
-  is_proposal: 0.373
-  is_principal: -0.224
-  is_pair: -0.350
-  is_template: -0.022
-  is_refined: -0.074
+  bias: -3.767
+  fit: 0.856
+  violation: -1.349
+  informative: 0.803
+  onplane: 3.145
+  support: 2.657
+  ransac_score: 0.110
+  template_inliers: -0.405
+  template_violation: -0.066
+  template_agreement: 2.315
+  is_ransac: 0.029
+  is_proposal: 0.447
+  is_principal: -0.340
+  is_pair: -0.421
+  is_template: 0.285
+  is_refined: -0.123
 merge_angle: 10.0            # deg and m: near-duplicates of a more confident plane are dropped
 merge_distance: 0.01
 orthogonal_tolerance: 10.0   # deg: kept planes are perpendicular within this
