@@ -495,10 +495,10 @@ class TemplateCandidates:
             camera frame.
         mask: (B, P * K) the real ones.
         inliers, violation: (B, P * K) each candidate's pose's inlier and violation shares.
-        planes_per_pose: K.
         axes: (B, 1) the annotated rotation axis posed by the best pose, confidence its
             inlier share times (1 - its violation share); none where the class has no axis;
             None where the templates do not know the axes.
+        planes_per_pose: K.
     """
 
     planes: Tensor
