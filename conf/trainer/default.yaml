@@ -1,7 +1,7 @@
 _target_: lightning.Trainer
 accelerator: auto
 devices: 1
-max_epochs: 9               # 12.5 to 19 minutes on a 2-core AMX CPU in bf16, 30 minutes on a 2-core AVX2 one in float32, rendering included (docs/results.md)
+max_epochs: 9               # 12.5 to 19 minutes on a 2-core AMX CPU in bf16, about 22 on a 2-core AVX2 one in float32, rendering included (docs/results.md)
 val_check_interval: 1.0     # validate once an epoch (the stage switch falls back on a batch count)
 precision: ${symlit.precision:}   # bf16-mixed where the hardware has bfloat16 (symlit.resolvers), else 32-true
 log_every_n_steps: 20
