@@ -41,6 +41,10 @@ TINY = [
     "data.num_points=256",
 ]
 
+#: What the in-process training runs add: no sanity check (each validates at its end; the
+#: command's runs in their own process keep Lightning's).
+QUICK_TRAINER = ["+trainer.num_sanity_val_steps=0"]
+
 
 @pytest.fixture(scope="session")
 def tiny_cache(tmp_path_factory) -> Path:
@@ -53,7 +57,9 @@ def compose_train(*overrides: str, run_dir: Path | None = None) -> DictConfig:
     Hydra config of a run in that folder too (what :func:`train_here` needs)."""
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose(
-            "config", overrides=[*TINY, *overrides], return_hydra_config=run_dir is not None
+            "config",
+            overrides=[*TINY, *QUICK_TRAINER, *overrides],
+            return_hydra_config=run_dir is not None,
         )
     if run_dir is not None:
         with open_dict(cfg):

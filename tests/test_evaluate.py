@@ -251,7 +251,7 @@ def test_network_evaluation_end_to_end(tiny_cache, tmp_path):
         tmp_path / "run",
         f"data.cache_dir={cache}",
         "trainer.max_epochs=1",
-        "+trainer.limit_train_batches=2",
+        "+trainer.limit_train_batches=1",
         "+trainer.limit_val_batches=1",
         "model.axes=true",
     )

@@ -319,6 +319,7 @@ def trained(tiny_cache, tmp_path_factory) -> tuple[Path, subprocess.CompletedPro
     return cwd, run_train(cwd, *killable_run(tiny_cache))
 
 
+@pytest.mark.xdist_group("trained")  # one worker runs the fixture for both its tests
 def test_train_command_writes_checkpoints_logs_and_metrics(tiny_cache, trained, tmp_path):
     cwd, result = trained
     assert result.returncode == 0, result.stderr[-3000:]
@@ -374,6 +375,7 @@ def test_train_command_writes_checkpoints_logs_and_metrics(tiny_cache, trained, 
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("trained")
 def test_a_run_killed_inside_an_epoch_resumes_to_the_same_metrics(
     tiny_cache, trained, tmp_path, caplog
 ):
@@ -444,7 +446,7 @@ def test_paper_experiment_trains_the_paper_size_on_densefusion_crops(tiny_cache,
         "experiment=paper",
         "data.crop_size=null",
         "trainer.max_epochs=1",
-        "+trainer.limit_train_batches=2",
+        "+trainer.limit_train_batches=1",
         "+trainer.limit_val_batches=1",
     )
     checkpoint = torch.load(run / "checkpoints" / "last.ckpt", weights_only=True)
@@ -468,7 +470,7 @@ def test_ddp_on_two_cpu_processes_writes_one_run_folder(tiny_cache, tmp_path):
         "trainer.accelerator=cpu",
         "trainer.devices=2",
         "trainer.max_epochs=1",
-        "+trainer.limit_train_batches=2",
+        "+trainer.limit_train_batches=1",
         "+trainer.limit_val_batches=1",
     )
     assert result.returncode == 0, result.stderr[-3000:]
