@@ -13,6 +13,7 @@ import pytest
 import scipy.io
 import torch
 from hydra import compose, initialize_config_dir
+from scipy.spatial import cKDTree
 
 from symlit.data import (
     DatasetError,
@@ -94,6 +95,7 @@ def test_round_trip_points_lie_on_the_posed_shapes(clean_dataset, synth_cfg):
         synth_cfg.reader.depth_window_scale,
     )
     checked = 0
+    surfaces: dict[str, cKDTree] = {}
     for frame_id in all_frames(clean_dataset):
         frame = read_frame(clean_dataset, frame_id, objects.num_classes)
         renderer_occlusion = scipy.io.loadmat(clean_dataset / f"{frame_id}-meta.mat")["occlusion"]
@@ -104,12 +106,14 @@ def test_round_trip_points_lie_on_the_posed_shapes(clean_dataset, synth_cfg):
             if gt.valid_pixels < config.min_valid_pixels:
                 continue
             sample = build_sample(frame, instance, model, config, np.random.default_rng(0))
-            # Compare with the shape's dense surface, not its sparse written model points.
-            surface = torch.from_numpy(shapes[model.name].sample(0.001).points).float()
-            pose = torch.as_tensor(frame.meta.poses[instance], dtype=torch.float32)
-            posed = transform_points(surface, pose[:, :3], pose[:, 3])
-            error = torch.cdist(sample["points"], posed).min(dim=1).values
-            assert float(error.median()) < 0.003, (frame_id, model.name)
+            # Compare with the shape's dense surface, not its sparse written model points:
+            # the points taken into the model frame, against a k-d tree of it per shape.
+            if model.name not in surfaces:
+                surfaces[model.name] = cKDTree(shapes[model.name].sample(0.001).points)
+            pose = torch.as_tensor(frame.meta.poses[instance], dtype=torch.float64)
+            local = (sample["points"].double() - pose[:, 3]) @ pose[:, :3]
+            error, _ = surfaces[model.name].query(local.numpy())
+            assert float(np.median(error)) < 0.003, (frame_id, model.name)
             checked += 1
     assert checked >= 15
 
