@@ -113,15 +113,12 @@ class SyntheticDataModule(SymmetryDataModule):
         render_workers: int,
         **reader: Any,
     ) -> None:
-        generator = {
-            "scenes": scenes,
-            "frames_per_scene": frames_per_scene,
-            "generator_seed": generator_seed,
-            "scene": scene,
-            "png_compression": png_compression,
-            "models_root": models_root,
-            "symmetries": symmetries,
-            "classes": classes,
+        # The renderer's settings by their config keys, as the reader's are saved (the
+        # cache folder is the reader's; the worker count changes no pixel).
+        rendering = {
+            name: value
+            for name, value in locals().items()
+            if name not in ("self", "__class__", "reader", "cache_dir", "render_workers")
         }
         if cache_dir is None:
             raise ValueError("the synthetic dataset needs data.cache_dir to render into")
@@ -154,7 +151,7 @@ class SyntheticDataModule(SymmetryDataModule):
         )
         # The checkpoints' settings: the reader's and the renderer's, by their config keys.
         self.save_hyperparameters(
-            plain_values({**self.hparams, **generator}), frame=inspect.currentframe()
+            plain_values({**self.hparams, **rendering}), frame=inspect.currentframe()
         )
         self.generator = {
             "scenes": scenes,
