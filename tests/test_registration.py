@@ -26,16 +26,14 @@ from symlit.geometry import (
 from symlit.geometry.registration import _nearest_facing
 from symlit.paths import CONFIG_DIR
 from symlit.verification import (
-    ORIGIN_SCORES,
     RANSAC,
     TEMPLATE,
     TEMPLATE_LATER,
     detect_network,
     template_candidates,
     verify_network_planes,
-    verify_planes,
 )
-from tests.test_verification import CENTRE, SIZE, box_view, inference_config, tilted
+from tests.test_verification import CENTRE, SIZE, box_view, inference_config, tilted, verify
 
 
 def box_template(count: int = 600, with_axis: bool = False) -> Templates:
@@ -439,16 +437,11 @@ def test_only_the_best_poses_planes_lend_agreement():
     config = inference_config("default").verification
     best, later = planes[0], planes[1]
     candidates = torch.stack([best, later, tilted(best, 3.0, 0.002), tilted(later, 3.0, 0.002)])
-    sources = torch.tensor([[TEMPLATE, TEMPLATE_LATER, RANSAC, RANSAC]])
-    scores = {name: torch.zeros(1, 4) for name in ORIGIN_SCORES}
-    scores["template_inliers"][0, :2] = 0.9
-    _, _, features = verify_planes(
-        points[None],
-        torch.full((1, points.shape[0]), 0.5),
-        torch.nn.functional.normalize(torch.ones(1, points.shape[0], 3), dim=-1),
-        candidates[None], torch.ones(1, 4, dtype=torch.bool), sources, scores,
-        window[None], camera[None], config, torch.Generator().manual_seed(0),
-    )  # fmt: skip
+    sources = torch.tensor([TEMPLATE, TEMPLATE_LATER, RANSAC, RANSAC])
+    inliers = torch.tensor([0.9, 0.9, 0.0, 0.0])
+    _, _, features = verify(
+        points, window, camera, candidates, config, sources, {"template_inliers": inliers}
+    )
     # The candidates as given (before the mirror-pair modes and the refined copies).
     assert features.template_agreement[0, :4].tolist() == [1.0, 0.0, 1.0, 0.0]
     assert features.is_template[0, :4].tolist() == [1.0, 1.0, 0.0, 0.0]

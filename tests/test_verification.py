@@ -95,17 +95,23 @@ def tilted(plane: torch.Tensor, degrees: float, shift: float) -> torch.Tensor:
     return plane_from_normal_point(turned, point + shift * normal)
 
 
-def verify(points, window, camera, candidates, config: VerificationConfig):
-    """verify_planes on one object with uninformative network votes."""
+def verify(
+    points, window, camera, candidates, config: VerificationConfig, sources=None, scores=None
+):
+    """verify_planes on one object with uninformative network votes; the candidates
+    (H, 4) are proposals without origin scores unless ``sources`` (H,) and ``scores``
+    (:data:`ORIGIN_SCORES` names to (H,)) say otherwise."""
     count = candidates.shape[0]
+    sources = torch.full((count,), PROPOSAL) if sources is None else sources
+    scores = scores or {}
     return verify_planes(
         points[None],
         torch.full((1, points.shape[0]), 0.5),
         torch.nn.functional.normalize(torch.ones(1, points.shape[0], 3), dim=-1),
         candidates[None],
         torch.ones(1, count, dtype=torch.bool),
-        torch.full((1, count), PROPOSAL),
-        {name: torch.zeros(1, count) for name in ORIGIN_SCORES},
+        sources[None],
+        {name: scores.get(name, torch.zeros(count))[None] for name in ORIGIN_SCORES},
         window[None],
         camera[None],
         config,
