@@ -21,6 +21,7 @@ from symlit.geometry import (
     pose_planes,
     project,
     reflect_points,
+    rotate_by_each,
     select_planes,
     signed_distance,
     transform_points,
@@ -113,6 +114,26 @@ def test_pose_planes_maps_plane_points_with_the_pose():
         signed_distance(moved, posed_plane), torch.tensor([0.0, 0.0, 0.05], dtype=torch.float64)
     )
     torch.testing.assert_close(posed_point[0], rotation @ center[0] + translation)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_rotate_by_each_applies_every_rotation_of_an_item_to_its_points(dtype):
+    # A quarter turn about z maps x to y; the identity leaves the points alone.
+    quarter = torch.tensor([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]], dtype=dtype)
+    rotations = torch.stack([torch.eye(3, dtype=dtype), quarter])[None]  # (1, 2, 3, 3)
+    points = torch.tensor([[[1.0, 0.0, 0.0], [0.0, 2.0, 3.0]]], dtype=dtype)  # (1, 2, 3)
+    expected = torch.tensor(
+        [[[[1.0, 0.0, 0.0], [0.0, 2.0, 3.0]], [[0.0, 1.0, 0.0], [-2.0, 0.0, 3.0]]]], dtype=dtype
+    )
+    torch.testing.assert_close(rotate_by_each(points, rotations), expected)
+    # Random items and rotations: the batched 3 x 3 products.
+    generator = torch.Generator().manual_seed(5)
+    rotations = torch.stack([random_rotation(generator) for _ in range(12)]).to(dtype)
+    rotations = rotations.reshape(3, 4, 3, 3)
+    points = torch.randn(3, 7, 3, generator=generator, dtype=torch.float64).to(dtype)
+    torch.testing.assert_close(
+        rotate_by_each(points, rotations), points[:, None] @ rotations.transpose(-1, -2)
+    )
 
 
 def test_backproject_inverts_project():

@@ -83,6 +83,16 @@ def brute_force_facing_match(observed, template, rotations, translations):
     return pairs.masked_fill(~facing[:, :, None, :], float("inf")).min(-1)
 
 
+def match_each_pose(observed, indexed, rotations, translations):
+    """:func:`_nearest_facing` of each pose's own observed points (1, H, N, 3)."""
+    poses = [slice(h, h + 1) for h in range(rotations.shape[1])]
+    matches = [
+        _nearest_facing(observed[:, h], indexed, rotations[:, pose], translations[:, pose])
+        for h, pose in enumerate(poses)
+    ]
+    return tuple(torch.cat(parts, dim=1) for parts in zip(*matches, strict=True))
+
+
 def facing_match_case():
     """A box model, five poses in front of the camera and one with the camera inside the
     box (no face looks at it), and observed points around each pose."""
@@ -101,7 +111,7 @@ def test_with_every_model_point_in_each_cell_the_match_is_the_brute_force_one():
     sees no facing point matches nothing within reach."""
     template, rotations, translations, observed = facing_match_case()
     indexed = template.with_grid(4, template.points.shape[1])
-    distance, index = _nearest_facing(observed, indexed, rotations, translations)
+    distance, index = match_each_pose(observed, indexed, rotations, translations)
     best, best_index = brute_force_facing_match(observed, template, rotations, translations)
     torch.testing.assert_close(distance[0, :4].double(), best[0, :4], atol=2e-5, rtol=0)
     assert torch.equal(index[0, :4], best_index[0, :4])
@@ -127,7 +137,7 @@ def test_the_grid_match_is_mostly_the_nearest_and_never_nearer_than_it():
     )
     config = registration()
     indexed = template.with_grid(config.grid_cells, config.grid_neighbours)
-    distance, index = _nearest_facing(observed, indexed, rotations, translations)
+    distance, index = match_each_pose(observed, indexed, rotations, translations)
     best, best_index = brute_force_facing_match(observed, template, rotations, translations)
     distance = distance.double()
     assert bool((distance >= best - 2e-5).all())
@@ -153,6 +163,11 @@ def test_the_model_grid_keeps_each_cells_nearest_model_points_nearest_first():
         distances = torch.cdist(centres.double(), points[row].double())
         expected = distances.topk(5, dim=-1, largest=False).indices
         assert torch.equal(grid.index[row].reshape(-1, 5).long(), expected)
+        # Each cell's candidates by coordinate: x, y, z and the squared norm.
+        kept = points[row][expected]  # (G^3, 5, 3)
+        table = grid.candidates[row].reshape(-1, 4, 5)
+        assert torch.equal(table[:, :3], kept.transpose(1, 2))
+        torch.testing.assert_close(table[:, 3], kept.square().sum(-1))
 
 
 def test_templates_carry_their_grid_through_rows_and_devices_but_do_not_store_it():
@@ -165,8 +180,10 @@ def test_templates_carry_their_grid_through_rows_and_devices_but_do_not_store_it
     picked = indexed.rows(torch.tensor([0, 0]))
     assert picked.grid.index.shape == (2, 8, 8, 8, 4)
     assert torch.equal(picked.grid.index[1], indexed.grid.index[0])
+    assert torch.equal(picked.grid.candidates[1], indexed.grid.candidates[0])
     moved = indexed.to("cpu", torch.float64)
     assert moved.points.dtype == torch.float64 and moved.grid.cell.dtype == torch.float64
+    assert moved.grid.candidates.dtype == torch.float64
     assert moved.plane_mask.dtype == torch.bool and moved.grid.index.dtype == torch.int32
     stored = {"points", "normals", "plane_normals", "plane_points", "plane_mask"}
     assert set(indexed.state()) == stored | {"axis_directions", "axis_points", "axis_mask"}

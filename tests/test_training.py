@@ -445,6 +445,7 @@ def test_paper_experiment_trains_the_paper_size_on_densefusion_crops(tiny_cache,
         f"data.cache_dir={tiny_cache}",
         "experiment=paper",
         "data.crop_size=null",
+        "data.batch_size=2",  # the network and crops are the paper's; two samples suffice
         "trainer.max_epochs=1",
         "+trainer.limit_train_batches=1",
         "+trainer.limit_val_batches=1",

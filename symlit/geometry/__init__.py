@@ -20,6 +20,7 @@ from symlit.geometry.planes import (
     principal_frame,
     reflect_normals,
     reflect_points,
+    rotate_by_each,
     signed_distance,
     transform_points,
 )
@@ -96,6 +97,7 @@ __all__ = [
     "reflect_normals",
     "reflect_points",
     "rotate_about_axes",
+    "rotate_by_each",
     "rotation_evidence",
     "same_plane",
     "select_planes",

@@ -190,3 +190,24 @@ def transform_points(points: Tensor, rotations: Tensor, translations: Tensor) ->
     """
     _check_last_dim("points", points, 3)
     return points @ rotations.transpose(-1, -2) + translations[..., None, :]
+
+
+def rotate_by_each(points: Tensor, rotations: Tensor) -> Tensor:
+    """Every item's points rotated by each of its rotations, ``R_h x``.
+
+    The same as ``points[:, None] @ rotations.transpose(-1, -2)`` but one matrix product
+    per item (points times the H rotations side by side): batched 3 x 3 products are
+    several times slower on a CPU.
+
+    Args:
+        points: (B, N, 3).
+        rotations: (B, H, 3, 3).
+
+    Returns:
+        (B, H, N, 3), a view of a (B, N, H, 3) tensor.
+    """
+    _check_last_dim("points", points, 3)
+    batch, hypotheses = rotations.shape[:2]
+    # side_by_side[b, j, 3 h + i] = R[b, h, i, j]
+    side_by_side = rotations.permute(0, 3, 1, 2).reshape(batch, 3, 3 * hypotheses)
+    return (points @ side_by_side).view(batch, -1, hypotheses, 3).transpose(1, 2)

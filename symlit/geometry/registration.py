@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from symlit.geometry.planes import transform_points
+from symlit.geometry.planes import rotate_by_each
 from symlit.geometry.symmetry import free_space_violations
 
 #: Offset (metres) that moves model points facing away from the camera out of reach of
@@ -76,11 +76,14 @@ class ModelGrid:
         cell: (R,) the cells' side, metres.
         index: (R, G, G, G, K) int32, the ``K`` model points nearest each cell's centre,
             nearest first.
+        candidates: (R, G, G, G, 4, K) those points' x, y, z (metres) and squared norm,
+            coordinate by coordinate: one row lookup gives a query all it needs.
     """
 
     origin: Tensor
     cell: Tensor
     index: Tensor
+    candidates: Tensor
 
     @property
     def cells(self) -> int:
@@ -93,7 +96,9 @@ class ModelGrid:
         return self.index.shape[-1]
 
     def rows(self, index: Tensor) -> ModelGrid:
-        return ModelGrid(self.origin[index], self.cell[index], self.index[index])
+        return ModelGrid(
+            self.origin[index], self.cell[index], self.index[index], self.candidates[index]
+        )
 
 
 def model_grid(points: Tensor, cells: int, neighbours: int) -> ModelGrid:
@@ -110,7 +115,11 @@ def model_grid(points: Tensor, cells: int, neighbours: int) -> ModelGrid:
         centres = (row_origin + lattice * row_cell).reshape(-1, 3)
         nearest = torch.cdist(centres, row_points).topk(keep, dim=-1, largest=False).indices
         index.append(nearest.reshape(cells, cells, cells, keep).to(torch.int32))
-    return ModelGrid(origin, cell, torch.stack(index))
+    index = torch.stack(index)
+    rows = torch.arange(len(points), device=points.device)[:, None, None, None, None]
+    table = torch.cat([points, points.square().sum(-1, keepdim=True)], dim=-1)  # (R, T, 4)
+    candidates = table[rows, index.long()].movedim(-1, -2)  # (R, G, G, G, 4, K)
+    return ModelGrid(origin, cell, index, candidates.contiguous())
 
 
 @dataclass(frozen=True)
@@ -157,7 +166,9 @@ class Templates:
 
         grid = self.grid
         if grid is not None:
-            grid = ModelGrid(moved(grid.origin), moved(grid.cell), grid.index.to(device))
+            grid = ModelGrid(
+                moved(grid.origin), moved(grid.cell), grid.index.to(device), moved(grid.candidates)
+            )
         return Templates(**{name: moved(value) for name, value in self.state().items()}, grid=grid)
 
     def with_grid(self, cells: int, neighbours: int) -> Templates:
@@ -258,47 +269,55 @@ class RegistrationConfig:
             )
 
 
+def _facing(templates: Templates, rotations: Tensor, translations: Tensor) -> Tensor:
+    """(B, H, T) bool: whether each model point, posed by each pose, faces the camera.
+
+    ``(R p + t) . R n = p . n + (R^T t) . n``: one product per object, not per pose."""
+    model_offset = (translations[:, :, None] @ rotations)[:, :, 0]  # (B, H, 3): R^T t
+    along = (templates.points * templates.normals).sum(-1)  # (B, T)
+    return along[:, None] + model_offset @ templates.normals.transpose(1, 2) < 0
+
+
 def _nearest_facing(
     observed: Tensor, templates: Templates, rotations: Tensor, translations: Tensor
 ) -> tuple[Tensor, Tensor]:
     """Match every observed point to the nearest camera-facing point of the posed model
     among the grid's candidates of its cell.
 
-    Shapes: observed (B, H, N, 3) camera frame, ``templates`` one row per object (with
-    its grid), rotations (B, H, 3, 3), translations (B, H, 3). Returns the distance
-    (B, H, N), metres (:data:`_FAR` or more where no candidate faces the camera), and
-    the matched model index (B, H, N).
+    Shapes: observed (B, N, 3) camera frame, the same for every pose; ``templates`` one
+    row per object (with its grid); rotations (B, H, 3, 3), translations (B, H, 3).
+    Returns the distance (B, H, N), metres (:data:`_FAR` or more where no candidate faces
+    the camera), and the matched model index (B, H, N).
     """
     grid = templates.grid
     if grid is None:
         raise ValueError("the registration needs templates with a grid (Templates.with_grid)")
-    batch, hypotheses, count, _ = observed.shape
-    size, cells, neighbours = templates.points.shape[1], grid.cells, grid.neighbours
-    # Everything in the model frame: x = R^T (y - t); the camera sits at -R^T t.
-    local = (observed - translations[:, :, None]) @ rotations
-    camera = -(translations[:, :, None] @ rotations)  # (B, H, 1, 3)
-    facing = ((templates.points[:, None] - camera) * templates.normals[:, None]).sum(-1) < 0
+    batch, count, _ = observed.shape
+    hypotheses, cells, neighbours = rotations.shape[1], grid.cells, grid.neighbours
+    # Everything in the model frame: x = R^T (y - t).
+    model_offset = translations[:, :, None] @ rotations  # (B, H, 1, 3): R^T t
+    local = (rotate_by_each(observed, rotations.transpose(-1, -2)) - model_offset).contiguous()
     cell = ((local - grid.origin[:, None, None]) / grid.cell[:, None, None, None]).floor()
     cell = cell.long().clamp_(0, cells - 1)
     flat = (cell[..., 0] * cells + cell[..., 1]) * cells + cell[..., 2]  # (B, H, N)
     rows = torch.arange(batch, device=observed.device)[:, None, None]
-    # Row lookups by index_select and embedding: several times faster than indexing.
-    cell_table = grid.index.reshape(-1, neighbours)
-    candidates = cell_table.index_select(0, (flat + rows * cells**3).reshape(-1))
-    candidates = candidates.long().reshape(batch, hypotheses, count * neighbours)
-    candidate_facing = facing.gather(2, candidates).reshape(batch, hypotheses, count, neighbours)
+    cell_rows = (flat + rows * cells**3).reshape(-1)
+    # Row lookups by index_select: several times faster than indexing.
+    candidates = grid.index.reshape(-1, neighbours).index_select(0, cell_rows).long()
+    facing = _facing(templates, rotations, translations)
+    candidate_facing = facing.gather(2, candidates.view(batch, hypotheses, -1))
+    coordinates = grid.candidates.reshape(-1, 4 * neighbours).index_select(0, cell_rows)
+    coordinates = coordinates.view(-1, 4, neighbours)
+    query = local.view(-1, 3, 1)
     # |x - m|^2 = |m|^2 - 2 x.m + |x|^2, the last added to the minimum only.
-    model = templates.points
-    point_table = torch.cat([model, model.square().sum(-1, keepdim=True)], -1).reshape(-1, 4)
-    points = torch.nn.functional.embedding((candidates + rows * size).reshape(-1), point_table)
-    points = points.reshape(batch, hypotheses, count, neighbours, 4)
-    queries = torch.cat([-2.0 * local, torch.ones_like(local[..., :1])], dim=-1)
-    squared = (points @ queries[..., None])[..., 0]
-    squared = torch.where(candidate_facing, squared, squared + _FAR**2)
+    squared = torch.addcmul(coordinates[:, 3], coordinates[:, 0], query[:, 0], value=-2.0)
+    squared.addcmul_(coordinates[:, 1], query[:, 1], value=-2.0)
+    squared.addcmul_(coordinates[:, 2], query[:, 2], value=-2.0)
+    squared = torch.where(candidate_facing.view_as(squared), squared, squared + _FAR**2)
     nearest = squared.min(dim=-1)
-    index = candidates.reshape(batch, hypotheses, count, neighbours)
-    distance = (nearest.values + local.square().sum(-1)).clamp_min(0).sqrt()
-    return distance, index.gather(-1, nearest.indices[..., None])[..., 0]
+    distance = (nearest.values + local.view(-1, 3).square().sum(-1)).clamp_min(0).sqrt()
+    index = candidates.gather(-1, nearest.indices[:, None])
+    return distance.view(batch, hypotheses, count), index.view(batch, hypotheses, count)
 
 
 def _icp(
@@ -309,13 +328,12 @@ def _icp(
     steps: int,
     config: RegistrationConfig,
 ) -> tuple[Tensor, Tensor]:
-    """``steps`` of trimmed point-to-point ICP (shapes of :func:`_nearest_facing`, the
-    observed points (B, N, 3))."""
+    """``steps`` of trimmed point-to-point ICP (shapes of :func:`_nearest_facing`)."""
     hypotheses = rotations.shape[1]
     targets = observed[:, None].expand(-1, hypotheses, -1, -1)
     model = templates.points[:, None].expand(-1, hypotheses, -1, -1)
     for _ in range(steps):
-        distance, index = _nearest_facing(targets, templates, rotations, translations)
+        distance, index = _nearest_facing(observed, templates, rotations, translations)
         median = distance.median(dim=-1, keepdim=True).values
         weights = distance <= (config.trim * median).clamp_min(config.inlier_distance)
         matched = model.gather(2, index[..., None].expand(-1, -1, -1, 3))
@@ -333,11 +351,10 @@ def _score(
     config: RegistrationConfig,
 ) -> tuple[Tensor, Tensor, Tensor]:
     """Inlier share, violation share and ranking score of every pose, (B, H) each."""
-    targets = observed[:, None].expand(-1, rotations.shape[1], -1, -1)
-    distance, _ = _nearest_facing(targets, templates, rotations, translations)
+    distance, _ = _nearest_facing(observed, templates, rotations, translations)
     inliers = (distance <= config.inlier_distance).to(observed.dtype).mean(-1)
-    posed = transform_points(templates.points[:, None], rotations, translations)
-    facing = facing_camera(posed, templates.normals[:, None] @ rotations.transpose(-1, -2))
+    posed = rotate_by_each(templates.points, rotations) + translations[:, :, None]
+    facing = _facing(templates, rotations, translations)
     seen_through = free_space_violations(posed, depth, intrinsics, config.free_space_margin)
     violation = (seen_through & facing).to(observed.dtype).sum(-1) / facing.sum(-1).clamp_min(1)
     return inliers, violation, inliers - config.violation_weight * violation
@@ -380,12 +397,10 @@ def fit_template(
     templates = templates.with_grid(config.grid_cells, config.grid_neighbours)
     batch = observed.shape[0]
     rotations = start_rotations.to(observed).expand(batch, -1, -1, -1).contiguous()
-    model, model_normals = templates.points[:, None], templates.normals[:, None]
     centroid = observed.mean(dim=1)
-    rotated = model @ rotations.transpose(-1, -2)  # (B, H, T, 3), about the model origin
-    facing = facing_camera(
-        rotated + centroid[:, None, None], model_normals @ rotations.transpose(-1, -2)
-    ).to(observed.dtype)
+    rotated = rotate_by_each(templates.points, rotations)  # (B, H, T, 3), about the model origin
+    facing = _facing(templates, rotations, centroid[:, None].expand(-1, rotations.shape[1], -1))
+    facing = facing.to(observed.dtype)
     facing_mean = (rotated * facing[..., None]).sum(-2) / facing.sum(-1, keepdim=True).clamp_min(1)
     translations = centroid[:, None] - facing_mean
     scene = (depth, intrinsics, config)
