@@ -8,8 +8,10 @@ the real `SymmetryModule` (stage two: every loss) built from `conf/model/<size>.
 fixed batches of the shapes each is trained with (small: 16 samples, 1000 points, 64 x 64
 crops; densefusion: 8 samples, 1000 points, 160 x 160 crops); the GFLOP of one step
 (`torch.utils.flop_counter.FlopCounterMode`), the GFLOP/s achieved and their share of a
-2048 x 2048 matmul's rate in the same precision and process. bfloat16 (Lightning's
-``bf16-mixed`` autocast) is measured where the hardware has it, or when asked for.
+2048 x 2048 matmul's rate in the same precision and process, and the samples per second
+the same arithmetic would reach at that rate (about the most the same function can gain).
+bfloat16 (Lightning's ``bf16-mixed`` autocast) is measured where the hardware has it, or
+when asked for.
 ``--profile`` prints the ten operators of largest self time over five steps
 (`torch.profiler`). ``--end-to-end N`` also times `trainer.fit` of the default run
 (`python -m symlit.train`, its data rendered and prepared first if not cached) for N
@@ -196,7 +198,7 @@ def main() -> None:
             f"{'bf16 autocast' if precision == 'bf16' else 'float32'}: "
             f"{batch / seconds:.1f} samples/s, {gflop:.1f} GFLOP per step, "
             f"{gflop / seconds:.0f} GFLOP/s = {100 * gflop / seconds / peaks[precision]:.0f} % "
-            "of the matmul's"
+            f"of the matmul's (at its rate: {batch * peaks[precision] / gflop:.0f} samples/s)"
         )
         if args.profile:
             print(profile(step))
