@@ -20,6 +20,7 @@ from symlit.geometry import (
     normal_angle_deg,
     plane_match_errors,
     point_line_distance,
+    score_poses,
     uniform_rotations,
     weighted_kabsch,
 )
@@ -239,6 +240,33 @@ def test_the_box_model_registered_to_its_partial_view_poses_its_true_planes(seed
     nearest = angles[0].argmin(dim=0)
     assert float(angles[0].min(dim=0).values.max()) < 2.0
     assert float(offsets[0, nearest, torch.arange(3)].max()) < 0.01  # Table 1 d_th
+
+
+def test_the_true_pose_outscores_the_same_box_moved_nearer_or_aside():
+    """The box's true pose explains its view; moved 3 cm nearer the camera, the camera saw
+    through most of it; moved 3 cm aside, it explains less of the view."""
+    points, window, camera, _ = box_view(0, samples=150)
+    template = box_template(3000)
+    rotation = torch.from_numpy(Rotation.random(random_state=0).as_matrix()).float()
+    true = torch.tensor(CENTRE).float()
+    poses = torch.stack(
+        [true, true * (1 - 0.03 / float(true.norm())), true + 0.03 * torch.eye(3)[0]]
+    )
+    inliers, violation, ranking = score_poses(
+        points[None],
+        template,
+        rotation.expand(1, 3, 3, 3),
+        poses[None],
+        window[None],
+        camera[None],
+        registration(),
+    )
+    assert float(inliers[0, 0]) > 0.9 and float(violation[0, 0]) < 0.1
+    assert float(violation[0, 1]) > 0.5
+    assert float(inliers[0, 2]) < float(inliers[0, 0]) - 0.3
+    assert int(ranking[0].argmax()) == 0
+    expected = inliers - registration().violation_weight * violation
+    torch.testing.assert_close(ranking, expected)
 
 
 def test_template_candidates_are_every_pose_times_every_annotated_plane():

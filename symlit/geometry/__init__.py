@@ -32,6 +32,7 @@ from symlit.geometry.registration import (
     facing_camera,
     fit_template,
     model_grid,
+    score_poses,
     uniform_rotations,
     weighted_kabsch,
 )
@@ -100,6 +101,7 @@ __all__ = [
     "rotate_by_each",
     "rotation_evidence",
     "same_plane",
+    "score_poses",
     "select_planes",
     "signed_distance",
     "symmetric_fit",

@@ -341,7 +341,7 @@ def _icp(
     return rotations, translations
 
 
-def _score(
+def score_poses(
     observed: Tensor,
     templates: Templates,
     rotations: Tensor,
@@ -350,7 +350,25 @@ def _score(
     intrinsics: Tensor,
     config: RegistrationConfig,
 ) -> tuple[Tensor, Tensor, Tensor]:
-    """Inlier share, violation share and ranking score of every pose, (B, H) each."""
+    """How well poses of each object's model explain its view (the ranking of
+    :func:`fit_template`, for any poses: e.g. a known one).
+
+    Args:
+        observed: (B, N, 3) observed points, camera frame, metres.
+        templates: each object's class model (one row per object); its grid is built
+            where it has none of ``config``'s size.
+        rotations: (B, H, 3, 3) model-to-camera rotations; translations (B, H, 3), metres.
+        depth: (B, S, S) depth windows, metres (0: no reading); intrinsics (B, 3, 3).
+        config: settings (the inlier distance, the free-space margin, the violation weight
+            and the grid).
+
+    Returns:
+        (B, H) each: the share of the observed points within ``inlier_distance`` of the
+        posed model's camera-facing surface, the share of its camera-facing points in
+        space the depth image saw as empty, and the ranking score
+        ``inliers - violation_weight * violation``.
+    """
+    templates = templates.with_grid(config.grid_cells, config.grid_neighbours)
     distance, _ = _nearest_facing(observed, templates, rotations, translations)
     inliers = (distance <= config.inlier_distance).to(observed.dtype).mean(-1)
     posed = rotate_by_each(templates.points, rotations) + translations[:, :, None]
@@ -408,13 +426,13 @@ def fit_template(
     rotations, translations = _icp(
         coarse, templates, rotations, translations, config.coarse_iterations, config
     )
-    ranking = _score(coarse, templates, rotations, translations, *scene)[2]
+    ranking = score_poses(coarse, templates, rotations, translations, *scene)[2]
     kept = ranking.topk(config.refined_starts, dim=1).indices
     rotations, translations = _take(rotations, kept), _take(translations, kept)
     rotations, translations = _icp(
         observed, templates, rotations, translations, config.iterations, config
     )
-    inliers, violation, ranking = _score(observed, templates, rotations, translations, *scene)
+    inliers, violation, ranking = score_poses(observed, templates, rotations, translations, *scene)
     best = ranking.topk(config.poses, dim=1).indices
     return TemplateFit(
         rotations=_take(rotations, best),
