@@ -7,7 +7,8 @@
 On every instance of the evaluation split (by default the shared real validation frames)
 with a known pose and a class template, the template is registered to a random subset of
 the observed points as the verified default does it (``inference.verification.templates``:
-``observed_points`` points, the start rotations of each start seed), once per start seed.
+``observed_points`` points drawn by `symlit.verification.random_subset`, the start
+rotations of each start seed), once per start seed.
 Per occlusion bin (``conf/bins``): the objects whose every GT plane is matched by an
 annotated plane of the best pose (Table 1's rule: 1 cm, 20 degrees) and, of the others,
 those whose GT pose the registration's own ranking (:func:`symlit.geometry.score_poses`)
@@ -35,6 +36,7 @@ from symlit.geometry import (
     uniform_rotations,
 )
 from symlit.paths import CONFIG_DIR
+from symlit.verification import random_subset
 
 REAL_VAL = [
     "data=ycb",
@@ -87,8 +89,7 @@ def main() -> None:
                 continue
             templates = library.rows(torch.where(usable, class_ids, 0)[usable])
             points = batch["points"][usable]
-            order = torch.rand(points.shape[:2], generator=generator).argsort(dim=1)
-            observed = points.gather(1, order[:, : config.observed_points, None].expand(-1, -1, 3))
+            observed, _ = random_subset(points, config.observed_points, generator)
             scene = (batch["depth_window"][usable], batch["window_intrinsics"][usable])
             start = time.perf_counter()
             with torch.no_grad():

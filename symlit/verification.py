@@ -247,6 +247,26 @@ class CandidateFeatures:
         return torch.stack([getattr(self, name) for name in self.names()], dim=-1)
 
 
+def random_subset(
+    points: Tensor, count: int, generator: torch.Generator | None = None
+) -> tuple[Tensor, Tensor]:
+    """A random subset of each cloud's points, in random order (its first points are a
+    random sample too).
+
+    Args:
+        points: (B, N, 3).
+        count: points kept (all N where fewer).
+        generator: draws the order (on the points' device).
+
+    Returns:
+        the (B, M, 3) points and their (B, M) int64 indices into N, ``M = min(count, N)``.
+    """
+    batch, total, _ = points.shape
+    order = torch.rand(batch, total, generator=generator, device=points.device).argsort(dim=1)
+    index = order[:, : min(count, total)]
+    return points.gather(1, index[..., None].expand(-1, -1, 3)), index
+
+
 def calibrated_confidence(features: CandidateFeatures, calibration: Mapping[str, float]) -> Tensor:
     """``sigmoid(bias + sum_k w_k f_k)``: (B, H) in (0, 1)."""
     logit = torch.full_like(features.fit, float(calibration["bias"]))
@@ -364,9 +384,7 @@ def verify_planes(
         dim=-1,
     )
     keep = min(config.evidence_points, count)
-    order = torch.rand(batch, count, generator=generator, device=device).argsort(dim=1)
-    subset = order[:, :keep]
-    evidence_points = centred.gather(1, subset[..., None].expand(-1, -1, 3))
+    evidence_points, subset = random_subset(centred, keep, generator)
     normals, spacing = estimate_normals(evidence_points, min(config.neighbours, keep - 1))
     if config.pair_hypotheses > 0:
         pairs = pair_candidates(evidence_points, normals, config, generator)
@@ -527,10 +545,7 @@ def template_candidates(
         config: settings.
         generator: draws the registered subset of the points.
     """
-    batch, count, _ = points.shape
-    keep = min(config.observed_points, count)
-    order = torch.rand(batch, count, generator=generator, device=points.device).argsort(dim=1)
-    observed = points.gather(1, order[:, :keep, None].expand(-1, -1, 3))
+    observed, _ = random_subset(points, config.observed_points, generator)
     # One fixed set of start rotations: the registration does not depend on the draws.
     fixed = torch.Generator().manual_seed(config.start_seed)
     starts = uniform_rotations(config.registration.starts, fixed).to(points)

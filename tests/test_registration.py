@@ -14,7 +14,6 @@ from symlit.data.objects import ObjectLibrary
 from symlit.geometry import (
     RegistrationConfig,
     Templates,
-    facing_camera,
     fit_template,
     model_grid,
     normal_angle_deg,
@@ -74,6 +73,11 @@ def uninformative_outputs(count: int, seed: int) -> dict[str, torch.Tensor]:
         "onplane_logits": torch.zeros(1, count),
         "normals": torch.nn.functional.normalize(normals, dim=-1),
     }
+
+
+def facing_camera(points, normals):
+    """Whether each oriented point (camera frame) faces a camera at the origin."""
+    return (points * normals).sum(-1) < 0
 
 
 def brute_force_facing_match(observed, template, rotations, translations):

@@ -196,11 +196,6 @@ class Templates:
         return {name: value for name, value in state.items() if value is not None}
 
 
-def facing_camera(points: Tensor, normals: Tensor) -> Tensor:
-    """(*, N) bool: whether each oriented point faces a camera at the origin."""
-    return (points * normals).sum(-1) < 0
-
-
 @dataclass
 class TemplateFit:
     """The best poses of each object's model (B objects, P poses each, best first).
