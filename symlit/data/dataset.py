@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import os
 from collections.abc import Callable, Collection, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -144,7 +145,8 @@ def build_index(
         )
     if cache_file is not None and not skipped:
         cache_file.parent.mkdir(parents=True, exist_ok=True)
-        tmp = cache_file.with_suffix(".tmp")
+        # A name of this process's own: DDP ranks index the same frames at once.
+        tmp = cache_file.with_name(f"{cache_file.stem}.tmp-{os.getpid()}")
         tmp.write_text(json.dumps([ref.__dict__ for ref in refs]))
         tmp.replace(cache_file)
     return refs, skipped
