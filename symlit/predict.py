@@ -32,7 +32,6 @@ from torch.utils.data import DataLoader
 
 from symlit.checkpoints import load_module
 from symlit.data.collate import collate_samples
-from symlit.data.datamodule import resolve_list
 from symlit.data.dataset import FrameInstanceDataset, FrameReader, skipped_report
 from symlit.data.objects import ObjectLibrary
 from symlit.data.rgbd import read_rgbd_frame
@@ -43,6 +42,7 @@ from symlit.data.ycb import (
     read_classes,
     read_frame,
     read_frame_list,
+    resolve_list,
 )
 from symlit.errors import exit_on_bad_input, instantiate
 from symlit.paths import CONFIG_PATH

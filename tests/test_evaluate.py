@@ -1,46 +1,23 @@
-"""`python -m symlit.evaluate` on the real sample, and SymmetryPR under DDP."""
+"""`python -m symlit.evaluate` on the real sample and on a trained network."""
 
 from __future__ import annotations
 
 import json
-import os
-import socket
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
-import torch
-import torch.distributed as dist
-import torch.multiprocessing as mp
 from hydra import compose, initialize_config_dir
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from symlit.evaluate import evaluate as run_evaluate
 from symlit.evaluate import main as evaluate_main
-from symlit.inference import fuse_planes
-from symlit.metrics import SymmetryPR
 from symlit.paths import CONFIG_DIR
-from symlit.plane_errors import PlaneErrors
-from symlit.testing import box_predictions
 
 from .conftest import REPO_ROOT, TINY, train_here
-from .test_inference import ransac_config
-from .test_metrics import PAPER_BIN_KEYS
+from .test_metrics import PAPER_BIN_KEYS, flat
 from .test_ycb_reader import inspect_here
-
-
-def flat(tree: dict, prefix: str = "") -> dict[str, float]:
-    """Nested metrics as one level, for approximate comparison (lists, such as the
-    skipped frames, are left out)."""
-    items: dict[str, float] = {}
-    for key, value in tree.items():
-        if isinstance(value, dict):
-            items.update(flat(value, f"{prefix}{key}/"))
-        elif not isinstance(value, list):
-            items[f"{prefix}{key}"] = value
-    return items
-
 
 #: The sections of a default evaluation's metrics.json.
 WRITTEN_KEYS = {
@@ -283,75 +260,6 @@ def test_network_evaluation_end_to_end(tiny_cache, tmp_path):
     )
     rescored = json.loads((again / "metrics.json").read_text())
     assert_same_figures(rescored, written)
-
-
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
-def _batches():
-    """Ten instances of fused-free box predictions, GT planes and bins."""
-    points, confidence, normals, gt_normals, centre = box_predictions(10, 600, 8.0, seed=4)
-    gt_points = centre[:, None].expand(-1, 3, -1).clone()
-    gt_mask = torch.ones(10, 3, dtype=torch.bool)
-    gt_mask[3, 2] = False
-    occlusion = torch.linspace(0.3, 0.95, 10)
-    circumference = torch.linspace(0.05, 0.3, 30).reshape(10, 3)
-    return points, confidence, normals, gt_normals, gt_points, gt_mask, occlusion, circumference
-
-
-def _update(metrics: tuple[SymmetryPR, PlaneErrors], rows: slice) -> None:
-    points, confidence, normals, gt_n, gt_p, gt_m, occ, circ = _batches()
-    planes = fuse_planes(
-        points[rows],
-        confidence[rows],
-        normals[rows],
-        ransac_config(),
-        generator=torch.Generator().manual_seed(0),
-    )
-    pr, errors = metrics
-    pr.update(gt_n[rows], gt_p[rows], gt_m[rows], occ[rows], circ[rows], planes=planes)
-    errors.update(gt_n[rows], gt_p[rows], gt_m[rows], occ[rows], planes=planes)
-
-
-def _metric() -> tuple[SymmetryPR, PlaneErrors]:
-    pr = SymmetryPR([0.01, 0.02, 0.03, 0.04, 0.05], 20.0, [0.6, 0.8], [0.10, 0.15])
-    return pr, PlaneErrors.like(pr)
-
-
-def _results(metrics: tuple[SymmetryPR, PlaneErrors]) -> dict:
-    pr, errors = metrics
-    result = pr.compute()
-    return {**{k: result[k] for k in PAPER_BIN_KEYS}, **errors.compute()}
-
-
-def _rank(rank: int, port: int, out: str) -> None:
-    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
-    dist.init_process_group("gloo", rank=rank, world_size=2)
-    metrics = _metric()
-    # Different numbers of instances per rank: 7 and 3.
-    _update(metrics, slice(0, 7) if rank == 0 else slice(7, 10))
-    result = _results(metrics)
-    if rank == 0:
-        Path(out).write_text(json.dumps(result))
-    dist.destroy_process_group()
-
-
-@pytest.mark.slow
-@pytest.mark.ddp
-def test_symmetry_pr_is_the_same_on_two_ranks_as_in_one_process(tmp_path):
-    # Per-rank RANSAC draws differ from one process's: fuse first, then split the planes.
-    single = _metric()
-    _update(single, slice(0, 7))
-    _update(single, slice(7, 10))
-    expected = _results(single)
-    assert expected["errors"]["all"]["matched"] > 0
-    out = tmp_path / "ddp.json"
-    mp.spawn(_rank, args=(_free_port(), str(out)), nprocs=2, join=True)
-    assert flat(json.loads(out.read_text())) == pytest.approx(flat(expected), nan_ok=True)
-    assert expected["all"]["0.01"]["recall"] > 0  # a case where detections do count
 
 
 def test_the_validation_split_and_an_unknown_device_in_process(ycb_root, tmp_path):

@@ -29,6 +29,18 @@ PAPER_BIN_KEYS = (
 )  # fmt: skip
 
 
+def flat(tree: dict, prefix: str = "") -> dict[str, float]:
+    """Nested metrics as one level, for approximate comparison (lists, such as the
+    skipped frames, are left out)."""
+    items: dict[str, float] = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            items.update(flat(value, f"{prefix}{key}/"))
+        elif not isinstance(value, list):
+            items[f"{prefix}{key}"] = value
+    return items
+
+
 def make_metric(occlusion_edges=(0.6, 0.8), circumference_edges=(0.10, 0.15)) -> SymmetryPR:
     return SymmetryPR(
         distance_thresholds=[0.01, 0.02, 0.03, 0.04, 0.05],

@@ -21,21 +21,10 @@ from symlit.data.dataset import SymmetryDataset
 from symlit.data.objects import ObjectLibrary
 from symlit.data.sampler import FrameGroupedSampler, ResumableLoader
 from symlit.data.samples import SampleConfig
-from symlit.data.ycb import MissingFileError, read_frame_list
+from symlit.data.ycb import read_frame_list, resolve_list
 from symlit.errors import ConfigError, is_integer, require
 
 log = logging.getLogger(__name__)
-
-
-def resolve_list(root: Path, list_file: str | Path) -> Path:
-    """A frame list path: absolute as given, else under ``root``, else from the cwd."""
-    path = Path(list_file).expanduser()
-    candidates = [path] if path.is_absolute() else [root / path, path]
-    for candidate in candidates:
-        if candidate.is_file():
-            return candidate
-    tried = " or ".join(str(c) for c in candidates)
-    raise MissingFileError(f"frame list {list_file!s} not found (looked for {tried})")
 
 
 def plain_values(value: Any) -> Any:

@@ -19,11 +19,10 @@ from typing import Any
 import hydra
 from omegaconf import DictConfig
 
-from symlit.data.datamodule import resolve_list
 from symlit.data.dataset import Skipped, SymmetryDataset, skipped_report
 from symlit.data.objects import ObjectLibrary
 from symlit.data.samples import SampleConfig
-from symlit.data.ycb import read_frame_list
+from symlit.data.ycb import read_frame_list, resolve_list
 from symlit.errors import exit_on_bad_input
 from symlit.paths import CONFIG_PATH
 

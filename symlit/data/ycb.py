@@ -163,6 +163,17 @@ def normalise_frame_id(entry: str) -> str:
     return f"data/{entry}"
 
 
+def resolve_list(root: Path, list_file: str | Path) -> Path:
+    """A frame list path: absolute as given, else under ``root``, else from the cwd."""
+    path = Path(list_file).expanduser()
+    candidates = [path] if path.is_absolute() else [root / path, path]
+    for candidate in candidates:
+        if candidate.is_file():
+            return candidate
+    tried = " or ".join(str(c) for c in candidates)
+    raise MissingFileError(f"frame list {list_file!s} not found (looked for {tried})")
+
+
 def read_frame_list(path: str | Path) -> list[str]:
     """Frame ids of a list file, normalised to the root-relative form; ``#`` starts a comment."""
     path = Path(path)
