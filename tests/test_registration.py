@@ -246,6 +246,33 @@ def test_the_box_model_registered_to_its_partial_view_poses_its_true_planes(seed
     assert float(offsets[0, nearest, torch.arange(3)].max()) < 0.01  # Table 1 d_th
 
 
+@pytest.mark.parametrize(("seed", "side"), [(1, 1.0), (5, -1.0)])
+def test_a_box_half_hidden_along_its_length_is_found_by_the_shifted_retry(seed, side):
+    """Only one half of the 10 cm box is seen (the other hidden, as behind an occluder):
+    the centroid match starts the model about 2.5 cm off along its length and ICP from
+    the true rotation ends a centimetre or more off, ranked low; the retry's starts moved
+    along the longest axis find the pose, and it keeps the better of the two fits."""
+    points, window, camera, _ = box_view(seed, samples=150)
+    rotation = torch.from_numpy(Rotation.random(random_state=seed).as_matrix()).float()
+    centre = torch.tensor(CENTRE).float()
+    observed = points[((points - centre) @ rotation)[:, 0] * side > 0][None]
+    template = box_template(3000)
+    fits = {}
+    for retry_below in (None, registration().retry_below):
+        config = registration(starts=1, refined_starts=1, poses=1, retry_below=retry_below)
+        fits[retry_below] = fit_template(
+            observed, template, rotation[None], window[None], camera[None], config
+        )
+    first, retried = fits.values()
+    weight = registration().violation_weight
+    score_first = float(first.inliers[0, 0] - weight * first.violation[0, 0])
+    score_retried = float(retried.inliers[0, 0] - weight * retried.violation[0, 0])
+    assert score_first < registration().retry_below  # a poor fit: the retry runs
+    assert float((first.translations[0, 0] - centre).norm()) > 0.005
+    assert float((retried.translations[0, 0] - centre).norm()) < 0.002
+    assert float(retried.inliers[0, 0]) > 0.9 and score_retried > score_first
+
+
 def test_the_true_pose_outscores_the_same_box_moved_nearer_or_aside():
     """The box's true pose explains its view; moved 3 cm nearer the camera, the camera saw
     through most of it; moved 3 cm aside, it explains less of the view."""

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from symlit.geometry.planes import rotate_by_each
+from symlit.geometry.planes import principal_frame, rotate_by_each
 from symlit.geometry.symmetry import free_space_violations
 
 #: Offset (metres) that moves model points facing away from the camera out of reach of
@@ -236,6 +236,15 @@ class RegistrationConfig:
         grid_cells, grid_neighbours: the :class:`ModelGrid` of the nearest-point
             queries: an observed point is matched among the ``grid_neighbours`` model
             points nearest the centre of its cell of a ``grid_cells``-cube.
+        retry_below: an object whose best pose ranks below this (the ranking score) is
+            registered again from the starts and from each start moved along the
+            model's longest axis (None: never). Where much of an object is hidden, the
+            centroid match misplaces the model along that axis, and ICP does not slide
+            it back.
+        shifts: the moves tried per start: 1 to ``shifts`` steps either way ...
+        shift_step: ... of this share of the model's longest side; of them, each start
+            keeps the one with the most coarse points ...
+        shift_inlier_distance: ... this close to the facing model, metres.
     """
 
     starts: int
@@ -250,6 +259,10 @@ class RegistrationConfig:
     violation_weight: float
     grid_cells: int
     grid_neighbours: int
+    retry_below: float | None
+    shifts: int
+    shift_step: float
+    shift_inlier_distance: float
 
     def __post_init__(self) -> None:
         if not 1 <= self.poses <= self.refined_starts <= self.starts:
@@ -261,6 +274,11 @@ class RegistrationConfig:
             raise ValueError(
                 "registration needs grid_cells >= 3 and grid_neighbours >= 1, got "
                 f"{self.grid_cells}, {self.grid_neighbours}"
+            )
+        if self.shifts < 1 or self.shift_step <= 0 or self.shift_inlier_distance <= 0:
+            raise ValueError(
+                "registration needs shifts >= 1, shift_step > 0 and shift_inlier_distance > 0, "
+                f"got {self.shifts}, {self.shift_step}, {self.shift_inlier_distance}"
             )
 
 
@@ -394,7 +412,9 @@ def fit_template(
     the observed centroid; every start runs ``coarse_iterations`` steps of trimmed ICP
     with the first ``coarse_points`` observed points (pass them in random order), the
     ``refined_starts`` best ``iterations`` more with all of them, and the ``poses`` best
-    are returned.
+    are returned. An object whose best pose ranks below ``retry_below`` is registered
+    again from twice the starts, each also moved along the model's longest axis
+    (:func:`_shifted_translations`), and keeps the better of the two fits.
 
     Args:
         observed: (B, N, 3) observed points, camera frame, metres.
@@ -416,6 +436,46 @@ def fit_template(
     facing = facing.to(observed.dtype)
     facing_mean = (rotated * facing[..., None]).sum(-2) / facing.sum(-1, keepdim=True).clamp_min(1)
     translations = centroid[:, None] - facing_mean
+    fit = _register(observed, templates, rotations, translations, depth, intrinsics, config)
+    if config.retry_below is None:
+        return fit
+    score = fit.inliers[:, 0] - config.violation_weight * fit.violation[:, 0]
+    poor = (score < config.retry_below).nonzero()[:, 0]
+    if len(poor) == 0:
+        return fit
+    rows, rotations, translations = templates.rows(poor), rotations[poor], translations[poor]
+    coarse = observed[poor, : config.coarse_points]
+    shifted = _shifted_translations(coarse, rows, rotations, translations, config)
+    retry = _register(
+        observed[poor],
+        rows,
+        torch.cat([rotations, rotations], 1),
+        torch.cat([translations, shifted], 1),
+        depth[poor],
+        intrinsics[poor],
+        config,
+    )
+    again = retry.inliers[:, 0] - config.violation_weight * retry.violation[:, 0]
+    better = again > score[poor]
+    fields = {}
+    for name in ("rotations", "translations", "inliers", "violation"):
+        value = getattr(fit, name).clone()
+        value[poor[better]] = getattr(retry, name)[better]
+        fields[name] = value
+    return TemplateFit(**fields)
+
+
+def _register(
+    observed: Tensor,
+    templates: Templates,
+    rotations: Tensor,
+    translations: Tensor,
+    depth: Tensor,
+    intrinsics: Tensor,
+    config: RegistrationConfig,
+) -> TemplateFit:
+    """The coarse ICP of every start pose (B, H), the refinement of the best and their
+    ranking (:func:`fit_template`'s search from given start poses)."""
     scene = (depth, intrinsics, config)
     coarse = observed[:, : config.coarse_points]
     rotations, translations = _icp(
@@ -435,3 +495,34 @@ def fit_template(
         inliers=_take(inliers, best),
         violation=_take(violation, best),
     )
+
+
+def _shifted_translations(
+    observed: Tensor,
+    templates: Templates,
+    rotations: Tensor,
+    translations: Tensor,
+    config: RegistrationConfig,
+) -> Tensor:
+    """Each start pose (B, H) moved along its rotated model's longest axis by 1 to
+    ``shifts`` steps of ``shift_step`` x the model's longest side, either way: the move
+    under which most of ``observed`` (B, N, 3) lies within ``shift_inlier_distance`` of
+    the facing model (the first such, nearest moves first). Returns (B, H, 3) metres."""
+    points = templates.points
+    longest = principal_frame(points - points.mean(1, keepdim=True))[..., 0]  # (B, 3)
+    along = (rotations @ longest[:, None, :, None])[..., 0]  # (B, H, 3), camera frame
+    side = (points.amax(1) - points.amin(1)).amax(-1)  # (B,)
+    step = (config.shift_step * side)[:, None, None] * along
+    best, most = translations, None
+    for steps in range(1, config.shifts + 1):
+        for sign in (-1.0, 1.0):
+            moved = translations + sign * steps * step
+            distance, _ = _nearest_facing(observed, templates, rotations, moved)
+            share = (distance <= config.shift_inlier_distance).to(observed.dtype).mean(-1)
+            if most is None:
+                best, most = moved, share
+                continue
+            better = share > most
+            best = torch.where(better[..., None], moved, best)
+            most = torch.where(better, share, most)
+    return best
