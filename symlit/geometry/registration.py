@@ -439,7 +439,7 @@ def fit_template(
     fit = _register(observed, templates, rotations, translations, depth, intrinsics, config)
     if config.retry_below is None:
         return fit
-    score = fit.inliers[:, 0] - config.violation_weight * fit.violation[:, 0]
+    score = _best_score(fit, config)
     poor = (score < config.retry_below).nonzero()[:, 0]
     if len(poor) == 0:
         return fit
@@ -455,14 +455,18 @@ def fit_template(
         intrinsics[poor],
         config,
     )
-    again = retry.inliers[:, 0] - config.violation_weight * retry.violation[:, 0]
-    better = again > score[poor]
+    better = _best_score(retry, config) > score[poor]
     fields = {}
     for name in ("rotations", "translations", "inliers", "violation"):
         value = getattr(fit, name).clone()
         value[poor[better]] = getattr(retry, name)[better]
         fields[name] = value
     return TemplateFit(**fields)
+
+
+def _best_score(fit: TemplateFit, config: RegistrationConfig) -> Tensor:
+    """(B,) the ranking score of each object's best pose (:func:`score_poses`)."""
+    return fit.inliers[:, 0] - config.violation_weight * fit.violation[:, 0]
 
 
 def _register(
