@@ -436,25 +436,25 @@ def fit_template(
     facing = facing.to(observed.dtype)
     facing_mean = (rotated * facing[..., None]).sum(-2) / facing.sum(-1, keepdim=True).clamp_min(1)
     translations = centroid[:, None] - facing_mean
-    fit = _register(observed, templates, rotations, translations, depth, intrinsics, config)
+    scene = (depth, intrinsics, config)
+    coarse = _coarse(observed, templates, rotations, translations, *scene)
+    fit = _refine(observed, templates, *coarse, *scene)
     if config.retry_below is None:
         return fit
     score = _best_score(fit, config)
     poor = (score < config.retry_below).nonzero()[:, 0]
     if len(poor) == 0:
         return fit
-    rows, rotations, translations = templates.rows(poor), rotations[poor], translations[poor]
-    coarse = observed[poor, : config.coarse_points]
-    shifted = _shifted_translations(coarse, rows, rotations, translations, config)
-    retry = _register(
-        observed[poor],
-        rows,
-        torch.cat([rotations, rotations], 1),
-        torch.cat([translations, shifted], 1),
-        depth[poor],
-        intrinsics[poor],
-        config,
+    # The retry: the first search's coarse poses of these objects (kept, not redone) and
+    # those of the moved starts, refined together.
+    rows, observed = templates.rows(poor), observed[poor]
+    scene = (depth[poor], intrinsics[poor], config)
+    shifted = _shifted_translations(
+        observed[:, : config.coarse_points], rows, rotations[poor], translations[poor], config
     )
+    moved = _coarse(observed, rows, rotations[poor], shifted, *scene)
+    both = [torch.cat([first[poor], again], 1) for first, again in zip(coarse, moved, strict=True)]
+    retry = _refine(observed, rows, *both, *scene)
     better = _best_score(retry, config) > score[poor]
     fields = {}
     for name in ("rotations", "translations", "inliers", "violation"):
@@ -469,7 +469,7 @@ def _best_score(fit: TemplateFit, config: RegistrationConfig) -> Tensor:
     return fit.inliers[:, 0] - config.violation_weight * fit.violation[:, 0]
 
 
-def _register(
+def _coarse(
     observed: Tensor,
     templates: Templates,
     rotations: Tensor,
@@ -477,21 +477,38 @@ def _register(
     depth: Tensor,
     intrinsics: Tensor,
     config: RegistrationConfig,
-) -> TemplateFit:
-    """The coarse ICP of every start pose (B, H), the refinement of the best and their
-    ranking (:func:`fit_template`'s search from given start poses)."""
-    scene = (depth, intrinsics, config)
+) -> tuple[Tensor, Tensor, Tensor]:
+    """The coarse ICP of every start pose (B, H) on the first ``coarse_points`` observed
+    points: the poses and their ranking score on those points, (B, H, 3, 3), (B, H, 3)
+    and (B, H)."""
     coarse = observed[:, : config.coarse_points]
     rotations, translations = _icp(
         coarse, templates, rotations, translations, config.coarse_iterations, config
     )
-    ranking = score_poses(coarse, templates, rotations, translations, *scene)[2]
+    ranking = score_poses(coarse, templates, rotations, translations, depth, intrinsics, config)
+    return rotations, translations, ranking[2]
+
+
+def _refine(
+    observed: Tensor,
+    templates: Templates,
+    rotations: Tensor,
+    translations: Tensor,
+    ranking: Tensor,
+    depth: Tensor,
+    intrinsics: Tensor,
+    config: RegistrationConfig,
+) -> TemplateFit:
+    """The ``refined_starts`` best coarse poses (by ``ranking``, (B, H)) refined on all the
+    observed points, ranked again, the ``poses`` best returned."""
     kept = ranking.topk(config.refined_starts, dim=1).indices
     rotations, translations = _take(rotations, kept), _take(translations, kept)
     rotations, translations = _icp(
         observed, templates, rotations, translations, config.iterations, config
     )
-    inliers, violation, ranking = score_poses(observed, templates, rotations, translations, *scene)
+    inliers, violation, ranking = score_poses(
+        observed, templates, rotations, translations, depth, intrinsics, config
+    )
     best = ranking.topk(config.poses, dim=1).indices
     return TemplateFit(
         rotations=_take(rotations, best),
@@ -517,16 +534,13 @@ def _shifted_translations(
     along = (rotations @ longest[:, None, :, None])[..., 0]  # (B, H, 3), camera frame
     side = (points.amax(1) - points.amin(1)).amax(-1)  # (B,)
     step = (config.shift_step * side)[:, None, None] * along
-    best, most = translations, None
-    for steps in range(1, config.shifts + 1):
-        for sign in (-1.0, 1.0):
-            moved = translations + sign * steps * step
-            distance, _ = _nearest_facing(observed, templates, rotations, moved)
-            share = (distance <= config.shift_inlier_distance).to(observed.dtype).mean(-1)
-            if most is None:
-                best, most = moved, share
-                continue
-            better = share > most
-            best = torch.where(better[..., None], moved, best)
-            most = torch.where(better, share, most)
-    return best
+    moves = [sign * steps for steps in range(1, config.shifts + 1) for sign in (-1.0, 1.0)]
+
+    def share(move: float) -> Tensor:
+        distance, _ = _nearest_facing(observed, templates, rotations, translations + move * step)
+        return (distance <= config.shift_inlier_distance).to(observed.dtype).mean(-1)
+
+    shares = torch.stack([share(move) for move in moves])  # (S, B, H)
+    # argmax takes the first of equal shares: the nearest move.
+    chosen = torch.tensor(moves, dtype=observed.dtype, device=observed.device)[shares.argmax(0)]
+    return translations + chosen[..., None] * step
