@@ -413,8 +413,8 @@ def fit_template(
     with the first ``coarse_points`` observed points (pass them in random order), the
     ``refined_starts`` best ``iterations`` more with all of them, and the ``poses`` best
     are returned. An object whose best pose ranks below ``retry_below`` is registered
-    again from twice the starts, each also moved along the model's longest axis
-    (:func:`_shifted_translations`), and keeps the better of the two fits.
+    again, its coarse poses joined by those of every start moved along the model's
+    longest axis (:func:`_shifted_translations`), and keeps the better of the two fits.
 
     Args:
         observed: (B, N, 3) observed points, camera frame, metres.
