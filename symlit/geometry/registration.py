@@ -13,7 +13,7 @@ every model point. Batched over objects ``B`` and start rotations ``H``; camera 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import torch
 from torch import Tensor
@@ -388,7 +388,12 @@ def score_poses(
     facing = _facing(templates, rotations, translations)
     seen_through = free_space_violations(posed, depth, intrinsics, config.free_space_margin)
     violation = (seen_through & facing).to(observed.dtype).sum(-1) / facing.sum(-1).clamp_min(1)
-    return inliers, violation, inliers - config.violation_weight * violation
+    return inliers, violation, _ranking(inliers, violation, config)
+
+
+def _ranking(inliers: Tensor, violation: Tensor, config: RegistrationConfig) -> Tensor:
+    """The ranking score of poses, ``inliers - violation_weight * violation`` (any shape)."""
+    return inliers - config.violation_weight * violation
 
 
 def _take(tensor: Tensor, index: Tensor) -> Tensor:
@@ -447,26 +452,26 @@ def fit_template(
         return fit
     # The retry: the first search's coarse poses of these objects (kept, not redone) and
     # those of the moved starts, refined together.
-    rows, observed = templates.rows(poor), observed[poor]
+    rows, observed, starts = templates.rows(poor), observed[poor], rotations[poor]
     scene = (depth[poor], intrinsics[poor], config)
     shifted = _shifted_translations(
-        observed[:, : config.coarse_points], rows, rotations[poor], translations[poor], config
+        observed[:, : config.coarse_points], rows, starts, translations[poor], config
     )
-    moved = _coarse(observed, rows, rotations[poor], shifted, *scene)
+    moved = _coarse(observed, rows, starts, shifted, *scene)
     both = [torch.cat([first[poor], again], 1) for first, again in zip(coarse, moved, strict=True)]
     retry = _refine(observed, rows, *both, *scene)
     better = _best_score(retry, config) > score[poor]
-    fields = {}
-    for name in ("rotations", "translations", "inliers", "violation"):
-        value = getattr(fit, name).clone()
-        value[poor[better]] = getattr(retry, name)[better]
-        fields[name] = value
-    return TemplateFit(**fields)
+    merged = {}
+    for field in fields(TemplateFit):
+        value = getattr(fit, field.name).clone()
+        value[poor[better]] = getattr(retry, field.name)[better]
+        merged[field.name] = value
+    return TemplateFit(**merged)
 
 
 def _best_score(fit: TemplateFit, config: RegistrationConfig) -> Tensor:
     """(B,) the ranking score of each object's best pose (:func:`score_poses`)."""
-    return fit.inliers[:, 0] - config.violation_weight * fit.violation[:, 0]
+    return _ranking(fit.inliers[:, 0], fit.violation[:, 0], config)
 
 
 def _coarse(
