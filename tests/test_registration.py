@@ -14,11 +14,13 @@ from symlit.data.objects import ObjectLibrary
 from symlit.geometry import (
     RegistrationConfig,
     Templates,
+    axis_angle_rotations,
     fit_template,
     model_grid,
     normal_angle_deg,
     plane_match_errors,
     point_line_distance,
+    point_to_plane_step,
     score_poses,
     uniform_rotations,
     weighted_kabsch,
@@ -175,6 +177,35 @@ def test_the_model_grid_keeps_each_cells_nearest_model_points_nearest_first():
         torch.testing.assert_close(table[:, 3], kept.square().sum(-1))
 
 
+def test_rows_picked_from_several_models_match_against_their_own_models_grid():
+    """Objects of a batch pick rows of a two-model table in any order and repeated: each
+    matches as its model alone does."""
+    box = box_template(400)
+    stretched = Templates(**{**box.state(), "points": box.points * torch.tensor([1.5, 0.5, 1.0])})
+    both = Templates(
+        **{
+            name: torch.cat([a, b])
+            for (name, a), b in zip(box.state().items(), stretched.state().values(), strict=True)
+        }
+    ).with_grid(12, 4)
+    _, rotations, translations, observed = facing_match_case()
+    observed = observed[:, 0]  # (1, 64, 3), every pose matches the same points
+    picked = both.rows(torch.tensor([1, 0, 1]))
+    distance, index = _nearest_facing(
+        observed.expand(3, -1, -1),
+        picked,
+        rotations.expand(3, -1, -1, -1),
+        translations.expand(3, -1, -1),
+    )
+    for row, model in enumerate((1, 0, 1)):
+        alone = both.rows(torch.tensor([model]))
+        expected = _nearest_facing(observed, alone, rotations, translations)
+        assert torch.equal(distance[row], expected[0][0]) and torch.equal(
+            index[row], expected[1][0]
+        )
+    assert not torch.equal(distance[0], distance[1])  # the two models differ
+
+
 def test_templates_carry_their_grid_through_rows_and_devices_but_do_not_store_it():
     template = box_template(100)
     assert template.grid is None
@@ -182,10 +213,10 @@ def test_templates_carry_their_grid_through_rows_and_devices_but_do_not_store_it
     assert indexed.with_grid(8, 4) is indexed and indexed.with_grid(8, 5) is not indexed
     sparse = box_template(6).with_grid(8, 12)  # fewer points than asked for: all 6 kept
     assert sparse.grid.neighbours == 6 and sparse.with_grid(8, 12) is sparse
-    picked = indexed.rows(torch.tensor([0, 0]))
-    assert picked.grid.index.shape == (2, 8, 8, 8, 4)
-    assert torch.equal(picked.grid.index[1], indexed.grid.index[0])
-    assert torch.equal(picked.grid.candidates[1], indexed.grid.candidates[0])
+    picked = indexed.rows(torch.tensor([0, 0]))  # the rows share the tables, not copies
+    assert picked.grid.index is indexed.grid.index
+    assert picked.grid.candidates is indexed.grid.candidates
+    assert picked.grid.table_rows.tolist() == [0, 0] and picked.grid.origin.shape == (2, 3)
     moved = indexed.to("cpu", torch.float64)
     assert moved.points.dtype == torch.float64 and moved.grid.cell.dtype == torch.float64
     assert moved.grid.candidates.dtype == torch.float64
@@ -209,6 +240,74 @@ def test_weighted_kabsch_recovers_a_rigid_motion_and_ignores_zero_weights(dtype)
     assert torch.allclose(found_rotation, rotation, atol=tolerance)
     assert torch.allclose(found_translation, translation, atol=tolerance)
     assert torch.allclose(torch.det(found_rotation), torch.ones(2, dtype=dtype))
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_axis_angle_rotations_match_scipy_and_give_the_identity_for_zero(dtype):
+    vectors = torch.tensor([[0.0, 0.0, 0.0], [0.3, -1.2, 0.5], [0.0, 0.0, 3.0]], dtype=dtype)
+    expected = torch.from_numpy(Rotation.from_rotvec(vectors.double().numpy()).as_matrix())
+    tolerance = 1e-6 if dtype == torch.float32 else 1e-12
+    torch.testing.assert_close(
+        axis_angle_rotations(vectors), expected.to(dtype), atol=tolerance, rtol=0
+    )
+
+
+def curved_patch(count: int, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
+    """Points on an ellipsoid of semi-axes 5, 4 and 3 cm with their unit normals: no rigid
+    motion slides it along itself."""
+    generator = torch.Generator().manual_seed(0)
+    axes = torch.tensor([0.05, 0.04, 0.03], dtype=dtype)
+    directions = torch.nn.functional.normalize(
+        torch.randn(count, 3, generator=generator, dtype=dtype), dim=-1
+    )
+    return directions * axes, torch.nn.functional.normalize(directions / axes, dim=-1)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_point_to_plane_steps_recover_a_small_motion_and_ignore_zero_weights(dtype):
+    """A surface moved by 3 degrees and 4 mm: one step leaves a tenth of the error or less,
+    four recover the motion to a micrometre; outliers of zero weight change nothing."""
+    source, normals = curved_patch(400, dtype)
+    rotation = axis_angle_rotations(torch.tensor([0.03, -0.04, 0.02], dtype=dtype))
+    translation = torch.tensor([0.004, -0.002, 0.003], dtype=dtype)
+    target = source @ rotation.T + translation
+    weights = torch.ones(400, dtype=dtype)
+    target[:40] += 0.5  # outliers, weighted out
+    weights[:40] = 0
+
+    def error(points: torch.Tensor) -> float:
+        return float((points - (source @ rotation.T + translation)).norm(dim=-1).max())
+
+    moved, moved_normals = source, normals
+    errors = [error(moved)]
+    for _ in range(4):
+        # Each step aligns the moved surface; its motions compose.
+        step_rotation, step_translation = point_to_plane_step(moved, moved_normals, target, weights)
+        moved = moved @ step_rotation.T + step_translation
+        moved_normals = moved_normals @ step_rotation.T
+        errors.append(error(moved))
+    assert errors[1] < 0.1 * errors[0]
+    assert errors[4] < 1e-6
+    torch.testing.assert_close(torch.det(step_rotation), torch.ones((), dtype=dtype))
+
+
+def test_the_point_to_plane_step_holds_still_what_the_surface_does_not_constrain():
+    """A flat patch moved off its plane by 2 mm: the step brings it back along its normal
+    and, damped, neither slides nor spins it within the plane (batched over two items, one
+    with every weight zero, which stays put)."""
+    generator = torch.Generator().manual_seed(0)
+    source = torch.rand(2, 200, 3, generator=generator, dtype=torch.float64) * 0.1
+    source[..., 2] = 0
+    normals = torch.zeros_like(source)
+    normals[..., 2] = 1
+    target = source + torch.tensor([0.01, 0.0, 0.002], dtype=torch.float64)  # slid and lifted
+    weights = torch.ones(2, 200, dtype=torch.float64)
+    weights[1] = 0
+    rotations, translations = point_to_plane_step(source, normals, target, weights)
+    identity = torch.eye(3, dtype=torch.float64).expand(2, 3, 3)
+    torch.testing.assert_close(rotations, identity, atol=1e-9, rtol=0)
+    expected = torch.tensor([[0.0, 0.0, 0.002], [0.0, 0.0, 0.0]], dtype=torch.float64)
+    torch.testing.assert_close(translations, expected, atol=1e-8, rtol=0)  # damped: 1e-6 short
 
 
 def test_uniform_rotations_are_proper_rotations_spread_over_so3():
@@ -246,20 +345,39 @@ def test_the_box_model_registered_to_its_partial_view_poses_its_true_planes(seed
     assert float(offsets[0, nearest, torch.arange(3)].max()) < 0.01  # Table 1 d_th
 
 
-@pytest.mark.parametrize(("seed", "side"), [(1, 1.0), (5, -1.0)])
-def test_a_box_half_hidden_along_its_length_is_found_by_the_shifted_retry(seed, side):
-    """Only one half of the 10 cm box is seen (the other hidden, as behind an occluder):
-    the centroid match starts the model about 2.5 cm off along its length and ICP from
-    the true rotation ends a centimetre or more off, ranked low; the retry's starts moved
-    along the longest axis find the pose, and it keeps the better of the two fits."""
+def half_box_view(seed: int, side: float):
+    """Only one half of the 10 cm box of :func:`box_view` seen (the other hidden, as behind
+    an occluder), its true rotation and centre, and the box's model."""
     points, window, camera, _ = box_view(seed, samples=150)
     rotation = torch.from_numpy(Rotation.random(random_state=seed).as_matrix()).float()
     centre = torch.tensor(CENTRE).float()
     observed = points[((points - centre) @ rotation)[:, 0] * side > 0][None]
-    template = box_template(3000)
+    return observed, window, camera, rotation, centre, box_template(3000)
+
+
+#: The retry's threshold (off by default): a pose the view contradicts more than it supports.
+RETRY_BELOW = 0.0
+
+#: The ICP's steps for point-to-point ICP (it converges slower than point-to-plane).
+POINT_TO_POINT = {"icp": "point_to_point", "coarse_iterations": 5, "iterations": 25}
+
+
+@pytest.mark.parametrize(("seed", "side", "steps"), [(1, 1.0, {}), (5, -1.0, POINT_TO_POINT)])
+def test_a_box_half_hidden_along_its_length_is_found_by_the_shifted_retry(seed, side, steps):
+    """The centroid match starts the model about 2.5 cm off along the half-seen box's
+    length and ICP from the true rotation (the default's, or point-to-point) ends a
+    centimetre or more off, ranked low; the retry's starts moved along the longest axis
+    find the pose, and it keeps the better of the two fits."""
+    observed, window, camera, rotation, centre, template = half_box_view(seed, side)
     fits = {}
-    for retry_below in (None, registration().retry_below):
-        config = registration(starts=1, refined_starts=1, poses=1, retry_below=retry_below)
+    for retry_below in (None, RETRY_BELOW):
+        config = registration(
+            **steps,
+            starts=1,
+            refined_starts=1,
+            poses=1,
+            retry_below=retry_below,
+        )
         fits[retry_below] = fit_template(
             observed, template, rotation[None], window[None], camera[None], config
         )
@@ -267,10 +385,22 @@ def test_a_box_half_hidden_along_its_length_is_found_by_the_shifted_retry(seed, 
     weight = registration().violation_weight
     score_first = float(first.inliers[0, 0] - weight * first.violation[0, 0])
     score_retried = float(retried.inliers[0, 0] - weight * retried.violation[0, 0])
-    assert score_first < registration().retry_below  # a poor fit: the retry runs
+    assert score_first < RETRY_BELOW  # a poor fit: the retry runs
     assert float((first.translations[0, 0] - centre).norm()) > 0.005
     assert float((retried.translations[0, 0] - centre).norm()) < 0.002
     assert float(retried.inliers[0, 0]) > 0.9 and score_retried > score_first
+
+
+def test_point_to_plane_icp_slides_a_half_hidden_box_back_where_point_to_point_sticks():
+    """The second view of the test above, from the same 2.5 cm off start, with the default
+    point-to-plane steps: the faces along the box's length let the model slide, its end
+    face stops it at the true pose, no retry needed."""
+    observed, window, camera, rotation, centre, template = half_box_view(5, -1.0)
+    config = registration(starts=1, refined_starts=1, poses=1)
+    assert config.icp == "point_to_plane"
+    fit = fit_template(observed, template, rotation[None], window[None], camera[None], config)
+    assert float((fit.translations[0, 0] - centre).norm()) < 0.002
+    assert float(fit.inliers[0, 0]) > 0.9
 
 
 def test_the_true_pose_outscores_the_same_box_moved_nearer_or_aside():

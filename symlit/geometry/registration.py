@@ -1,8 +1,9 @@
 """Rigid registration of a class's model to an object's observed points.
 
 A partial view sees only the model's surface that faces the camera, so the model is
-registered by trimmed point-to-point ICP from many start rotations, each observed point
-matched to the nearest posed model point that faces the camera, and the poses are ranked
+registered by trimmed ICP from many start rotations, each observed point matched to the
+nearest posed model point that faces the camera (point-to-plane steps by default: they
+converge in a few steps where point-to-point ones take tens), and the poses are ranked
 by how much of the view they explain against how much of the posed model lies in space
 the depth image saw as empty. The nearest points are looked up in a grid over each model
 (:class:`ModelGrid`, built once per class): an observed point, taken into the model's
@@ -24,6 +25,13 @@ from symlit.geometry.symmetry import free_space_violations
 #: Offset (metres) that moves model points facing away from the camera out of reach of
 #: every nearest-neighbour query.
 _FAR = 1.0e3
+
+#: Levenberg damping of the point-to-plane step, relative to the total weight: keeps the
+#: motions the surface does not constrain (a sphere's rotations, a plane's slides) at zero.
+_DAMPING = 1.0e-6
+
+#: The ICP step kinds of :class:`RegistrationConfig` ``icp``.
+ICP_STEPS = ("point_to_plane", "point_to_point")
 
 
 def uniform_rotations(count: int, generator: torch.Generator | None = None) -> Tensor:
@@ -66,24 +74,83 @@ def weighted_kabsch(source: Tensor, target: Tensor, weights: Tensor) -> tuple[Te
     return rotations, translations
 
 
+def axis_angle_rotations(vectors: Tensor) -> Tensor:
+    """Rotations by ``|v|`` radians about ``v / |v|`` (Rodrigues' formula; the identity for
+    a zero vector).
+
+    Args:
+        vectors: (*, 3) axis times angle, radians.
+
+    Returns:
+        (*, 3, 3) rotation matrices.
+    """
+    angle = vectors.norm(dim=-1)[..., None, None]
+    axis = vectors / angle[..., 0].clamp_min(1e-12)
+    x, y, z = axis.unbind(-1)
+    zero = torch.zeros_like(x)
+    cross = torch.stack([zero, -z, y, z, zero, -x, -y, x, zero], dim=-1)
+    cross = cross.reshape(*vectors.shape[:-1], 3, 3)  # K v = axis x v
+    eye = torch.eye(3, dtype=vectors.dtype, device=vectors.device)
+    return eye + angle.sin() * cross + (1 - angle.cos()) * (cross @ cross)
+
+
+def point_to_plane_step(
+    source: Tensor, normals: Tensor, target: Tensor, weights: Tensor
+) -> tuple[Tensor, Tensor]:
+    """One Gauss-Newton step of point-to-plane alignment: the rigid motion ``x -> R x + t``
+    that minimises ``sum_i w_i ((R s_i + t - t_i) . n_i)^2`` to first order in the rotation
+    (about the weighted centroid of the source), then made exact (:func:`axis_angle_rotations`).
+
+    Args:
+        source: (*, N, 3) points; normals (*, N, 3) their unit normals; target (*, N, 3)
+            the corresponding points; weights (*, N) non-negative.
+
+    Returns:
+        rotations (*, 3, 3) and translations (*, 3).
+    """
+    total = weights.sum(-1).clamp_min(1e-12)  # (*)
+    centre = (weights[..., None] * source).sum(-2) / total[..., None]  # (*, 3)
+    residual = ((source - target) * normals).sum(-1)  # (*, N)
+    jacobian = torch.cat(
+        [torch.linalg.cross(source - centre[..., None, :], normals), normals], dim=-1
+    )  # (*, N, 6): d residual / d (rotation vector, translation)
+    weighted = jacobian * weights[..., None]
+    hessian = weighted.transpose(-1, -2) @ jacobian
+    hessian = hessian + (_DAMPING * total)[..., None, None] * torch.eye(
+        6, dtype=source.dtype, device=source.device
+    )
+    gradient = (weighted * residual[..., None]).sum(-2)
+    step = -torch.linalg.solve(hessian, gradient)  # (*, 6)
+    rotations = axis_angle_rotations(step[..., :3])
+    # x -> R (x - c) + c + tau
+    translations = centre - (rotations @ centre[..., None])[..., 0] + step[..., 3:]
+    return rotations, translations
+
+
 @dataclass(frozen=True)
 class ModelGrid:
     """The nearest model points of every cell of a cube around each model (``R`` rows):
     a nearest-neighbour query is one cell lookup and ``K`` distances.
 
+    The tables hold ``C`` models (e.g. one per class) and row ``r`` looks up table row
+    ``table_rows[r]``: picking rows (:meth:`rows`, e.g. one per object of a batch) copies
+    no table.
+
     Attributes:
         origin: (R, 3) the corner of cell (0, 0, 0), model frame, metres.
         cell: (R,) the cells' side, metres.
-        index: (R, G, G, G, K) int32, the ``K`` model points nearest each cell's centre,
+        index: (C, G, G, G, K) int32, the ``K`` model points nearest each cell's centre,
             nearest first.
-        candidates: (R, G, G, G, 4, K) those points' x, y, z (metres) and squared norm,
+        candidates: (C, G, G, G, 4, K) those points' x, y, z (metres) and squared norm,
             coordinate by coordinate: one row lookup gives a query all it needs.
+        table_rows: (R,) int64, each row's table row.
     """
 
     origin: Tensor
     cell: Tensor
     index: Tensor
     candidates: Tensor
+    table_rows: Tensor
 
     @property
     def cells(self) -> int:
@@ -97,7 +164,11 @@ class ModelGrid:
 
     def rows(self, index: Tensor) -> ModelGrid:
         return ModelGrid(
-            self.origin[index], self.cell[index], self.index[index], self.candidates[index]
+            self.origin[index],
+            self.cell[index],
+            self.index,
+            self.candidates,
+            self.table_rows[index],
         )
 
 
@@ -119,7 +190,8 @@ def model_grid(points: Tensor, cells: int, neighbours: int) -> ModelGrid:
     rows = torch.arange(len(points), device=points.device)[:, None, None, None, None]
     table = torch.cat([points, points.square().sum(-1, keepdim=True)], dim=-1)  # (R, T, 4)
     candidates = table[rows, index.long()].movedim(-1, -2)  # (R, G, G, G, 4, K)
-    return ModelGrid(origin, cell, index, candidates.contiguous())
+    table_rows = torch.arange(len(points), device=points.device)
+    return ModelGrid(origin, cell, index, candidates.contiguous(), table_rows)
 
 
 @dataclass(frozen=True)
@@ -167,7 +239,11 @@ class Templates:
         grid = self.grid
         if grid is not None:
             grid = ModelGrid(
-                moved(grid.origin), moved(grid.cell), grid.index.to(device), moved(grid.candidates)
+                moved(grid.origin),
+                moved(grid.cell),
+                grid.index.to(device),
+                moved(grid.candidates),
+                grid.table_rows.to(device),
             )
         return Templates(**{name: moved(value) for name, value in self.state().items()}, grid=grid)
 
@@ -220,6 +296,8 @@ class RegistrationConfig:
     """Settings of :func:`fit_template` (the values live in ``conf/verification/``).
 
     Attributes:
+        icp: the ICP's steps, ``point_to_plane`` (the model's normals at the matches) or
+            ``point_to_point`` (weighted Kabsch).
         starts: start rotations, drawn uniformly.
         coarse_points: the first this many observed points register every start ...
         coarse_iterations: ... in this many ICP steps ...
@@ -247,6 +325,7 @@ class RegistrationConfig:
         shift_inlier_distance: ... this close to the facing model, metres.
     """
 
+    icp: str
     starts: int
     coarse_points: int
     coarse_iterations: int
@@ -265,6 +344,8 @@ class RegistrationConfig:
     shift_inlier_distance: float
 
     def __post_init__(self) -> None:
+        if self.icp not in ICP_STEPS:
+            raise ValueError(f"registration icp must be one of {ICP_STEPS}, got {self.icp!r}")
         if not 1 <= self.poses <= self.refined_starts <= self.starts:
             raise ValueError(
                 "registration needs 1 <= poses <= refined_starts <= starts, got "
@@ -302,6 +383,14 @@ def _nearest_facing(
     Returns the distance (B, H, N), metres (:data:`_FAR` or more where no candidate faces
     the camera), and the matched model index (B, H, N).
     """
+    return _match(observed, templates, rotations, translations)[:2]
+
+
+def _match(
+    observed: Tensor, templates: Templates, rotations: Tensor, translations: Tensor
+) -> tuple[Tensor, Tensor, Tensor]:
+    """:func:`_nearest_facing`, and the observed points in each pose's model frame
+    (B, H, N, 3)."""
     grid = templates.grid
     if grid is None:
         raise ValueError("the registration needs templates with a grid (Templates.with_grid)")
@@ -313,8 +402,7 @@ def _nearest_facing(
     cell = ((local - grid.origin[:, None, None]) / grid.cell[:, None, None, None]).floor()
     cell = cell.long().clamp_(0, cells - 1)
     flat = (cell[..., 0] * cells + cell[..., 1]) * cells + cell[..., 2]  # (B, H, N)
-    rows = torch.arange(batch, device=observed.device)[:, None, None]
-    cell_rows = (flat + rows * cells**3).reshape(-1)
+    cell_rows = (flat + grid.table_rows[:, None, None] * cells**3).reshape(-1)
     # Row lookups by index_select: several times faster than indexing.
     candidates = grid.index.reshape(-1, neighbours).index_select(0, cell_rows).long()
     facing = _facing(templates, rotations, translations)
@@ -330,7 +418,8 @@ def _nearest_facing(
     nearest = squared.min(dim=-1)
     distance = (nearest.values + local.view(-1, 3).square().sum(-1)).clamp_min(0).sqrt()
     index = candidates.gather(-1, nearest.indices[:, None])
-    return distance.view(batch, hypotheses, count), index.view(batch, hypotheses, count)
+    shape = (batch, hypotheses, count)
+    return distance.view(shape), index.view(shape), local
 
 
 def _icp(
@@ -341,16 +430,26 @@ def _icp(
     steps: int,
     config: RegistrationConfig,
 ) -> tuple[Tensor, Tensor]:
-    """``steps`` of trimmed point-to-point ICP (shapes of :func:`_nearest_facing`)."""
+    """``steps`` of trimmed ICP, ``config.icp``'s kind (shapes of :func:`_nearest_facing`)."""
     hypotheses = rotations.shape[1]
-    targets = observed[:, None].expand(-1, hypotheses, -1, -1)
     model = templates.points[:, None].expand(-1, hypotheses, -1, -1)
+    model_normals = templates.normals[:, None].expand(-1, hypotheses, -1, -1)
+    targets = observed[:, None].expand(-1, hypotheses, -1, -1)
     for _ in range(steps):
-        distance, index = _nearest_facing(observed, templates, rotations, translations)
+        distance, index, local = _match(observed, templates, rotations, translations)
         median = distance.median(dim=-1, keepdim=True).values
         weights = distance <= (config.trim * median).clamp_min(config.inlier_distance)
-        matched = model.gather(2, index[..., None].expand(-1, -1, -1, 3))
-        rotations, translations = weighted_kabsch(matched, targets, weights.to(observed.dtype))
+        weights = weights.to(observed.dtype)
+        index = index[..., None].expand(-1, -1, -1, 3)
+        matched = model.gather(2, index)
+        if config.icp == "point_to_point":
+            rotations, translations = weighted_kabsch(matched, targets, weights)
+            continue
+        # In the model frame the observed points are fixed and the model moves by
+        # x -> M x + m; the pose becomes x -> R M x + (R m + t).
+        motion, shift = point_to_plane_step(matched, model_normals.gather(2, index), local, weights)
+        translations = (rotations @ shift[..., None])[..., 0] + translations
+        rotations = rotations @ motion
     return rotations, translations
 
 
