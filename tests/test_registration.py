@@ -265,7 +265,7 @@ def curved_patch(count: int, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Te
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 def test_point_to_plane_steps_recover_a_small_motion_and_ignore_zero_weights(dtype):
-    """A surface moved by 3 degrees and 4 mm: one step leaves a tenth of the error or less,
+    """A surface moved by 3 degrees and 5 mm: one step leaves a tenth of the error or less,
     four recover the motion to a micrometre; outliers of zero weight change nothing."""
     source, normals = curved_patch(400, dtype)
     rotation = axis_angle_rotations(torch.tensor([0.03, -0.04, 0.02], dtype=dtype))
