@@ -5,7 +5,7 @@ evidence_points: 800         # points per object the candidates are tested again
 scored_points: 250           # of those, points mirrored to score each candidate
 fit_points: 150              # of those, points mirrored in each symmetric-fitting step
 neighbours: 12               # k of the normal estimate
-fit_radii: [0.006, 0.004]    # m: correspondence radius of each fitting step ([]: no refinement)
+fit_radii: [0.006]           # m: correspondence radius of each fitting step ([]: no refinement)
 correspondence_angle: 30.0   # deg: a correspondence's normals must agree this well
 normal_weight: 0.01          # m per unit of mirrored-normal residual
 keep_unrefined: true         # score every candidate both as proposed and after fitting
@@ -25,7 +25,7 @@ templates:                   # the class prior: the class's model registered to 
   _target_: symlit.verification.TemplateConfig.from_settings
   points: 300                # model points per class (drawn once; stored with the checkpoint)
   observed_points: 300       # observed points registered (a random subset)
-  icp: point_to_plane        # the ICP's steps (point_to_point: weighted Kabsch, 5 and 25 steps; real frames 0.870 all-bin against 0.956)
+  icp: point_to_plane        # the ICP's steps (point_to_point: weighted Kabsch, 5 and 25 steps; real frames 0.871 all-bin against 0.965)
   starts: 64                 # start rotations, drawn uniformly once (seed start_seed) ...
   coarse_points: 100         # ... each registered on this many of the observed points ...
   coarse_iterations: 3       # ... in this many ICP steps ...
