@@ -187,10 +187,10 @@ def model_grid(points: Tensor, cells: int, neighbours: int) -> ModelGrid:
         nearest = torch.cdist(centres, row_points).topk(keep, dim=-1, largest=False).indices
         index.append(nearest.reshape(cells, cells, cells, keep).to(torch.int32))
     index = torch.stack(index)
-    rows = torch.arange(len(points), device=points.device)[:, None, None, None, None]
+    table_rows = torch.arange(len(points), device=points.device)  # one table row per model
     table = torch.cat([points, points.square().sum(-1, keepdim=True)], dim=-1)  # (R, T, 4)
+    rows = table_rows[:, None, None, None, None]
     candidates = table[rows, index.long()].movedim(-1, -2)  # (R, G, G, G, 4, K)
-    table_rows = torch.arange(len(points), device=points.device)
     return ModelGrid(origin, cell, index, candidates.contiguous(), table_rows)
 
 
