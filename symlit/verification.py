@@ -52,6 +52,7 @@ from symlit.geometry import (
     principal_planes,
     same_plane,
     select_planes,
+    signed_distance,
     symmetric_fit,
     uniform_rotations,
 )
@@ -293,9 +294,8 @@ def vote_features(
         (B, H): their probability mass whose normals agree within ``vote_angle``, over the
         object's whole mass.
     """
-    distance = (planes[..., None, :3] * points[:, None]).sum(-1) + planes[..., 3:]  # (B, H, N)
-    near = distance.abs() < config.vote_distance
-    agreement = (predicted_normals[:, None] * planes[..., None, :3]).sum(-1).abs()
+    near = signed_distance(points[:, None], planes).abs() < config.vote_distance  # (B, H, N)
+    agreement = (planes[..., :3] @ predicted_normals.transpose(1, 2)).abs()
     agrees = near & (agreement >= math.cos(math.radians(config.vote_angle)))
     mass = onplane[:, None]
     near_count = near.sum(-1).clamp_min(1).to(points.dtype)

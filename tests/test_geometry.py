@@ -20,10 +20,12 @@ from symlit.geometry import (
     plane_normal_point,
     pose_planes,
     project,
+    reflect_normals,
     reflect_points,
     rotate_by_each,
     select_planes,
     signed_distance,
+    smallest_eigenvectors,
     transform_points,
     visible_circumference,
     visible_points,
@@ -90,6 +92,56 @@ def test_reflect_points_mirrors_and_is_an_involution():
     torch.testing.assert_close(
         signed_distance(reflect_points(cloud, planes), planes), -signed_distance(cloud, planes)
     )
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_all_pairs_of_points_and_planes_equal_one_plane_at_a_time(dtype):
+    generator = torch.Generator().manual_seed(3)
+    points = torch.randn(2, 1, 40, 3, generator=generator, dtype=dtype)  # shared by 5 planes
+    planes = plane_from_normal_point(
+        torch.randn(2, 5, 3, generator=generator, dtype=dtype),
+        torch.randn(2, 5, 3, generator=generator, dtype=dtype),
+    )
+    distance, mirrored = signed_distance(points, planes), reflect_points(points, planes)
+    turned = reflect_normals(points, planes)
+    assert distance.shape == (2, 5, 40) and mirrored.shape == turned.shape == (2, 5, 40, 3)
+    for b in range(2):
+        for h in range(5):
+            plane = planes[b, h]
+            expected = points[b, 0] @ plane[:3] + plane[3]
+            torch.testing.assert_close(distance[b, h], expected)
+            expected_mirror = points[b, 0] - 2 * expected[:, None] * plane[:3]
+            torch.testing.assert_close(mirrored[b, h], expected_mirror)
+            along = points[b, 0] @ plane[:3]
+            torch.testing.assert_close(turned[b, h], points[b, 0] - 2 * along[:, None] * plane[:3])
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_smallest_eigenvectors_in_closed_form(dtype):
+    generator = torch.Generator().manual_seed(4)
+    rotations = torch.stack([random_rotation(generator) for _ in range(20)]).to(dtype)
+    spectra = torch.tensor([3.0, 2.0, 1e-3], dtype=dtype).expand(20, 3).clone()
+    spectra[10:] = torch.tensor([1.0, 1e-2, 1e-5], dtype=dtype)  # thin and flat
+    matrices = rotations @ torch.diag_embed(spectra) @ rotations.transpose(-1, -2)
+    vectors = smallest_eigenvectors(matrices)
+    cosine = (vectors * rotations[..., 2]).sum(-1).abs()
+    torch.testing.assert_close(cosine, torch.ones_like(cosine))
+    # Scatter matrices of noisy patches, against LAPACK in float64.
+    patches = torch.randn(500, 13, 3, generator=generator, dtype=torch.float64)
+    patches = patches * torch.tensor([1.0, 0.5, 0.02], dtype=torch.float64)
+    centred = patches - patches.mean(1, keepdim=True)
+    scatter = centred.transpose(1, 2) @ centred
+    expected = torch.linalg.eigh(scatter).eigenvectors[..., 0]
+    found = smallest_eigenvectors(scatter.to(dtype)).double()
+    angles = torch.rad2deg(torch.arccos((found * expected).sum(-1).abs().clamp(max=1)))
+    assert float(angles.max()) < 0.1  # degrees
+    # A double smallest eigenvalue (points on a line; identical points): any unit vector
+    # of that eigenspace.
+    line = torch.tensor([1.0, 2.0, 2.0], dtype=dtype) / 3
+    degenerate = torch.stack([line[:, None] * line[None], torch.zeros(3, 3, dtype=dtype)])
+    vectors = smallest_eigenvectors(degenerate)
+    torch.testing.assert_close(vectors.norm(dim=-1), torch.ones(2, dtype=dtype))
+    assert float((vectors[0] @ line).abs()) < 1e-5
 
 
 def test_normal_angle_is_sign_invariant():

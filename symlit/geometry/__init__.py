@@ -22,6 +22,7 @@ from symlit.geometry.planes import (
     reflect_points,
     rotate_by_each,
     signed_distance,
+    smallest_eigenvectors,
     transform_points,
 )
 from symlit.geometry.registration import (
@@ -106,6 +107,7 @@ __all__ = [
     "score_poses",
     "select_planes",
     "signed_distance",
+    "smallest_eigenvectors",
     "symmetric_fit",
     "transform_points",
     "uniform_rotations",

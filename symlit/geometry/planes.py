@@ -10,6 +10,11 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+#: Below this cross product of two rows of ``A - lambda I`` (A scaled to unit trace),
+#: :func:`smallest_eigenvectors` takes ``torch.linalg.eigh``'s vector: float32 rounding
+#: leaves crosses of about 1e-7 where the two smallest eigenvalues coincide.
+_DEGENERATE_CROSS = 1.0e-4
+
 
 def _check_last_dim(name: str, tensor: Tensor, size: int) -> None:
     if tensor.shape[-1] != size:
@@ -60,7 +65,9 @@ def signed_distance(points: Tensor, planes: Tensor) -> Tensor:
     """
     _check_last_dim("points", points, 3)
     _check_last_dim("planes", planes, 4)
-    return (points * planes[..., None, :3]).sum(dim=-1) + planes[..., None, 3]
+    # einsum contracts by a matrix product: where points broadcast over planes (all
+    # pairs), ten times faster on a CPU than products and a sum over the size-3 axis.
+    return torch.einsum("...nc,...c->...n", points, planes[..., :3]) + planes[..., None, 3]
 
 
 def reflect_points(points: Tensor, planes: Tensor) -> Tensor:
@@ -74,7 +81,7 @@ def reflect_points(points: Tensor, planes: Tensor) -> Tensor:
         (*, N, 3) reflected points.
     """
     distance = signed_distance(points, planes)
-    return points - 2.0 * distance[..., None] * planes[..., None, :3]
+    return torch.addcmul(points, distance[..., None], planes[..., None, :3], value=-2.0)
 
 
 def reflect_normals(normals: Tensor, planes: Tensor) -> Tensor:
@@ -87,8 +94,8 @@ def reflect_normals(normals: Tensor, planes: Tensor) -> Tensor:
     Returns:
         (*, N, 3) reflected directions.
     """
-    plane_normals = planes[..., None, :3]
-    return normals - 2.0 * (normals * plane_normals).sum(-1, keepdim=True) * plane_normals
+    along = torch.einsum("...nc,...c->...n", normals, planes[..., :3])
+    return torch.addcmul(normals, along[..., None], planes[..., None, :3], value=-2.0)
 
 
 def principal_frame(points: Tensor) -> Tensor:
@@ -109,6 +116,64 @@ def principal_frame(points: Tensor) -> Tensor:
         axes = torch.linalg.eigh(covariance.double()).eigenvectors.flip(-1).to(points.dtype)
         skew = ((points @ axes) ** 3).sum(dim=1)  # (B, 3)
         return axes * torch.where(skew < 0, -1.0, 1.0).to(points.dtype)[:, None, :]
+
+
+def smallest_eigenvectors(matrices: Tensor) -> Tensor:
+    """Unit eigenvectors of the smallest eigenvalue of symmetric 3 x 3 matrices: of a
+    scatter matrix, the normal of the points' best-fitting plane (sign arbitrary).
+
+    In closed form (the eigenvalue by the trigonometric solution of the characteristic
+    cubic, the vector as the longest cross product of two rows of ``A - lambda I``), ten
+    times faster than ``torch.linalg.eigh`` on a CPU for many small matrices. Where the two
+    smallest eigenvalues (nearly) coincide, the vector is ill-defined and
+    ``torch.linalg.eigh``'s is returned. Not differentiated.
+
+    Args:
+        matrices: (*, 3, 3) symmetric.
+
+    Returns:
+        (*, 3) unit vectors.
+    """
+    if matrices.shape[-2:] != (3, 3):
+        raise ValueError(f"matrices must have shape (*, 3, 3), got {tuple(matrices.shape)}")
+    with torch.no_grad():
+        trace = matrices.diagonal(dim1=-2, dim2=-1).sum(-1)
+        scaled = matrices / trace.abs().clamp_min(1e-30)[..., None, None]  # entries <= 1
+        a00, a11, a22 = scaled.diagonal(dim1=-2, dim2=-1).unbind(-1)
+        a01, a02, a12 = scaled[..., 0, 1], scaled[..., 0, 2], scaled[..., 1, 2]
+        mean = (a00 + a11 + a22) / 3
+        b00, b11, b22 = a00 - mean, a11 - mean, a22 - mean
+        off = a01.square() + a02.square() + a12.square()
+        spread = ((b00.square() + b11.square() + b22.square() + 2 * off) / 6).sqrt()
+        det = (
+            b00 * (b11 * b22 - a12.square())
+            - a01 * (a01 * b22 - a12 * a02)
+            + a02 * (a01 * a12 - b11 * a02)
+        )
+        cosine = (det / (2 * spread.clamp_min(1e-12) ** 3)).clamp(-1.0, 1.0)
+        smallest = mean + 2 * spread * torch.cos(torch.arccos(cosine) / 3 + 2 * torch.pi / 3)
+        shifted = scaled - smallest[..., None, None] * torch.eye(
+            3, dtype=matrices.dtype, device=matrices.device
+        )
+        rows = shifted.unbind(-2)
+        crosses = torch.stack(
+            [
+                torch.linalg.cross(rows[0], rows[1]),
+                torch.linalg.cross(rows[0], rows[2]),
+                torch.linalg.cross(rows[1], rows[2]),
+            ],
+            dim=-2,
+        )  # (*, 3, 3): each orthogonal to two rows, so in the null space
+        lengths = crosses.norm(dim=-1)
+        longest = lengths.argmax(dim=-1, keepdim=True)
+        length = lengths.gather(-1, longest)
+        vectors = crosses.gather(-2, longest[..., None].expand(*longest.shape, 3))[..., 0, :]
+        vectors = vectors / length.clamp_min(1e-30)
+        # A rank-one A - lambda I (a double smallest eigenvalue) has no longest cross.
+        degenerate = ~(length[..., 0] >= _DEGENERATE_CROSS)  # NaN too
+        if degenerate.any():
+            vectors[degenerate] = torch.linalg.eigh(matrices[degenerate]).eigenvectors[..., 0]
+        return vectors
 
 
 def normal_angle_deg(normals_a: Tensor, normals_b: Tensor, eps: float = 1e-12) -> Tensor:

@@ -25,6 +25,7 @@ from symlit.geometry.planes import (
     reflect_normals,
     reflect_points,
     signed_distance,
+    smallest_eigenvectors,
 )
 from symlit.geometry.visibility import plane_basis
 
@@ -46,7 +47,7 @@ def estimate_normals(points: Tensor, neighbours: int) -> tuple[Tensor, Tensor]:
     rows = torch.arange(points.shape[0], device=points.device)[:, None, None]
     neighbourhood = torch.cat([points[:, :, None], points[rows, index]], dim=2)  # (B, N, k+1, 3)
     centred = neighbourhood - neighbourhood.mean(dim=2, keepdim=True)
-    normals = torch.linalg.eigh(centred.transpose(-1, -2) @ centred).eigenvectors[..., 0]
+    normals = smallest_eigenvectors(centred.transpose(-1, -2) @ centred)
     spacing = (neighbourhood[:, :, 1] - points).norm(dim=-1).median(dim=1).values
     return normals, spacing
 
@@ -245,9 +246,9 @@ def plane_modes(
     neighbours = same_plane(planes, planes, angle, distance) & pair  # (B, P, P), symmetric
     remaining = valid.clone()
     # Votes among the remaining planes, updated as voters are removed (O(P^2) in all; the
-    # counts are small integers, exact in float32).
-    votes = neighbours.sum(-1)
+    # counts are small integers, exact in float32, and summed faster than booleans).
     neighbour_counts = neighbours.float()
+    votes = neighbour_counts.sum(-1)
     rows = torch.arange(batch, device=planes.device)
     for slot in range(count):
         masked = torch.where(remaining, votes, torch.full_like(votes, -1))
@@ -261,7 +262,7 @@ def plane_modes(
         modes[:, slot] = torch.where(hit[:, None], mean, modes[:, slot])
         found[:, slot] = hit
         remaining &= ~members
-        votes = votes - (members[:, None].float() @ neighbour_counts)[:, 0].long()
+        votes = votes - (members[:, None].float() @ neighbour_counts)[:, 0]
     return modes, found
 
 
