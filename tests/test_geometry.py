@@ -6,8 +6,10 @@ import math
 
 import pytest
 import torch
+from scipy.spatial.transform import Rotation
 
 from symlit.geometry import (
+    axis_angle_rotations,
     backproject,
     convex_hull_perimeter,
     knn_indices,
@@ -114,6 +116,16 @@ def test_all_pairs_of_points_and_planes_equal_one_plane_at_a_time(dtype):
             torch.testing.assert_close(mirrored[b, h], expected_mirror)
             along = points[b, 0] @ plane[:3]
             torch.testing.assert_close(turned[b, h], points[b, 0] - 2 * along[:, None] * plane[:3])
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_axis_angle_rotations_match_scipy_and_give_the_identity_for_zero(dtype):
+    vectors = torch.tensor([[0.0, 0.0, 0.0], [0.3, -1.2, 0.5], [0.0, 0.0, 3.0]], dtype=dtype)
+    expected = torch.from_numpy(Rotation.from_rotvec(vectors.double().numpy()).as_matrix())
+    tolerance = 1e-6 if dtype == torch.float32 else 1e-12
+    torch.testing.assert_close(
+        axis_angle_rotations(vectors), expected.to(dtype), atol=tolerance, rtol=0
+    )
 
 
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])

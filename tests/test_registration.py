@@ -242,16 +242,6 @@ def test_weighted_kabsch_recovers_a_rigid_motion_and_ignores_zero_weights(dtype)
     assert torch.allclose(torch.det(found_rotation), torch.ones(2, dtype=dtype))
 
 
-@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
-def test_axis_angle_rotations_match_scipy_and_give_the_identity_for_zero(dtype):
-    vectors = torch.tensor([[0.0, 0.0, 0.0], [0.3, -1.2, 0.5], [0.0, 0.0, 3.0]], dtype=dtype)
-    expected = torch.from_numpy(Rotation.from_rotvec(vectors.double().numpy()).as_matrix())
-    tolerance = 1e-6 if dtype == torch.float32 else 1e-12
-    torch.testing.assert_close(
-        axis_angle_rotations(vectors), expected.to(dtype), atol=tolerance, rtol=0
-    )
-
-
 def curved_patch(count: int, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
     """Points on an ellipsoid of semi-axes 5, 4 and 3 cm with their unit normals: no rigid
     motion slides it along itself."""

@@ -12,6 +12,7 @@ from symlit.geometry.axes import (
 from symlit.geometry.camera import backproject, project
 from symlit.geometry.neighbours import knn_indices, nearest_neighbours
 from symlit.geometry.planes import (
+    axis_angle_rotations,
     normal_angle_deg,
     plane_from_normal_point,
     plane_match_errors,
@@ -30,7 +31,6 @@ from symlit.geometry.registration import (
     RegistrationConfig,
     TemplateFit,
     Templates,
-    axis_angle_rotations,
     fit_template,
     model_grid,
     point_to_plane_step,

@@ -16,6 +16,7 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor
 
+from symlit.geometry.planes import axis_angle_rotations, rotate_by_each
 from symlit.geometry.symmetry import MirrorEvidence, depth_gaps, mirror_correspondences
 
 
@@ -133,7 +134,10 @@ def axis_from_normal_lines(
 def rotate_about_axes(
     points: Tensor, axis_points: Tensor, axis_directions: Tensor, angles: Sequence[float]
 ) -> Tensor:
-    """Rotate points about each axis by each angle (Rodrigues' formula).
+    """Rotate points about each axis by each angle.
+
+    ``R (x - c) + c = R x + (c - R c)``: the points are rotated by all of an item's
+    rotations in one matrix product (:func:`symlit.geometry.rotate_by_each`).
 
     Args:
         points: (B, N, 3) metres, or unit vectors with ``axis_points`` zero.
@@ -143,15 +147,14 @@ def rotate_about_axes(
     Returns:
         (B, H, R, N, 3).
     """
+    batch, hypotheses = axis_points.shape[:2]
     radians = torch.deg2rad(torch.tensor(list(angles), dtype=points.dtype, device=points.device))
-    cos, sin = radians.cos()[:, None, None], radians.sin()[:, None, None]  # (R, 1, 1)
-    d = axis_directions[:, :, None, None]  # (B, H, 1, 1, 3)
-    offsets = points[:, None, None] - axis_points[:, :, None, None]  # (B, H, 1, N, 3)
-    along = (offsets * d).sum(-1, keepdim=True) * d
-    rotated = (
-        offsets * cos + torch.linalg.cross(d.expand_as(offsets), offsets) * sin + along * (1 - cos)
-    )
-    return rotated + axis_points[:, :, None, None]
+    turns = axis_directions[:, :, None] * radians[:, None]  # (B, H, R, 3) axis x angle
+    rotations = axis_angle_rotations(turns).reshape(batch, -1, 3, 3)  # (B, H R, 3, 3)
+    centres = axis_points[:, :, None].expand_as(turns).reshape(batch, -1, 3)
+    offsets = centres - (rotations @ centres[..., None])[..., 0]  # (B, H R, 3)
+    rotated = rotate_by_each(points, rotations) + offsets[:, :, None]
+    return rotated.reshape(batch, hypotheses, len(angles), -1, 3)
 
 
 def rotation_evidence(

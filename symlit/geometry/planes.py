@@ -257,6 +257,26 @@ def transform_points(points: Tensor, rotations: Tensor, translations: Tensor) ->
     return points @ rotations.transpose(-1, -2) + translations[..., None, :]
 
 
+def axis_angle_rotations(vectors: Tensor) -> Tensor:
+    """Rotations by ``|v|`` radians about ``v / |v|`` (Rodrigues' formula; the identity for
+    a zero vector).
+
+    Args:
+        vectors: (*, 3) axis times angle, radians.
+
+    Returns:
+        (*, 3, 3) rotation matrices.
+    """
+    angle = vectors.norm(dim=-1)[..., None, None]
+    axis = vectors / angle[..., 0].clamp_min(1e-12)
+    x, y, z = axis.unbind(-1)
+    zero = torch.zeros_like(x)
+    cross = torch.stack([zero, -z, y, z, zero, -x, -y, x, zero], dim=-1)
+    cross = cross.reshape(*vectors.shape[:-1], 3, 3)  # K v = axis x v
+    eye = torch.eye(3, dtype=vectors.dtype, device=vectors.device)
+    return eye + angle.sin() * cross + (1 - angle.cos()) * (cross @ cross)
+
+
 def rotate_by_each(points: Tensor, rotations: Tensor) -> Tensor:
     """Every item's points rotated by each of its rotations, ``R_h x``.
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass, fields
 import torch
 from torch import Tensor
 
-from symlit.geometry.planes import principal_frame, rotate_by_each
+from symlit.geometry.planes import axis_angle_rotations, principal_frame, rotate_by_each
 from symlit.geometry.symmetry import free_space_violations
 
 #: Offset (metres) that moves model points facing away from the camera out of reach of
@@ -72,26 +72,6 @@ def weighted_kabsch(source: Tensor, target: Tensor, weights: Tensor) -> tuple[Te
     rotations = u @ torch.diag_embed(flip) @ vt
     translations = target_mean[..., 0, :] - (rotations @ source_mean[..., 0, :, None])[..., 0]
     return rotations, translations
-
-
-def axis_angle_rotations(vectors: Tensor) -> Tensor:
-    """Rotations by ``|v|`` radians about ``v / |v|`` (Rodrigues' formula; the identity for
-    a zero vector).
-
-    Args:
-        vectors: (*, 3) axis times angle, radians.
-
-    Returns:
-        (*, 3, 3) rotation matrices.
-    """
-    angle = vectors.norm(dim=-1)[..., None, None]
-    axis = vectors / angle[..., 0].clamp_min(1e-12)
-    x, y, z = axis.unbind(-1)
-    zero = torch.zeros_like(x)
-    cross = torch.stack([zero, -z, y, z, zero, -x, -y, x, zero], dim=-1)
-    cross = cross.reshape(*vectors.shape[:-1], 3, 3)  # K v = axis x v
-    eye = torch.eye(3, dtype=vectors.dtype, device=vectors.device)
-    return eye + angle.sin() * cross + (1 - angle.cos()) * (cross @ cross)
 
 
 def point_to_plane_step(
