@@ -123,10 +123,10 @@ def smallest_eigenvectors(matrices: Tensor) -> Tensor:
     scatter matrix, the normal of the points' best-fitting plane (sign arbitrary).
 
     In closed form (the eigenvalue by the trigonometric solution of the characteristic
-    cubic, the vector as the longest cross product of two rows of ``A - lambda I``), ten
-    times faster than ``torch.linalg.eigh`` on a CPU for many small matrices. Where the two
-    smallest eigenvalues (nearly) coincide, the vector is ill-defined and
-    ``torch.linalg.eigh``'s is returned. Not differentiated.
+    cubic, the vector as the longest cross product of two rows of ``A - lambda I``), about
+    six times faster than ``torch.linalg.eigh`` on a CPU for many small matrices (12,800:
+    2.7 against 16.3 ms). Where the two smallest eigenvalues (nearly) coincide, the vector
+    is ill-defined and ``torch.linalg.eigh``'s is returned. Not differentiated.
 
     Args:
         matrices: (*, 3, 3) symmetric.
