@@ -1,14 +1,16 @@
 """How often the class-template registration poses every annotated plane right.
 
     python benchmarks/registration_search.py [--ckpt CKPT] [--start-seeds 0 1 2] \
-        [hydra overrides of conf/evaluate.yaml, after the real validation frames' data
-        settings, e.g. inference.verification.templates.starts=256]
+        [--synthetic] [hydra overrides of conf/evaluate.yaml, after the real validation
+        frames' data settings (--synthetic: without them), e.g.
+        inference.verification.templates.starts=256]
 
-On every instance of the evaluation split (by default the shared real validation frames)
-with a known pose and a class template, the template is registered to a random subset of
-the observed points as the verified default does it (``inference.verification.templates``:
-``observed_points`` points drawn by `symlit.verification.random_subset`, the start
-rotations of each start seed), once per start seed.
+On every instance of the evaluation split (by default the shared real validation frames;
+``--synthetic``: the test split of the configured renders) with a known pose and a class
+template, the template is registered to a random subset of the observed points as the
+verified default does it (``inference.verification.templates``: ``observed_points``
+points drawn by `symlit.verification.random_subset`, the start rotations of each start
+seed), once per start seed.
 Per occlusion bin (``conf/bins``): the objects whose every GT plane is matched by an
 annotated plane of the best pose (Table 1's rule: 1 cm, 20 degrees) and, of the others,
 those whose GT pose the registration's own ranking (:func:`symlit.geometry.score_poses`)
@@ -50,10 +52,17 @@ def main() -> None:
     parser.add_argument("--ckpt", default=None)
     parser.add_argument("--start-seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument(
+        "--synthetic",
+        action="store_true",
+        help="the test split of conf/evaluate.yaml's data (with the overrides given), not "
+        "the real validation frames",
+    )
     args, overrides = parser.parse_known_args()
     torch.set_num_threads(args.threads)
+    data = [] if args.synthetic else REAL_VAL
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose("evaluate", overrides=[*REAL_VAL, "data.num_workers=0", *overrides])
+        cfg = compose("evaluate", overrides=[*data, "data.num_workers=0", *overrides])
     inference = hydra.utils.instantiate(cfg.inference)
     if inference.verification is None or inference.verification.templates is None:
         raise SystemExit("inference.verification.templates: null, nothing to register")
