@@ -212,6 +212,21 @@ def render_scene(job: SceneJob, classes: list[ObjectClass], config: SceneConfig)
 _WORKER_STATE: tuple[list[ObjectClass], SceneConfig] | None = None
 
 
+def _render_classes(
+    models_root: str | Path | None,
+    symmetries: str | Path | None,
+    classes_file: str | Path | None,
+    render_spacing: float,
+) -> list[ObjectClass]:
+    """The real models' classes (:func:`model_classes`) where ``models_root`` is given,
+    else the procedural library's (:func:`procedural_classes`)."""
+    if models_root is None:
+        return procedural_classes(render_spacing)
+    if symmetries is None:
+        raise ValueError("rendering real models needs their symmetries file too")
+    return model_classes(models_root, symmetries, classes_file)
+
+
 def _exit_with(parent: int) -> None:
     """Poll the parent process; exit this worker once it is gone (a ``kill -9`` of the
     parent leaves spawned pool workers blocked on their queue forever otherwise)."""
@@ -221,9 +236,16 @@ def _exit_with(parent: int) -> None:
             os._exit(1)
 
 
-def _init_worker(classes: list[ObjectClass], config: SceneConfig, parent: int) -> None:
+def _init_worker(
+    source: tuple[str | Path | None, str | Path | None, str | Path | None, float],
+    config: SceneConfig,
+    parent: int,
+) -> None:
+    """Build the classes from ``source`` (:func:`_render_classes`' arguments) here: sent
+    with the worker's start (5 to 12 MB), they would be read only after its imports, and
+    the pool starts its next worker only once the last has read its start."""
     global _WORKER_STATE
-    _WORKER_STATE = (classes, config)
+    _WORKER_STATE = (_render_classes(*source), config)
     torch.set_num_threads(1)  # one process per core: threads would only compete
     threading.Thread(target=_exit_with, args=(parent,), daemon=True).start()
 
@@ -289,12 +311,8 @@ def generate_dataset(
     if not 0 <= png_compression <= 9:
         raise ValueError(f"png_compression must lie in 0..9, got {png_compression}")
     out = Path(out)
-    if models_root is not None:
-        if symmetries is None:
-            raise ValueError("rendering real models needs their symmetries file too")
-        classes = model_classes(models_root, symmetries, classes_file)
-    else:
-        classes = procedural_classes(config.render_spacing)
+    source = (models_root, symmetries, classes_file, config.render_spacing)
+    classes = _render_classes(*source)
     out.mkdir(parents=True, exist_ok=True)
     write_annotation(out, classes)
     jobs = [
@@ -310,7 +328,7 @@ def generate_dataset(
                 workers,
                 mp_context=context,
                 initializer=_init_worker,
-                initargs=(classes, config, os.getpid()),
+                initargs=(source, config, os.getpid()),
             ) as pool:
                 for scene_stats in pool.map(_render_in_worker, jobs):
                     stats.extend(scene_stats)
