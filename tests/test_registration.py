@@ -614,6 +614,16 @@ def test_a_module_adopts_the_class_priors_of_the_data_it_is_scored_on(ycb_root):
     assert mustard.plane_mask.sum() == 2  # mustard: 2 planes
     assert mustard.grid.cells == verification.templates.registration.grid_cells
     assert not bool(restored.templates_of(torch.tensor([0, 99]), verification).plane_mask.any())
+    # Reloading the templates it holds (the best checkpoint at a run's end) keeps their
+    # grid; other templates replace them, grid and all.
+    indexed = restored.class_templates
+    restored.on_load_checkpoint(state)
+    assert restored.class_templates is indexed and indexed.grid is not None
+    other = {**state, "class_templates": {**state["class_templates"]}}
+    other["class_templates"]["points"] = other["class_templates"]["points"] + 0.001
+    restored.on_load_checkpoint(other)
+    assert restored.class_templates.grid is None
+    assert torch.equal(restored.class_templates.points, other["class_templates"]["points"])
     # A checkpoint written before the templates held axes: loads without axes, and the
     # data's library (which has them) replaces its templates, the same points drawn.
     for name in ("axis_directions", "axis_points", "axis_mask"):

@@ -251,6 +251,14 @@ class Templates:
         }
         return {name: value for name, value in state.items() if value is not None}
 
+    def holds(self, state: dict[str, Tensor]) -> bool:
+        """Whether these templates are ``state`` (:meth:`state`, e.g. from a checkpoint),
+        tensor for tensor on any device."""
+        own = self.state()
+        return own.keys() == state.keys() and all(
+            torch.equal(own[name].cpu(), state[name].cpu()) for name in own
+        )
+
 
 @dataclass
 class TemplateFit:

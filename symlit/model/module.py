@@ -523,7 +523,11 @@ class SymmetryModule(L.LightningModule):
         self.class_names = checkpoint.get("class_names")
         self.planes_per_class = checkpoint.get("planes_per_class")
         templates = checkpoint.get("class_templates")
-        self.class_templates = None if templates is None else Templates(**templates)
+        held = self.class_templates
+        # The best checkpoint validated at the end of a run holds the templates the run
+        # used: they keep the grid built for them (a second or so for 20 classes).
+        if templates is None or held is None or not held.holds(templates):
+            self.class_templates = None if templates is None else Templates(**templates)
 
     def configure_optimizers(self):
         optimizer = self.optimizer_factory(params=self.parameters())
