@@ -29,6 +29,7 @@ import hydra
 import lightning as L
 import torch
 from hydra import compose, initialize_config_dir
+from machine import matmul_rate
 from torch.utils.flop_counter import FlopCounterMode
 
 from symlit.paths import CONFIG_DIR
@@ -55,22 +56,6 @@ def batch_of(size: int, points: int, crop: int, device: torch.device) -> dict:
 def compose_config(*overrides: str):
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         return compose("config", overrides=list(overrides))
-
-
-def matmul_rate(device: torch.device, dtype: torch.dtype, repeats: int = 10) -> float:
-    """GFLOP/s of a 2048 x 2048 matmul (the median of ``repeats``)."""
-    a = torch.randn(2048, 2048, device=device).to(dtype)
-    b = torch.randn(2048, 2048, device=device).to(dtype)
-    timings = []
-    for _ in range(repeats + 2):
-        if device.type == "cuda":
-            torch.cuda.synchronize()
-        start = time.perf_counter()
-        a @ b
-        if device.type == "cuda":
-            torch.cuda.synchronize()
-        timings.append(time.perf_counter() - start)
-    return 2 * 2048**3 / statistics.median(timings[2:]) / 1e9
 
 
 class Trainable:

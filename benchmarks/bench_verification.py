@@ -10,7 +10,8 @@ those outputs in batches of ``data.batch_size`` for ``inference=paper`` (RANSAC 
 ``inference=default`` (RANSAC + verification, with the class templates registered to each
 object) and the default without the templates, and the default's registration of the
 class templates alone (:func:`symlit.verification.template_candidates`). Prints
-milliseconds per object (the best of ``--repeats`` passes).
+milliseconds per object (the best of ``--repeats`` passes), and the machine's speed before
+and after (:mod:`machine`: this VM's speed varies).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from collections.abc import Callable
 import hydra
 import torch
 from hydra import compose, initialize_config_dir
+from machine import machine_state
 
 from symlit.checkpoints import load_module
 from symlit.paths import CONFIG_DIR
@@ -94,6 +96,7 @@ def main() -> None:
                 batches.append((batch, outputs))
     objects = sum(len(batch["points"]) for batch, _ in batches)
     print(f"{objects} objects in {len(batches)} batches, {args.threads} thread(s)")
+    print(machine_state())
     for name, inference in configs.items():
 
         def detect(generator: torch.Generator, inference=inference) -> None:
@@ -116,6 +119,7 @@ def main() -> None:
 
     seconds = best_time(register, args.repeats)
     print(f"the default's template registration: {1000 * seconds / objects:.2f} ms per object")
+    print(machine_state())
 
 
 if __name__ == "__main__":
