@@ -242,7 +242,7 @@ def _init_worker(
     parent: int,
 ) -> None:
     """Build the classes from ``source`` (:func:`_render_classes`' arguments) here: sent
-    with the worker's start (5 to 12 MB), they would be read only after its imports, and
+    with the worker's start (4 to 12 MB), they would be read only after its imports, and
     the pool starts its next worker only once the last has read its start."""
     global _WORKER_STATE
     _WORKER_STATE = (_render_classes(*source), config)
