@@ -526,8 +526,10 @@ class SymmetryModule(L.LightningModule):
         held = self.class_templates
         # The best checkpoint validated at the end of a run holds the templates the run
         # used: they keep the grid built for them (a second or so for 20 classes).
-        if templates is None or held is None or not held.holds(templates):
-            self.class_templates = None if templates is None else Templates(**templates)
+        if templates is None:
+            self.class_templates = None
+        elif held is None or not held.holds(templates):
+            self.class_templates = Templates(**templates)
 
     def configure_optimizers(self):
         optimizer = self.optimizer_factory(params=self.parameters())
