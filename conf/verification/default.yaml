@@ -1,8 +1,8 @@
 # Verification of candidate planes (symlit.verification.VerificationConfig).
 _target_: symlit.verification.VerificationConfig
 _convert_: all               # lists and mappings as Python's own
-evidence_points: 800         # points per object the candidates are tested against (a random subset)
-scored_points: 250           # of those, points mirrored to score each candidate
+evidence_points: 600         # points per object the candidates are tested against (a random subset)
+scored_points: 150           # of those, points mirrored to score each candidate
 fit_points: 150              # of those, points mirrored in each symmetric-fitting step
 neighbours: 12               # k of the normal estimate
 fit_radii: [0.006]           # m: correspondence radius of each fitting step ([]: no refinement)
