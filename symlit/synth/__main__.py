@@ -1,7 +1,7 @@
 """Render a synthetic dataset in the YCB-Video layout.
 
     python -m symlit.synth out=DIR scenes=N frames_per_scene=K seed=S \
-        [models_root=DIR symmetries=FILE] [scene.noise=false] [workers=2]
+        [models_root=DIR symmetries=FILE [meshes_root=DIR]] [scene.noise=false] [workers=2]
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ def main(cfg: DictConfig) -> None:
             models_root=cfg.models_root,
             symmetries=cfg.symmetries,
             classes_file=cfg.classes,
+            meshes_root=cfg.meshes_root,
             workers=cfg.workers,
             png_compression=cfg.png_compression,
         )

@@ -47,6 +47,7 @@ def synth_cache_key(
     symmetries: str | Path | None,
     classes: str | Path | None,
     png_compression: int,
+    meshes_root: str | Path | None = None,
 ) -> str:
     """Hash of everything the rendered dataset's files depend on."""
     description = {
@@ -60,6 +61,8 @@ def synth_cache_key(
         "classes": _source_stamp(classes),
         "png_compression": png_compression,
     }
+    if meshes_root is not None:  # surfel renders keep their keys
+        description["meshes_root"] = _source_stamp(meshes_root)
     return hashlib.sha1(json.dumps(description, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -92,6 +95,8 @@ class SyntheticDataModule(SymmetryDataModule):
         scene: layout, camera and sensor settings.
         models_root, symmetries, classes: render these real models instead of the
             procedural library (``symmetries`` is required with ``models_root``).
+        meshes_root: render the real models from their textured meshes
+            (``<class>/textured.obj``) instead of surfels of their points.
         render_workers: processes used for rendering.
         png_compression: zlib level of the colour and depth PNGs (see
             :func:`symlit.synth.generate.generate_dataset`).
@@ -110,6 +115,7 @@ class SyntheticDataModule(SymmetryDataModule):
         models_root: str | Path | None,
         symmetries: str | Path | None,
         classes: str | Path | None,
+        meshes_root: str | Path | None,
         render_workers: int,
         **reader: Any,
     ) -> None:
@@ -124,7 +130,13 @@ class SyntheticDataModule(SymmetryDataModule):
             raise ValueError("the synthetic dataset needs data.cache_dir to render into")
         if models_root is not None and symmetries is None:
             raise ValueError("data.models_root needs data.symmetries (the models' planes)")
-        for name, path in (("models_root", models_root), ("symmetries", symmetries)):
+        if meshes_root is not None and models_root is None:
+            raise ValueError("data.meshes_root needs data.models_root (the models' points)")
+        for name, path in (
+            ("models_root", models_root),
+            ("symmetries", symmetries),
+            ("meshes_root", meshes_root),
+        ):
             if path is not None and not Path(path).expanduser().exists():
                 raise DatasetError(f"data.{name}={path}: no such file or folder")
         key = synth_cache_key(
@@ -136,6 +148,7 @@ class SyntheticDataModule(SymmetryDataModule):
             symmetries,
             classes,
             png_compression,
+            meshes_root,
         )
         root = Path(cache_dir).expanduser() / "synth" / key
         super().__init__(
@@ -161,6 +174,7 @@ class SyntheticDataModule(SymmetryDataModule):
             "models_root": models_root,
             "symmetries": symmetries,
             "classes_file": classes,
+            "meshes_root": meshes_root,
             "workers": render_workers,
             "png_compression": png_compression,
         }

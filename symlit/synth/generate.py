@@ -30,12 +30,19 @@ import scipy.io
 import torch
 from rich.progress import Progress
 
+from symlit.data.meshes import read_textured_mesh
 from symlit.data.ycb import (
     DatasetError,
     SymmetryAnnotation,
     read_classes,
     read_model_points,
     read_symmetries,
+)
+from symlit.synth.mesh_frame import (
+    RenderMesh,
+    render_mesh_frame,
+    sample_backdrop,
+    stable_rest_axes,
 )
 from symlit.synth.scene import (
     ObjectClass,
@@ -82,12 +89,18 @@ def procedural_classes(render_spacing: float) -> list[ObjectClass]:
 
 
 def model_classes(
-    models_root: str | Path, symmetries: str | Path, classes_file: str | Path | None = None
+    models_root: str | Path,
+    symmetries: str | Path,
+    classes_file: str | Path | None = None,
+    meshes_root: str | Path | None = None,
 ) -> list[ObjectClass]:
     """Real model point sets as renderable classes.
 
     Class names come from ``classes_file``, else from ``classes.txt`` beside
-    ``models_root``, else from the sorted folder names under ``models_root``.
+    ``models_root``, else from the sorted folder names under ``models_root``. With
+    ``meshes_root`` every class is rendered from its textured mesh
+    (``<meshes_root>/<class>/textured.obj``, in the model points' frame) and rests in the
+    mesh's stable poses; the model points stay what the dataset's annotation holds.
     """
     models_root = Path(models_root)
     if classes_file is None and (models_root.parent / "classes.txt").is_file():
@@ -105,6 +118,10 @@ def model_classes(
     ):
         points = read_model_points(models_root / name / "points.xyz").astype(np.float64)
         shape = PointModel(name=name, points=points, symmetry=symmetry, color=tuple(color))
+        mesh, rest_axes, rest_weights = None, shape.rest_axes, None
+        if meshes_root is not None:
+            mesh = read_textured_mesh(Path(meshes_root) / name)
+            rest_axes, rest_weights = stable_rest_axes(mesh)
         classes.append(
             ObjectClass(
                 class_id=class_id,
@@ -114,10 +131,19 @@ def model_classes(
                 model_points=points,
                 symmetry=symmetry,
                 color=color,
-                rest_axes=shape.rest_axes,
+                rest_axes=rest_axes,
+                rest_weights=rest_weights,
+                mesh=mesh,
             )
         )
     return classes
+
+
+def render_meshes_of(classes: list[ObjectClass]) -> list[RenderMesh] | None:
+    """The classes' meshes prepared for rendering, or None where they are surfels."""
+    if any(item.mesh is None for item in classes):
+        return None
+    return [RenderMesh.prepare(item.mesh) for item in classes]
 
 
 def _format_row(values) -> str:
@@ -167,8 +193,15 @@ class SceneJob:
     png_compression: int
 
 
-def render_scene(job: SceneJob, classes: list[ObjectClass], config: SceneConfig) -> list[dict]:
-    """Render and write every frame of one scene; returns per-instance statistics."""
+def render_scene(
+    job: SceneJob,
+    classes: list[ObjectClass],
+    config: SceneConfig,
+    meshes: list[RenderMesh] | None = None,
+) -> list[dict]:
+    """Render and write every frame of one scene, from the classes' textured ``meshes``
+    where given (:func:`render_meshes_of`), else their surfels; returns per-instance
+    statistics."""
     rng = np.random.default_rng([job.seed, job.scene])
     layout = sample_layout(classes, config, rng)
     intrinsics = np.array(config.cameras[int(rng.integers(len(config.cameras)))], dtype=float)
@@ -176,14 +209,30 @@ def render_scene(job: SceneJob, classes: list[ObjectClass], config: SceneConfig)
     appearance = sample_appearance(
         classes, layout, config, np.random.default_rng([job.seed, job.scene, 1])
     )
+    backdrop = None
+    if meshes is not None:
+        backdrop = sample_backdrop(np.random.default_rng([job.seed, job.scene, 2]))
     folder = job.out / "data" / f"{job.scene:04d}"
     folder.mkdir(parents=True, exist_ok=True)
     stats = []
     for frame_number in range(1, job.frames + 1):
         world_to_camera, translation = sample_camera(layout, config, rng)
-        frame = render_frame(
-            classes, layout, world_to_camera, translation, intrinsics, config, rng, appearance
-        )
+        if meshes is None:
+            frame = render_frame(
+                classes, layout, world_to_camera, translation, intrinsics, config, rng, appearance
+            )
+        else:
+            frame = render_mesh_frame(
+                classes,
+                meshes,
+                layout,
+                world_to_camera,
+                translation,
+                intrinsics,
+                config,
+                rng,
+                backdrop,
+            )
         stem = folder / f"{frame_number:06d}"
         _write_png(Path(f"{stem}-color.png"), frame.color, job.png_compression)
         _write_png(Path(f"{stem}-depth.png"), frame.depth, job.png_compression)
@@ -209,22 +258,25 @@ def render_scene(job: SceneJob, classes: list[ObjectClass], config: SceneConfig)
 
 
 # Worker processes get the classes once, not with every scene.
-_WORKER_STATE: tuple[list[ObjectClass], SceneConfig] | None = None
+_WORKER_STATE: tuple[list[ObjectClass], SceneConfig, list[RenderMesh] | None] | None = None
 
 
 def _render_classes(
     models_root: str | Path | None,
     symmetries: str | Path | None,
     classes_file: str | Path | None,
+    meshes_root: str | Path | None,
     render_spacing: float,
 ) -> list[ObjectClass]:
     """The real models' classes (:func:`model_classes`) where ``models_root`` is given,
     else the procedural library's (:func:`procedural_classes`)."""
     if models_root is None:
+        if meshes_root is not None:
+            raise ValueError("meshes_root renders real models: it needs models_root too")
         return procedural_classes(render_spacing)
     if symmetries is None:
         raise ValueError("rendering real models needs their symmetries file too")
-    return model_classes(models_root, symmetries, classes_file)
+    return model_classes(models_root, symmetries, classes_file, meshes_root)
 
 
 def _exit_with(parent: int) -> None:
@@ -245,7 +297,8 @@ def _init_worker(
     with the worker's start (4 to 12 MB), they would be read only after its imports, and
     the pool starts its next worker only once the last has read its start."""
     global _WORKER_STATE
-    _WORKER_STATE = (_render_classes(*source), config)
+    classes = _render_classes(*source)
+    _WORKER_STATE = (classes, config, render_meshes_of(classes))
     torch.set_num_threads(1)  # one process per core: threads would only compete
     threading.Thread(target=_exit_with, args=(parent,), daemon=True).start()
 
@@ -277,6 +330,7 @@ def generate_dataset(
     models_root: str | Path | None = None,
     symmetries: str | Path | None = None,
     classes_file: str | Path | None = None,
+    meshes_root: str | Path | None = None,
     workers: int = 1,
     progress: bool = True,
     png_compression: int = 1,
@@ -293,6 +347,8 @@ def generate_dataset(
             procedural library; needs ``symmetries``.
         symmetries: ``symmetries.txt`` of the real models.
         classes_file: class order of the real models (default: see :func:`model_classes`).
+        meshes_root: render the real models from their textured meshes
+            (``<class>/textured.obj``) instead of surfels of their points.
         workers: processes rendering scenes in parallel (output does not depend on it).
         progress: show a progress bar.
         png_compression: zlib level (0-9) of the colour and depth PNGs. The pixels do not
@@ -311,7 +367,7 @@ def generate_dataset(
     if not 0 <= png_compression <= 9:
         raise ValueError(f"png_compression must lie in 0..9, got {png_compression}")
     out = Path(out)
-    source = (models_root, symmetries, classes_file, config.render_spacing)
+    source = (models_root, symmetries, classes_file, meshes_root, config.render_spacing)
     classes = _render_classes(*source)
     out.mkdir(parents=True, exist_ok=True)
     write_annotation(out, classes)
@@ -334,8 +390,9 @@ def generate_dataset(
                     stats.extend(scene_stats)
                     bar.advance(task)
         else:
+            meshes = render_meshes_of(classes)
             for job in jobs:
-                stats.extend(render_scene(job, classes, config))
+                stats.extend(render_scene(job, classes, config, meshes))
                 bar.advance(task)
     image_sets = out / "image_sets"
     image_sets.mkdir(exist_ok=True)
@@ -354,6 +411,7 @@ def generate_dataset(
         "png_compression": png_compression,
         "models_root": None if models_root is None else str(models_root),
         "symmetries": None if symmetries is None else str(symmetries),
+        "meshes_root": None if meshes_root is None else str(meshes_root),
         "scene": asdict(config),
     }
     (out / "synth.json").write_text(json.dumps(parameters, indent=2, sort_keys=True) + "\n")

@@ -15,6 +15,7 @@ import cv2
 import numpy as np
 import torch
 
+from symlit.data.meshes import TexturedMesh
 from symlit.data.ycb import SymmetryAnnotation
 from symlit.geometry import occlusion_degree, transform_points, visible_points
 from symlit.synth.render import splat
@@ -57,6 +58,18 @@ class SceneConfig:
         texture_amplitude: standard deviation of a smooth random texture on each object's
             surface (fixed in the object frame, drawn per scene), 8-bit levels (0: flat).
         texture_wavelength: range of the texture's wavelengths, metres.
+        light_intensity, ambient, specular, exposure: ranges of the directional light's
+            and the ambient light's strengths, the highlight's strength and the camera's
+            gain (textured meshes only; the surfels have one fixed light).
+        light_color_jitter, white_balance_jitter: standard deviations of the light's
+            colour and of the camera's channel gains about 1.
+        floor_drop: the floor beyond the table lies this far below it, metres.
+        label_shift: labels are drawn from each object's mask shifted by up to this many
+            pixels either way (real labels come from annotated poses, slightly off).
+        color_blur: standard deviation of the optics' blur of the colour, pixels.
+        saturation: range of the camera's colour saturation gain (1: none).
+        grazing_cosine: with ``noise``, 80 % of the pixels whose surface is seen at a
+            cosine below this lose their depth (structured light misses such surfaces).
         visibility_tolerance: depth tolerance of the renderer's own visibility, metres.
         depth_factor: depth PNG units per metre.
         cameras: camera matrices to draw from, one per scene (both of YCB-Video's).
@@ -81,6 +94,17 @@ class SceneConfig:
     random_colors: bool
     texture_amplitude: float
     texture_wavelength: tuple[float, float]
+    light_intensity: tuple[float, float]
+    ambient: tuple[float, float]
+    specular: tuple[float, float]
+    exposure: tuple[float, float]
+    light_color_jitter: float
+    white_balance_jitter: float
+    floor_drop: float
+    label_shift: int
+    color_blur: float
+    saturation: tuple[float, float]
+    grazing_cosine: float
     visibility_tolerance: float
     depth_factor: int
     cameras: tuple = YCB_INTRINSICS
@@ -96,7 +120,9 @@ class SceneConfig:
 
 @dataclass
 class ObjectClass:
-    """A renderable class: its shape, surfels, written model points and planes."""
+    """A renderable class: its shape, surfels, written model points and planes; its
+    resting directions (object-frame "up" vectors, drawn by ``rest_weights`` or
+    uniformly), and the textured mesh that replaces the surfels where there is one."""
 
     class_id: int
     name: str
@@ -106,6 +132,8 @@ class ObjectClass:
     symmetry: SymmetryAnnotation
     color: np.ndarray
     rest_axes: list[np.ndarray] = field(default_factory=list)
+    rest_weights: np.ndarray | None = None
+    mesh: TexturedMesh | None = None
 
 
 @dataclass
@@ -246,7 +274,10 @@ def sample_layout(
     placed, rotations, translations = [], [], []
     for class_index in chosen:
         item = classes[class_index]
-        up = item.rest_axes[int(rng.integers(len(item.rest_axes)))]
+        if item.rest_weights is None:
+            up = item.rest_axes[int(rng.integers(len(item.rest_axes)))]
+        else:
+            up = item.rest_axes[int(rng.choice(len(item.rest_axes), p=item.rest_weights))]
         rotation = rotation_z(rng.uniform(0, 2 * math.pi)) @ rotation_between(
             up, np.array([0.0, 0.0, 1.0])
         )
@@ -375,10 +406,10 @@ def render_frame(
             base[pixels] += appearance.texture(number, model_points[layer.surfel[pixels]])
         base = np.clip(base, 0.0, 1.0)
     color = np.where(object_wins[..., None], base * (0.35 + 0.65 * lambert[..., None]), table_color)
-    occlusion = _own_occlusion(classes, layout, poses, label, depth, intrinsics, config)
+    occlusion = own_occlusion(classes, layout.classes, poses, label, depth, intrinsics, config)
 
     if config.noise:
-        depth = _sensor_depth(depth, config, rng)
+        depth = sensor_depth(depth, config, rng)
         color = color * 255 + rng.normal(0, config.color_noise, color.shape)
     else:
         depth = np.where(np.isfinite(depth), depth, 0.0)
@@ -396,12 +427,20 @@ def render_frame(
     )
 
 
-def _own_occlusion(classes, layout, poses, label, depth, intrinsics, config) -> np.ndarray:
+def own_occlusion(
+    classes: list[ObjectClass],
+    class_indices: list[int],
+    poses: np.ndarray | list[np.ndarray],
+    label: np.ndarray,
+    depth: np.ndarray,
+    intrinsics: np.ndarray,
+    config: SceneConfig,
+) -> np.ndarray:
     """Occlusion from the renderer's noise-free buffers (the protocol's definition, before
     quantisation, noise and the round trip through the files)."""
     clean_depth = torch.from_numpy(np.where(np.isfinite(depth), depth, 0.0))
     occlusion = []
-    for number, class_index in enumerate(layout.classes):
+    for number, class_index in enumerate(class_indices):
         item = classes[class_index]
         pose = torch.from_numpy(poses[number])
         points = transform_points(torch.from_numpy(item.model_points), pose[:, :3], pose[:, 3])
@@ -417,7 +456,7 @@ def _own_occlusion(classes, layout, poses, label, depth, intrinsics, config) -> 
     return np.array(occlusion)
 
 
-def _sensor_depth(depth: np.ndarray, config: SceneConfig, rng: np.random.Generator):
+def sensor_depth(depth: np.ndarray, config: SceneConfig, rng: np.random.Generator) -> np.ndarray:
     """Structured-light-like depth: surfaces smoothed, noise growing with depth squared,
     holes at edges, readings rounded to ``depth_quantum``."""
     finite = np.isfinite(depth)

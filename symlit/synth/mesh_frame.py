@@ -1,0 +1,411 @@
+"""Frames of textured meshes: ray-cast depth and labels, texture-mapped colour under a
+random light with shadows, on a textured table above a textured floor.
+
+The depth, labels and colour come from the same triangles (exact occlusion); the sensor
+model of :func:`symlit.synth.scene.sensor_depth` then degrades the depth. Camera frame
+follows OpenCV: x right, y down, z forward; metres.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from symlit.data.meshes import TexturedMesh
+from symlit.synth.raycast import TriangleScene, pixel_rays
+from symlit.synth.scene import (
+    ObjectClass,
+    RenderedFrame,
+    SceneConfig,
+    SceneLayout,
+    own_occlusion,
+    sensor_depth,
+)
+from symlit.synth.shading import (
+    Light,
+    procedural_texture,
+    sample_bilinear,
+    sample_light,
+    sample_mipmapped,
+    shade,
+    texture_pyramid,
+)
+
+#: Shadow rays start this far off the surface, metres (no self-shadowing by round-off).
+_SHADOW_OFFSET = 0.002
+
+
+@dataclass(frozen=True)
+class TexturedPlane:
+    """A textured rectangle ``origin + a u_axis + b v_axis``, ``|a|, |b| <= half_size``.
+
+    Attributes:
+        origin, u_axis, v_axis: (3,) its centre and unit in-plane axes, camera frame.
+        half_size: half its side along either axis, metres.
+        texture: (S, S, 3) float32 RGB in [0, 1], one tile.
+        tile: the side of one texture tile, metres.
+    """
+
+    origin: np.ndarray
+    u_axis: np.ndarray
+    v_axis: np.ndarray
+    half_size: float
+    texture: np.ndarray
+    tile: float
+
+    @property
+    def normal(self) -> np.ndarray:
+        return np.cross(self.u_axis, self.v_axis)
+
+    def triangles(self) -> tuple[np.ndarray, np.ndarray]:
+        """Its two triangles: (4, 3) corners and (2, 3) faces."""
+        h = self.half_size
+        corners = [
+            self.origin + a * h * self.u_axis + b * h * self.v_axis
+            for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))
+        ]
+        return np.array(corners), np.array([[0, 1, 2], [0, 2, 3]])
+
+
+@dataclass(frozen=True)
+class Backdrop:
+    """What a scene stands on: a table top's and a floor's textures and their tile sizes
+    (metres), drawn once per scene."""
+
+    table_texture: np.ndarray
+    table_tile: float
+    floor_texture: np.ndarray
+    floor_tile: float
+
+
+def sample_backdrop(rng: np.random.Generator) -> Backdrop:
+    return Backdrop(
+        table_texture=procedural_texture(rng),
+        table_tile=float(rng.uniform(0.2, 1.0)),
+        floor_texture=procedural_texture(rng),
+        floor_tile=float(rng.uniform(0.3, 1.5)),
+    )
+
+
+@dataclass
+class ShadedLayers:
+    """A noise-free render.
+
+    Attributes:
+        depth: (H, W) float64 metres, ``inf`` where nothing was hit.
+        owner: (H, W) int64 object index, -1 for the background (planes) and nothing.
+        color: (H, W, 3) float64 RGB, unclipped.
+        slant: (H, W) float64 |cosine| between each pixel's ray and surface normal (0
+            where nothing was hit).
+    """
+
+    depth: np.ndarray
+    owner: np.ndarray
+    color: np.ndarray
+    slant: np.ndarray
+
+
+def _face_texel_density(mesh: TexturedMesh, texture_size: int) -> np.ndarray:
+    """(F,) texels per metre of each triangle (the square root of its texture area in
+    texels over its surface area), for choosing mip levels."""
+    corners = mesh.vertices[mesh.faces]
+    area = 0.5 * np.linalg.norm(
+        np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1
+    )
+    uv = mesh.uv.astype(np.float64) * texture_size
+    uv_area = 0.5 * np.abs(
+        (uv[:, 1, 0] - uv[:, 0, 0]) * (uv[:, 2, 1] - uv[:, 0, 1])
+        - (uv[:, 2, 0] - uv[:, 0, 0]) * (uv[:, 1, 1] - uv[:, 0, 1])
+    )
+    return np.sqrt(uv_area / np.maximum(area, 1e-12))
+
+
+@dataclass(frozen=True)
+class RenderMesh:
+    """A textured mesh prepared for rendering: its mip levels, vertex normals and the
+    texel density of each face."""
+
+    mesh: TexturedMesh
+    normals: np.ndarray
+    pyramid: list[np.ndarray] | None
+    texel_density: np.ndarray | None
+
+    @classmethod
+    def prepare(cls, mesh: TexturedMesh) -> RenderMesh:
+        if mesh.texture is None or mesh.uv is None:
+            return cls(mesh, mesh.vertex_normals, None, None)
+        density = _face_texel_density(mesh, max(mesh.texture.shape[:2]))
+        return cls(mesh, mesh.vertex_normals, texture_pyramid(mesh.texture), density)
+
+
+def render_meshes(
+    meshes: list[RenderMesh],
+    poses: np.ndarray,
+    planes: list[TexturedPlane],
+    intrinsics: np.ndarray,
+    height: int,
+    width: int,
+    light: Light,
+) -> ShadedLayers:
+    """Ray-cast posed meshes and background planes and shade what each pixel sees.
+
+    Args:
+        meshes: the N objects.
+        poses: (N, 3, 4) object-to-camera ``[R|t]``, metres.
+        planes: background rectangles, camera frame (their pixels get owner -1).
+        intrinsics: (3, 3) camera matrix.
+        height, width: image size, pixels.
+        light: the light, camera frame.
+    """
+    parts = [
+        (item.mesh.vertices @ pose[:, :3].T + pose[:, 3], item.mesh.faces)
+        for item, pose in zip(meshes, poses, strict=True)
+    ]
+    parts += [plane.triangles() for plane in planes]
+    scene = TriangleScene(parts)
+    rays = pixel_rays(intrinsics, height, width)
+    hits = scene.cast(np.zeros(3), rays)
+    hit = hits.hit
+    count = len(meshes)
+    albedo = np.zeros((height, width, 3))
+    normal = np.zeros((height, width, 3))
+    focal = float(intrinsics[0, 0])
+    for number in range(count + len(planes)):
+        pixels = hits.mesh == number
+        if not pixels.any():
+            continue
+        face = hits.face[pixels]
+        weights = hits.barycentric[pixels]
+        corner_weights = np.stack([1 - weights[:, 0] - weights[:, 1], *weights.T], 1)
+        view = rays[pixels] / np.linalg.norm(rays[pixels], axis=1, keepdims=True)
+        if number < count:
+            item, rotation = meshes[number], poses[number][:, :3]
+            corners = item.normals[item.mesh.faces[face]]  # (P, 3 corners, 3)
+            n = np.einsum("pk,pkc->pc", corner_weights, corners) @ rotation.T
+            n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+            if item.pyramid is None:
+                albedo[pixels] = item.mesh.color
+            else:
+                uv = np.einsum("pk,pkc->pc", corner_weights, item.mesh.uv[face])
+                slant = np.maximum(np.abs((n * view).sum(1)), 0.2)
+                footprint = item.texel_density[face] * hits.depth[pixels] / (focal * slant)
+                albedo[pixels] = sample_mipmapped(item.pyramid, uv, footprint)
+        else:
+            plane = planes[number - count]
+            n = np.broadcast_to(plane.normal, view.shape).copy()
+            points = rays[pixels] * hits.depth[pixels][:, None] - plane.origin
+            uv = np.stack([points @ plane.u_axis, points @ plane.v_axis], 1) / plane.tile
+            albedo[pixels] = sample_bilinear(plane.texture, uv)
+        # Normals face the camera (the inside of a mug, a plane seen from below).
+        n = np.where(((n * view).sum(1) > 0)[:, None], -n, n)
+        normal[pixels] = n
+    points = rays[hit] * hits.depth[hit][:, None]
+    shadowed = np.zeros(hit.shape, dtype=bool)
+    if light.intensity > 0 and light.shadow > 0:
+        starts = points + _SHADOW_OFFSET * normal[hit]
+        shadowed[hit] = scene.occluded(starts, np.broadcast_to(light.direction, starts.shape))
+    color = np.zeros((height, width, 3))
+    view = -rays[hit] / np.linalg.norm(rays[hit], axis=1, keepdims=True)
+    color[hit] = shade(albedo[hit], normal[hit], view, light, shadowed[hit])
+    slant = np.zeros((height, width))
+    slant[hit] = (normal[hit] * view).sum(1)
+    owner = np.where(hit & (hits.mesh < count), hits.mesh, -1)
+    return ShadedLayers(depth=hits.depth, owner=owner, color=color, slant=slant)
+
+
+def shifted_labels(
+    owner: np.ndarray,
+    depth: np.ndarray,
+    class_ids: np.ndarray,
+    max_shift: int,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """(H, W) uint8 labels from each object's mask shifted by up to ``max_shift`` pixels
+    either way, the farthest object painted first: labels that bleed over the objects'
+    edges as real labels drawn from annotated poses do. ``max_shift`` 0: the exact masks."""
+    label = np.zeros(owner.shape, dtype=np.uint8)
+    present = [k for k in range(len(class_ids)) if (owner == k).any()]
+    distance = [float(np.median(depth[owner == k])) for k in present]
+    for k in [present[i] for i in np.argsort(distance)[::-1]]:
+        mask = (owner == k).astype(np.uint8)
+        if max_shift > 0:
+            dx, dy = rng.integers(-max_shift, max_shift + 1, 2)
+            shift = np.float32([[1, 0, dx], [0, 1, dy]])
+            mask = cv2.warpAffine(mask, shift, (owner.shape[1], owner.shape[0]))
+        label[mask > 0] = class_ids[k]
+    return label
+
+
+def finish_frame(
+    classes: list[ObjectClass],
+    class_indices: list[int],
+    poses: np.ndarray,
+    layers: ShadedLayers,
+    intrinsics: np.ndarray,
+    config: SceneConfig,
+    rng: np.random.Generator,
+) -> RenderedFrame:
+    """Labels, the sensor's depth and colour, and each object's occlusion of a render."""
+    class_ids = np.array([classes[c].class_id for c in class_indices])
+    exact = np.where(layers.owner >= 0, class_ids[np.maximum(layers.owner, 0)], 0)
+    occlusion = own_occlusion(
+        classes,
+        class_indices,
+        list(poses),
+        exact.astype(np.uint8),
+        layers.depth,
+        intrinsics,
+        config,
+    )
+    label = shifted_labels(layers.owner, layers.depth, class_ids, config.label_shift, rng)
+    color = layers.color
+    if config.saturation != (1.0, 1.0):
+        gain = rng.uniform(*config.saturation)
+        grey = color.mean(-1, keepdims=True)
+        color = grey + gain * (color - grey)
+    color = color * 255
+    if config.color_blur > 0:
+        color = cv2.GaussianBlur(color, (0, 0), config.color_blur)
+    if config.noise:
+        depth = sensor_depth(layers.depth, config, rng)
+        # Structured light returns nothing from surfaces seen at grazing angles.
+        grazing = (layers.slant < config.grazing_cosine) & np.isfinite(layers.depth)
+        depth = np.where(grazing & (rng.uniform(size=depth.shape) < 0.8), 0.0, depth)
+        color = color + rng.normal(0, config.color_noise, color.shape)
+    else:
+        depth = np.where(np.isfinite(layers.depth), layers.depth, 0.0)
+    depth_png = np.clip(np.rint(depth * config.depth_factor), 0, 65535).astype(np.uint16)
+    color_bgr = np.clip(np.rint(color), 0, 255).astype(np.uint8)[..., ::-1]
+    return RenderedFrame(
+        color=np.ascontiguousarray(color_bgr),
+        depth=depth_png,
+        label=label,
+        class_ids=class_ids,
+        poses=np.asarray(poses),
+        intrinsics=intrinsics,
+        occlusion=occlusion,
+    )
+
+
+def scene_light(world_to_camera: np.ndarray, config: SceneConfig, rng) -> Light:
+    """A light of the config's ranges for a camera looking at the world's table."""
+    return sample_light(
+        world_to_camera,
+        config.light_intensity,
+        config.ambient,
+        config.specular,
+        config.exposure,
+        config.light_color_jitter,
+        config.white_balance_jitter,
+        rng,
+    )
+
+
+def render_mesh_frame(
+    classes: list[ObjectClass],
+    meshes: list[RenderMesh],
+    layout: SceneLayout,
+    world_to_camera: np.ndarray,
+    camera_translation: np.ndarray,
+    intrinsics: np.ndarray,
+    config: SceneConfig,
+    rng: np.random.Generator,
+    backdrop: Backdrop,
+) -> RenderedFrame:
+    """Render a table-top layout of textured meshes (``meshes[k]`` is ``classes[k]``'s)
+    from one camera pose: the table (``config.table_size``, world z = 0) over a floor
+    ``config.floor_drop`` below it."""
+    rotations = world_to_camera @ layout.rotations
+    translations = layout.translations @ world_to_camera.T + camera_translation
+    poses = np.concatenate([rotations, translations[:, :, None]], 2)
+
+    def world_plane(height: float, half: float, texture: np.ndarray, tile: float):
+        origin = world_to_camera @ np.array([0.0, 0.0, height]) + camera_translation
+        return TexturedPlane(
+            origin, world_to_camera[:, 0], world_to_camera[:, 1], half, texture, tile
+        )
+
+    planes = [
+        world_plane(0.0, config.table_size / 2, backdrop.table_texture, backdrop.table_tile),
+        world_plane(-config.floor_drop, 20.0, backdrop.floor_texture, backdrop.floor_tile),
+    ]
+    light = scene_light(world_to_camera, config, rng)
+    layers = render_meshes(
+        [meshes[c] for c in layout.classes],
+        poses,
+        planes,
+        intrinsics,
+        config.height,
+        config.width,
+        light,
+    )
+    return finish_frame(classes, layout.classes, poses, layers, intrinsics, config, rng)
+
+
+def stable_rest_axes(
+    mesh: TexturedMesh, most: int = 8, tolerance: float = 0.002
+) -> tuple[list[np.ndarray], np.ndarray]:
+    """The object-frame "up" directions a mesh can rest in on a table, with weights.
+
+    A face of the convex hull is a resting face when the centre of mass (of the solid,
+    from the mesh's signed tetrahedra; the vertices' mean for an open mesh) projects
+    inside its support polygon (the hull's vertices within ``tolerance`` of its plane).
+    Faces whose normals lie within 5 degrees of each other are one pose. Each pose is
+    weighted by the solid angle its faces subtend from the centre of mass (the chance
+    that a dropped object lands on them) times its support polygon's area (people set
+    objects down on their broad faces: a can and a pitcher stand more often than they
+    lie); the ``most`` likeliest are kept.
+
+    Returns:
+        up: unit vectors (minus the resting face's outward normal), likeliest first.
+        weights: (K,) their probabilities.
+    """
+    from scipy.spatial import ConvexHull
+
+    corners = mesh.vertices[mesh.faces]
+    volumes = np.einsum("fi,fi->f", corners[:, 0], np.cross(corners[:, 1], corners[:, 2])) / 6
+    if abs(volumes.sum()) > 1e-9:
+        centre = (volumes[:, None] * corners.sum(1) / 4).sum(0) / volumes.sum()
+    else:
+        centre = mesh.vertices.mean(0)
+    hull = ConvexHull(mesh.vertices)
+    normals, offsets = hull.equations[:, :3], hull.equations[:, 3]
+    triangles = mesh.vertices[hull.simplices] - centre
+    # Solid angle of each hull triangle from the centre (Van Oosterom and Strackee).
+    a, b, c = (triangles[:, k] for k in range(3))
+    la, lb, lc = (np.linalg.norm(x, axis=1) for x in (a, b, c))
+    numerator = np.abs(np.einsum("fi,fi->f", a, np.cross(b, c)))
+    denominator = la * lb * lc + (a * b).sum(1) * lc + (a * c).sum(1) * lb + (b * c).sum(1) * la
+    solid = 2 * np.arctan2(numerator, denominator)
+    poses: list[tuple[np.ndarray, float]] = []
+    order = np.argsort(-solid)
+    taken = np.zeros(len(normals), dtype=bool)
+    cos_tolerance = math.cos(math.radians(5))
+    for face in order:
+        if taken[face]:
+            continue
+        group = (normals @ normals[face] > cos_tolerance) & ~taken
+        taken |= group
+        normal = normals[group].mean(0)
+        normal /= np.linalg.norm(normal)
+        support = mesh.vertices[hull.vertices]
+        on_plane = support[np.abs(support @ normal + offsets[face]) < tolerance]
+        if len(on_plane) < 3:
+            continue
+        u = np.cross(normal, np.eye(3)[np.argmin(np.abs(normal))])
+        u /= np.linalg.norm(u)
+        v = np.cross(normal, u)
+        polygon = np.stack([on_plane @ u, on_plane @ v], 1).astype(np.float32)
+        hull_2d = cv2.convexHull(polygon)
+        inside = cv2.pointPolygonTest(hull_2d, (float(centre @ u), float(centre @ v)), True)
+        if inside > 0.002:  # the centre of mass 2 mm inside the support: stable
+            area = float(cv2.contourArea(hull_2d))
+            poses.append((-normal, float(solid[group].sum()) * area))
+    if not poses:
+        raise ValueError("the mesh has no stable resting face")
+    poses = sorted(poses, key=lambda p: -p[1])[:most]
+    weights = np.array([w for _, w in poses])
+    return [up for up, _ in poses], weights / weights.sum()
