@@ -46,6 +46,7 @@ from symlit.synth.mesh_frame import (
 )
 from symlit.synth.scene import (
     ObjectClass,
+    RenderedFrame,
     SceneConfig,
     render_frame,
     sample_appearance,
@@ -184,6 +185,28 @@ def _write_png(path: Path, image: np.ndarray, compression: int = 1) -> None:
         raise OSError(f"{path}: could not write image")
 
 
+def write_frame(
+    stem: Path, frame: RenderedFrame, depth_factor: float, png_compression: int
+) -> None:
+    """A rendered frame's four YCB-Video files, ``<stem>-{color,depth,label}.png`` and
+    ``<stem>-meta.mat`` (with the renderer's own ``occlusion`` beside the usual fields)."""
+    _write_png(Path(f"{stem}-color.png"), frame.color, png_compression)
+    _write_png(Path(f"{stem}-depth.png"), frame.depth, png_compression)
+    _write_png(Path(f"{stem}-label.png"), frame.label)  # a few values: level 1 is enough
+    centres = frame.poses[:, :, 3] @ frame.intrinsics.T
+    write_meta(
+        Path(f"{stem}-meta.mat"),
+        {
+            "cls_indexes": frame.class_ids.reshape(-1, 1).astype(np.float64),
+            "poses": frame.poses.transpose(1, 2, 0),
+            "intrinsic_matrix": frame.intrinsics,
+            "factor_depth": np.array([[depth_factor]], dtype=np.float64),
+            "center": centres[:, :2] / centres[:, 2:],
+            "occlusion": frame.occlusion.reshape(-1, 1),
+        },
+    )
+
+
 @dataclass(frozen=True)
 class SceneJob:
     out: Path
@@ -233,22 +256,7 @@ def render_scene(
                 rng,
                 backdrop,
             )
-        stem = folder / f"{frame_number:06d}"
-        _write_png(Path(f"{stem}-color.png"), frame.color, job.png_compression)
-        _write_png(Path(f"{stem}-depth.png"), frame.depth, job.png_compression)
-        _write_png(Path(f"{stem}-label.png"), frame.label)  # a few values: level 1 is enough
-        centres = frame.poses[:, :, 3] @ intrinsics.T
-        write_meta(
-            Path(f"{stem}-meta.mat"),
-            {
-                "cls_indexes": frame.class_ids.reshape(-1, 1).astype(np.float64),
-                "poses": frame.poses.transpose(1, 2, 0),
-                "intrinsic_matrix": intrinsics,
-                "factor_depth": np.array([[config.depth_factor]], dtype=np.float64),
-                "center": centres[:, :2] / centres[:, 2:],
-                "occlusion": frame.occlusion.reshape(-1, 1),
-            },
-        )
+        write_frame(folder / f"{frame_number:06d}", frame, config.depth_factor, job.png_compression)
         frame_id = f"{job.scene:04d}/{frame_number:06d}"
         stats.extend(
             {"frame": frame_id, "class_id": int(c), "occlusion": float(o)}

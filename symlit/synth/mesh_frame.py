@@ -166,54 +166,64 @@ def render_meshes(
     ]
     parts += [plane.triangles() for plane in planes]
     scene = TriangleScene(parts)
-    rays = pixel_rays(intrinsics, height, width)
+    rays = pixel_rays(intrinsics, height, width).reshape(-1, 3)
     hits = scene.cast(np.zeros(3), rays)
-    hit = hits.hit
-    count = len(meshes)
-    albedo = np.zeros((height, width, 3))
-    normal = np.zeros((height, width, 3))
+    # Only the pixels that see something, grouped by what they see.
+    pixel = np.flatnonzero(hits.mesh >= 0)
+    pixel = pixel[np.argsort(hits.mesh[pixel].astype(np.int16), kind="stable")]  # radix sort
+    seen = hits.mesh[pixel]
+    bounds = np.searchsorted(seen, np.arange(len(meshes) + len(planes) + 1))
+    ray = rays[pixel].astype(np.float32)
+    depth = hits.depth[pixel].astype(np.float32)
+    view = ray / np.sqrt(np.einsum("pc,pc->p", ray, ray))[:, None]  # camera to surface
+    albedo = np.zeros((len(pixel), 3), dtype=np.float32)
+    normal = np.zeros((len(pixel), 3), dtype=np.float32)
     focal = float(intrinsics[0, 0])
+    count = len(meshes)
     for number in range(count + len(planes)):
-        pixels = hits.mesh == number
-        if not pixels.any():
+        span = slice(bounds[number], bounds[number + 1])
+        if span.start == span.stop:
             continue
-        face = hits.face[pixels]
-        weights = hits.barycentric[pixels]
-        corner_weights = np.stack([1 - weights[:, 0] - weights[:, 1], *weights.T], 1)
-        view = rays[pixels] / np.linalg.norm(rays[pixels], axis=1, keepdims=True)
         if number < count:
             item, rotation = meshes[number], poses[number][:, :3]
+            face = hits.face[pixel[span]]
+            weights = hits.barycentric[pixel[span]]
+            corner_weights = np.stack([1 - weights[:, 0] - weights[:, 1], *weights.T], 1)
             corners = item.normals[item.mesh.faces[face]]  # (P, 3 corners, 3)
             n = np.einsum("pk,pkc->pc", corner_weights, corners) @ rotation.T
             n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
             if item.pyramid is None:
-                albedo[pixels] = item.mesh.color
+                albedo[span] = item.mesh.color
             else:
                 uv = np.einsum("pk,pkc->pc", corner_weights, item.mesh.uv[face])
-                slant = np.maximum(np.abs((n * view).sum(1)), 0.2)
-                footprint = item.texel_density[face] * hits.depth[pixels] / (focal * slant)
-                albedo[pixels] = sample_mipmapped(item.pyramid, uv, footprint)
+                slant = np.maximum(np.abs((n * view[span]).sum(1)), 0.2)
+                footprint = item.texel_density[face] * depth[span] / (focal * slant)
+                albedo[span] = sample_mipmapped(item.pyramid, uv, footprint)
         else:
             plane = planes[number - count]
-            n = np.broadcast_to(plane.normal, view.shape).copy()
-            points = rays[pixels] * hits.depth[pixels][:, None] - plane.origin
+            n = np.broadcast_to(plane.normal, (span.stop - span.start, 3))
+            points = ray[span] * depth[span][:, None] - plane.origin
             uv = np.stack([points @ plane.u_axis, points @ plane.v_axis], 1) / plane.tile
-            albedo[pixels] = sample_bilinear(plane.texture, uv)
+            albedo[span] = sample_bilinear(plane.texture, uv)
         # Normals face the camera (the inside of a mug, a plane seen from below).
-        n = np.where(((n * view).sum(1) > 0)[:, None], -n, n)
-        normal[pixels] = n
-    points = rays[hit] * hits.depth[hit][:, None]
-    shadowed = np.zeros(hit.shape, dtype=bool)
+        flip = (n * view[span]).sum(1) > 0
+        normal[span] = np.where(flip[:, None], -n, n)
+    shadowed = np.zeros(len(pixel), dtype=bool)
     if light.intensity > 0 and light.shadow > 0:
-        starts = points + _SHADOW_OFFSET * normal[hit]
-        shadowed[hit] = scene.occluded(starts, np.broadcast_to(light.direction, starts.shape))
-    color = np.zeros((height, width, 3))
-    view = -rays[hit] / np.linalg.norm(rays[hit], axis=1, keepdims=True)
-    color[hit] = shade(albedo[hit], normal[hit], view, light, shadowed[hit])
-    slant = np.zeros((height, width))
-    slant[hit] = (normal[hit] * view).sum(1)
-    owner = np.where(hit & (hits.mesh < count), hits.mesh, -1)
-    return ShadedLayers(depth=hits.depth, owner=owner, color=color, slant=slant)
+        lit = np.flatnonzero(normal @ light.direction > 0)  # the others get no direct light
+        starts = ray[lit] * depth[lit, None] + _SHADOW_OFFSET * normal[lit]
+        shadowed[lit] = scene.occluded(starts, np.broadcast_to(light.direction, starts.shape))
+    color = np.zeros((height * width, 3), dtype=np.float32)
+    color[pixel] = shade(albedo, normal, -view, light, shadowed)
+    slant = np.zeros(height * width, dtype=np.float32)
+    slant[pixel] = -(normal * view).sum(1)
+    owner = np.where(hits.mesh < count, hits.mesh, -1)
+    return ShadedLayers(
+        depth=hits.depth.reshape(height, width),
+        owner=owner.reshape(height, width),
+        color=color.reshape(height, width, 3),
+        slant=slant.reshape(height, width),
+    )
 
 
 def shifted_labels(
@@ -266,7 +276,7 @@ def finish_frame(
         gain = rng.uniform(*config.saturation)
         grey = color.mean(-1, keepdims=True)
         color = grey + gain * (color - grey)
-    color = color * 255
+    color = (color * 255).astype(np.float32)
     if config.color_blur > 0:
         color = cv2.GaussianBlur(color, (0, 0), config.color_blur)
     if config.noise:

@@ -7,6 +7,7 @@ with direction ``(x, y, 1)``, so the hit distance Embree reports is the depth ``
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,9 +39,17 @@ class RayHits:
 
 
 def pixel_rays(intrinsics: np.ndarray, height: int, width: int) -> np.ndarray:
-    """(H, W, 3) camera-frame directions ``(x, y, 1)`` through the pixel centres."""
+    """(H, W, 3) camera-frame directions ``(x, y, 1)`` through the pixel centres (a
+    read-only array, shared by calls with the same camera)."""
+    key = (tuple(np.asarray(intrinsics, dtype=np.float64).ravel().tolist()), height, width)
+    return _pixel_rays(*key)
+
+
+@functools.lru_cache(maxsize=8)
+def _pixel_rays(intrinsics: tuple[float, ...], height: int, width: int) -> np.ndarray:
+    intrinsics = np.array(intrinsics).reshape(3, 3)
     cols, rows = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height))
-    return np.stack(
+    rays = np.stack(
         [
             (cols - intrinsics[0, 2]) / intrinsics[0, 0],
             (rows - intrinsics[1, 2]) / intrinsics[1, 1],
@@ -48,6 +57,8 @@ def pixel_rays(intrinsics: np.ndarray, height: int, width: int) -> np.ndarray:
         ],
         -1,
     )
+    rays.flags.writeable = False
+    return rays
 
 
 class TriangleScene:

@@ -13,6 +13,10 @@ import cv2
 import numpy as np
 
 
+#: Width of the sample maps handed to ``cv2.remap``.
+_REMAP_COLUMNS = 1024
+
+
 def texture_pyramid(texture: np.ndarray, levels: int = 6) -> list[np.ndarray]:
     """Float32 [0, 1] mip levels of an (H, W, 3) uint8 texture, full size first."""
     pyramid = [texture.astype(np.float32) / 255.0]
@@ -22,18 +26,20 @@ def texture_pyramid(texture: np.ndarray, levels: int = 6) -> list[np.ndarray]:
 
 
 def sample_bilinear(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """(N, C) bilinear samples of an (H, W, C) image at (N, 2) texture coordinates
-    (wrapped into [0, 1))."""
+    """(N, C) bilinear samples of an (H, W, C) float32 image at (N, 2) texture
+    coordinates, wrapping around its edges (a tiling texture)."""
+    if len(uv) == 0:
+        return np.zeros((0, image.shape[2]))
     height, width = image.shape[:2]
-    col = np.mod(uv[:, 0], 1.0) * width - 0.5
-    row = (1.0 - np.mod(uv[:, 1], 1.0)) * height - 0.5
-    c0, r0 = np.floor(col).astype(np.int64), np.floor(row).astype(np.int64)
-    fc, fr = (col - c0)[:, None], (row - r0)[:, None]
-    c1, r1 = np.mod(c0 + 1, width), np.mod(r0 + 1, height)
-    c0, r0 = np.mod(c0, width), np.mod(r0, height)
-    top = image[r0, c0] * (1 - fc) + image[r0, c1] * fc
-    bottom = image[r1, c0] * (1 - fc) + image[r1, c1] * fc
-    return top * (1 - fr) + bottom * fr
+    count = len(uv)
+    rows = -(-count // _REMAP_COLUMNS)  # remap's maps are images of under 2^15 rows
+    maps = np.zeros((2, rows * _REMAP_COLUMNS), dtype=np.float32)
+    # Wrapped into one tile first: remap's wrap border reaches only a tile beyond.
+    maps[0, :count] = np.mod(uv[:, 0] * width - 0.5, width)
+    maps[1, :count] = np.mod((1.0 - uv[:, 1]) * height - 0.5, height)
+    map_x, map_y = (m.reshape(rows, _REMAP_COLUMNS) for m in maps)
+    sampled = cv2.remap(image, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+    return sampled.reshape(rows * _REMAP_COLUMNS, -1)[:count].astype(np.float64)
 
 
 def sample_mipmapped(pyramid: list[np.ndarray], uv: np.ndarray, footprint: np.ndarray):
@@ -138,15 +144,15 @@ def shade(
 ) -> np.ndarray:
     """(N, 3) colours of (N, 3) albedos with (N, 3) unit normals facing the camera, (N, 3)
     unit directions towards the camera and (N,) bool shadows (unclipped)."""
-    lit = light.intensity * (1.0 - light.shadow * shadowed)
-    diffuse = np.clip(normals @ light.direction, 0.0, None) * lit
-    halfway = view + light.direction
-    halfway /= np.maximum(np.linalg.norm(halfway, axis=1, keepdims=True), 1e-12)
-    highlight = np.clip((normals * halfway).sum(1), 0.0, None) ** light.shininess
-    highlight = highlight * light.specular * lit
-    colour = albedo * (light.ambient + diffuse[:, None]) * light.color
-    colour = colour + highlight[:, None] * light.color
-    return colour * light.exposure * light.white_balance
+    direction = light.direction.astype(albedo.dtype)
+    lit = light.intensity * (1.0 - light.shadow * shadowed.astype(albedo.dtype))
+    diffuse = np.clip(normals @ direction, 0.0, None) * lit
+    halfway = view + direction
+    halfway /= np.maximum(np.sqrt(np.einsum("pc,pc->p", halfway, halfway)), 1e-12)[:, None]
+    highlight = np.clip(np.einsum("pc,pc->p", normals, halfway), 0.0, None) ** light.shininess
+    highlight = highlight * (light.specular * lit)
+    gain = (light.color * light.exposure * light.white_balance).astype(albedo.dtype)
+    return (albedo * (light.ambient + diffuse)[:, None] + highlight[:, None]) * gain
 
 
 def procedural_texture(rng: np.random.Generator, size: int = 256) -> np.ndarray:
