@@ -2,7 +2,8 @@
 their digital twins, and on the two mixes of real and twin colour and depth.
 
     python benchmarks/twin_gap.py --ckpt CKPT [--root ../shared/ycb] \
-        [--list image_sets/real_val.txt] [--twins DIR] [--seeds 0 1 2]
+        [--list image_sets/real_val.txt] [--twins DIR] [--seeds 0 1 2] \
+        [--figure docs/twin_frame.png --figure-frame data/0002/000009]
 
 The twins are rendered by ``python -m symlit.synth twin`` (into ``--twins``, or a
 temporary folder) unless ``--twins`` already holds them. Five datasets in the YCB-Video
@@ -17,6 +18,8 @@ Each is scored by ``python -m symlit.evaluate`` for the network alone
 (``inference.verification.templates=null``) and the paper's fusion (``inference=paper``),
 at each seed; the table gives all-bin and per-bin PxR at 1 cm (means over the seeds).
 Twins of frames measured on are for this diagnosis only: never train on them.
+``--figure`` draws one frame beside its twin: colour above, depth below (the same scale,
+black where missing).
 """
 
 from __future__ import annotations
@@ -29,9 +32,10 @@ import sys
 import tempfile
 from pathlib import Path
 
+import cv2
 import numpy as np
 
-from symlit.data.ycb import read_frame_list
+from symlit.data.ycb import normalise_frame_id, read_frame, read_frame_list
 
 #: (name, colour from, depth from, labels from); "real" or "twin".
 VARIANTS = (
@@ -64,6 +68,28 @@ def lay_out(out: Path, sources: dict[str, Path], frames: list[str], listing: str
             (out / f"{frame_id}-{suffix}").symlink_to(target)
 
 
+def draw_pair(real_root: Path, twin_root: Path, frame_id: str, path: Path) -> None:
+    """A frame (left) beside its twin (right): colour above, depth below, half size."""
+    real, twin = read_frame(real_root, frame_id), read_frame(twin_root, frame_id)
+    valid = real.depth[real.depth > 0]
+    low, high = np.percentile(valid, 1), np.percentile(valid, 99)
+
+    def depth_image(depth: np.ndarray) -> np.ndarray:
+        scaled = np.clip((depth - low) / (high - low), 0, 1)
+        coloured = cv2.applyColorMap((255 * (1 - scaled)).astype(np.uint8), cv2.COLORMAP_VIRIDIS)
+        return np.where((depth > 0)[..., None], coloured, 0)
+
+    rows = [
+        np.concatenate([real.color[..., ::-1], twin.color[..., ::-1]], 1),
+        np.concatenate([depth_image(real.depth), depth_image(twin.depth)], 1),
+    ]
+    image = np.concatenate(rows, 0)
+    image = cv2.resize(image, (image.shape[1] // 2, image.shape[0] // 2), cv2.INTER_AREA)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), image)
+    print(f"wrote {path} ({frame_id}: real left, twin right)")
+
+
 def evaluate(ckpt: Path, root: Path, listing: str, overrides: list[str], out: Path) -> dict:
     command = [
         sys.executable,
@@ -92,6 +118,8 @@ def main() -> None:
     parser.add_argument("--list", default="image_sets/real_val.txt")
     parser.add_argument("--twins", type=Path, default=None)
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
+    parser.add_argument("--figure", type=Path, default=None)
+    parser.add_argument("--figure-frame", default=None, help="default: the list's first")
     args = parser.parse_args()
     root = args.root.resolve()
     frames = read_frame_list(root / args.list)
@@ -114,6 +142,9 @@ def main() -> None:
                 env={**os.environ, "PYTHONUNBUFFERED": "1"},
             )
         sources = {"real": root, "twin": twins.resolve()}
+        if args.figure is not None:
+            frame_id = args.figure_frame or frames[0]
+            draw_pair(root, twins, normalise_frame_id(frame_id), args.figure)
         rows: dict[tuple[str, str], list[dict]] = {}
         for number, (name, colour, depth, label) in enumerate(VARIANTS):
             variant = scratch / f"variant{number}"

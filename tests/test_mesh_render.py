@@ -198,3 +198,25 @@ def test_textured_renders_read_back_through_the_reader(ycb_root: Path, tmp_path:
     # Textured colour: more than a few flat shades on an object.
     pixels = frame.label == seen[0]
     assert frame.color[pixels].std(0).mean() > 5
+
+
+def test_the_projector_shadow_lies_beside_the_object_away_from_the_projector():
+    """A square in front of a wall, the projector 7.5 cm to the camera's right: the wall
+    pixels the square hides from the projector form a band on the square's left, and
+    nothing else loses the projector."""
+    wall = np.array([[-2.0, -2.0, 1.2], [2.0, -2.0, 1.2], [2.0, 2.0, 1.2], [-2.0, 2.0, 1.2]])
+    square = np.array([[-0.1, -0.1, 0.8], [0.1, -0.1, 0.8], [0.1, 0.1, 0.8], [-0.1, 0.1, 0.8]])
+    faces = np.array([[0, 1, 2], [0, 2, 3]])
+    meshes = [RenderMesh.prepare(TexturedMesh(v, faces, None, None)) for v in (square, wall)]
+    poses = np.repeat(np.concatenate([np.eye(3), np.zeros((3, 1))], 1)[None], 2, 0)
+    layers = render_meshes(
+        meshes, poses, [], INTRINSICS, 240, 320, Light.flat(), projector=np.array([0.075, 0, 0])
+    )
+    assert not layers.unlit[layers.owner == 0].any()
+    rows, cols = np.nonzero(layers.unlit)
+    square_cols = np.nonzero(layers.owner == 0)[1]
+    # The wall point x_w whose line to the projector grazes the square's left edge
+    # (x = -0.1 at z = 0.8) has x_w + (0.075 - x_w) / 3 = -0.1, x_w = -0.1875: its column
+    # is fx x_w / 1.2 = -81.25 px from cx, the edge's fx (-0.1) / 0.8 = -65 px.
+    assert cols.max() < square_cols.min() + 1
+    assert abs((square_cols.min() - cols.min()) - 16.25) <= 2

@@ -22,8 +22,8 @@ texture_amplitude: 0.0       # 8-bit levels: smooth random surface texture (0: f
 texture_wavelength: [0.01, 0.1]  # m: the texture's wavelengths
 depth_factor: 10000          # depth PNG units per metre (YCB-Video's)
 # Textured meshes only (data.meshes_root; the surfels keep one fixed light):
-light_intensity: [0.45, 1.0]     # the directional light's strength
-ambient: [0.25, 0.6]             # the ambient light's
+light_intensity: [0.5, 1.2]      # the directional light's strength
+ambient: [0.2, 0.5]               # the ambient light's
 specular: [0.0, 0.4]             # the highlight's
 exposure: [0.8, 1.25]            # the camera's gain
 light_color_jitter: 0.06         # std of the light's colour about white
@@ -31,5 +31,7 @@ white_balance_jitter: 0.05       # std of the camera's channel gains about 1
 floor_drop: 0.75                 # m: the floor beyond the table lies this far below it
 label_shift: 2                   # px: each object's label mask shifted by up to this either way
 color_blur: 0.6                  # px: std of the optics' blur of the colour
-saturation: [1.0, 1.5]           # the camera's colour saturation gain
-grazing_cosine: 0.3              # 80 % of pixels seen at a cosine below this lose their depth
+saturation: [1.1, 1.7]           # the camera's colour saturation gain
+grazing_cosine: 0.3              # 80 % of pixels seen at a cosine below this lose their depth,
+dark_albedo: 0.08                # and of pixels whose grey albedo is below this
+projector_baseline: 0.075        # m: the depth projector's offset along x (its shadows have no depth)

@@ -98,14 +98,19 @@ class ShadedLayers:
         depth: (H, W) float64 metres, ``inf`` where nothing was hit.
         owner: (H, W) int64 object index, -1 for the background (planes) and nothing.
         color: (H, W, 3) float64 RGB, unclipped.
-        slant: (H, W) float64 |cosine| between each pixel's ray and surface normal (0
+        slant: (H, W) float32 |cosine| between each pixel's ray and surface normal (0
             where nothing was hit).
+        albedo: (H, W) float32 the surface's grey albedo (mean of its RGB), 0 where none.
+        unlit: (H, W) bool, the points the depth sensor's projector cannot reach (hidden
+            from it by the scene); all False without a projector.
     """
 
     depth: np.ndarray
     owner: np.ndarray
     color: np.ndarray
     slant: np.ndarray
+    albedo: np.ndarray
+    unlit: np.ndarray
 
 
 def _face_texel_density(mesh: TexturedMesh, texture_size: int) -> np.ndarray:
@@ -149,6 +154,7 @@ def render_meshes(
     height: int,
     width: int,
     light: Light,
+    projector: np.ndarray | None = None,
 ) -> ShadedLayers:
     """Ray-cast posed meshes and background planes and shade what each pixel sees.
 
@@ -159,6 +165,8 @@ def render_meshes(
         intrinsics: (3, 3) camera matrix.
         height, width: image size, pixels.
         light: the light, camera frame.
+        projector: (3,) where a structured-light depth sensor's projector sits, camera
+            frame, metres (None: no projector shadows).
     """
     parts = [
         (item.mesh.vertices @ pose[:, :3].T + pose[:, 3], item.mesh.faces)
@@ -217,12 +225,22 @@ def render_meshes(
     color[pixel] = shade(albedo, normal, -view, light, shadowed)
     slant = np.zeros(height * width, dtype=np.float32)
     slant[pixel] = -(normal * view).sum(1)
+    grey = np.zeros(height * width, dtype=np.float32)
+    grey[pixel] = albedo.mean(1)
+    unlit = np.zeros(height * width, dtype=bool)
+    if projector is not None:
+        surface = ray * depth[:, None] + _SHADOW_OFFSET * normal
+        towards = projector - surface
+        length = np.sqrt(np.einsum("pc,pc->p", towards, towards))
+        unlit[pixel] = scene.occluded_within(surface, towards / length[:, None], length)
     owner = np.where(hits.mesh < count, hits.mesh, -1)
     return ShadedLayers(
         depth=hits.depth.reshape(height, width),
         owner=owner.reshape(height, width),
         color=color.reshape(height, width, 3),
         slant=slant.reshape(height, width),
+        albedo=grey.reshape(height, width),
+        unlit=unlit.reshape(height, width),
     )
 
 
@@ -281,9 +299,11 @@ def finish_frame(
         color = cv2.GaussianBlur(color, (0, 0), config.color_blur)
     if config.noise:
         depth = sensor_depth(layers.depth, config, rng)
-        # Structured light returns nothing from surfaces seen at grazing angles.
-        grazing = (layers.slant < config.grazing_cosine) & np.isfinite(layers.depth)
-        depth = np.where(grazing & (rng.uniform(size=depth.shape) < 0.8), 0.0, depth)
+        # Structured light returns nothing where its projector's pattern does not reach,
+        # and little from surfaces seen at grazing angles or too dark to reflect it.
+        faint = (layers.slant < config.grazing_cosine) | (layers.albedo < config.dark_albedo)
+        faint &= np.isfinite(layers.depth) & (rng.uniform(size=depth.shape) < 0.8)
+        depth = np.where(faint | layers.unlit, 0.0, depth)
         color = color + rng.normal(0, config.color_noise, color.shape)
     else:
         depth = np.where(np.isfinite(layers.depth), layers.depth, 0.0)
@@ -298,6 +318,14 @@ def finish_frame(
         intrinsics=intrinsics,
         occlusion=occlusion,
     )
+
+
+def projector_position(config: SceneConfig) -> np.ndarray | None:
+    """The depth sensor's projector, camera frame: ``config.projector_baseline`` along x
+    (None without sensor noise or a baseline)."""
+    if not config.noise or config.projector_baseline == 0:
+        return None
+    return np.array([config.projector_baseline, 0.0, 0.0])
 
 
 def scene_light(world_to_camera: np.ndarray, config: SceneConfig, rng) -> Light:
@@ -351,6 +379,7 @@ def render_mesh_frame(
         config.height,
         config.width,
         light,
+        projector_position(config),
     )
     return finish_frame(classes, layout.classes, poses, layers, intrinsics, config, rng)
 

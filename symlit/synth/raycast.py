@@ -115,12 +115,19 @@ class TriangleScene:
     ) -> np.ndarray:
         """(...,) bool: whether anything lies along each ray within ``distance`` (shadows)."""
         shape = directions.shape[:-1]
+        return self.occluded_within(origins, directions, np.full(shape, distance))
+
+    def occluded_within(
+        self, origins: np.ndarray, directions: np.ndarray, distances: np.ndarray
+    ) -> np.ndarray:
+        """(...,) bool: whether anything lies along each ray within its own distance (in
+        units of its direction), e.g. between a surface point and a light source."""
+        shape = directions.shape[:-1]
         origins = np.broadcast_to(origins, directions.shape).reshape(-1, 3)
-        count = int(np.prod(shape))
         blocked = self._scene.run(
             np.ascontiguousarray(origins, dtype=np.float32),
             np.ascontiguousarray(directions.reshape(-1, 3), dtype=np.float32),
-            dists=np.full(count, distance, dtype=np.float32),
+            dists=np.ascontiguousarray(np.reshape(distances, -1), dtype=np.float32),
             query="OCCLUDED",
         )
         return (np.asarray(blocked) >= 0).reshape(shape)

@@ -68,8 +68,12 @@ class SceneConfig:
             pixels either way (real labels come from annotated poses, slightly off).
         color_blur: standard deviation of the optics' blur of the colour, pixels.
         saturation: range of the camera's colour saturation gain (1: none).
-        grazing_cosine: with ``noise``, 80 % of the pixels whose surface is seen at a
-            cosine below this lose their depth (structured light misses such surfaces).
+        grazing_cosine, dark_albedo: with ``noise``, 80 % of the pixels whose surface is
+            seen at a cosine below ``grazing_cosine`` or whose grey albedo is below
+            ``dark_albedo`` lose their depth (structured light misses such surfaces).
+        projector_baseline: with ``noise``, the depth sensor's projector sits this far
+            along the camera's x axis, metres: what it cannot reach has no depth (the
+            bands beside objects' edges of real frames; 0: none).
         visibility_tolerance: depth tolerance of the renderer's own visibility, metres.
         depth_factor: depth PNG units per metre.
         cameras: camera matrices to draw from, one per scene (both of YCB-Video's).
@@ -105,6 +109,8 @@ class SceneConfig:
     color_blur: float
     saturation: tuple[float, float]
     grazing_cosine: float
+    dark_albedo: float
+    projector_baseline: float
     visibility_tolerance: float
     depth_factor: int
     cameras: tuple = YCB_INTRINSICS

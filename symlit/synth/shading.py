@@ -12,7 +12,6 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-
 #: Width of the sample maps handed to ``cv2.remap``.
 _REMAP_COLUMNS = 1024
 

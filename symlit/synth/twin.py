@@ -24,6 +24,7 @@ from symlit.synth.mesh_frame import (
     RenderMesh,
     TexturedPlane,
     finish_frame,
+    projector_position,
     render_meshes,
     sample_backdrop,
     scene_light,
@@ -136,6 +137,7 @@ def render_twin(
         height,
         width,
         light,
+        projector_position(config),
     )
     return finish_frame(classes, class_indices, meta.poses, layers, meta.intrinsics, config, rng)
 
