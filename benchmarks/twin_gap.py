@@ -25,7 +25,6 @@ black where missing).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import subprocess
 import sys
@@ -34,6 +33,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from seeds import BINS, evaluate
 
 from symlit.data.ycb import normalise_frame_id, read_frame, read_frame_list
 
@@ -49,7 +49,6 @@ MODES = (
     ("network alone", ["inference.verification.templates=null"]),
     ("paper's fusion", ["inference=paper"]),
 )
-BINS = ("occ_lt60", "occ_60_80", "occ_ge80", "all")
 
 
 def lay_out(out: Path, sources: dict[str, Path], frames: list[str], listing: str, pick) -> None:
@@ -88,27 +87,6 @@ def draw_pair(real_root: Path, twin_root: Path, frame_id: str, path: Path) -> No
     path.parent.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(path), image)
     print(f"wrote {path} ({frame_id}: real left, twin right)")
-
-
-def evaluate(ckpt: Path, root: Path, listing: str, overrides: list[str], out: Path) -> dict:
-    command = [
-        sys.executable,
-        "-m",
-        "symlit.evaluate",
-        f"ckpt_path={ckpt}",
-        "data=ycb",
-        f"data.root={root}",
-        f"data.test_list=image_sets/{Path(listing).name}",
-        f"out={out}",
-        "figures=0",
-        "metrics=[]",
-        *overrides,
-    ]
-    subprocess.run(command, check=True, stdout=subprocess.DEVNULL)
-    metrics = json.loads((out / "metrics.json").read_text())
-    if metrics.get("skipped"):
-        print(f"  skipped frames in {root}: {metrics['skipped']}")
-    return {b: metrics[b]["0.01"]["pxr"] for b in BINS}
 
 
 def main() -> None:
@@ -154,9 +132,14 @@ def main() -> None:
             for mode, overrides in MODES:
                 for seed in args.seeds:
                     out = scratch / f"eval{number}_{mode[:4]}_{seed}"
-                    figures = evaluate(
-                        args.ckpt, variant, args.list, [*overrides, f"seed={seed}"], out
-                    )
+                    data = [
+                        "data=ycb",
+                        f"data.root={variant}",
+                        f"data.test_list=image_sets/{Path(args.list).name}",
+                        "metrics=[]",
+                    ]
+                    table = evaluate(args.ckpt, [*data, *overrides, f"seed={seed}"], out)
+                    figures = {b: table[b]["pxr"] for b in BINS}
                     rows.setdefault((name, mode), []).append(figures)
                     print(f"{name} / {mode} / seed {seed}: {figures}", flush=True)
     print(f"\nPxR at 1 cm, mean of seeds {args.seeds} (< 60 / 60-80 / >= 80 % / all):")

@@ -14,9 +14,10 @@ from symlit.data.meshes import TexturedMesh, read_textured_mesh
 from symlit.errors import DatasetError, instantiate
 from symlit.paths import CONFIG_DIR
 from symlit.synth import generate_dataset
-from symlit.synth.mesh_frame import RenderMesh, render_meshes, stable_rest_axes
+from symlit.synth.mesh_frame import RenderMesh, render_meshes
 from symlit.synth.raycast import TriangleScene, pixel_rays
 from symlit.synth.shading import Light
+from symlit.synth.shapes import stable_rest_axes
 from symlit.synth.twin import fit_support_plane, render_twins
 
 INTRINSICS = np.array([[520.0, 0.0, 161.3], [0.0, 515.0, 118.7], [0.0, 0.0, 1.0]])
@@ -131,7 +132,7 @@ def test_mesh_reader_reads_triangles_and_names_bad_files(tmp_path: Path):
     with pytest.raises(DatasetError, match="face 1 has 4 corners"):
         read_textured_mesh(obj)
     obj.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 7\n")
-    with pytest.raises(DatasetError, match="span 1..7, expected 1..3"):
+    with pytest.raises(DatasetError, match=r"span 1\.\.7, expected 1\.\.3"):
         read_textured_mesh(obj)
     with pytest.raises(DatasetError, match="file not found"):
         read_textured_mesh(tmp_path / "missing.obj")
@@ -213,7 +214,7 @@ def test_the_projector_shadow_lies_beside_the_object_away_from_the_projector():
         meshes, poses, [], INTRINSICS, 240, 320, Light.flat(), projector=np.array([0.075, 0, 0])
     )
     assert not layers.unlit[layers.owner == 0].any()
-    rows, cols = np.nonzero(layers.unlit)
+    cols = np.nonzero(layers.unlit)[1]
     square_cols = np.nonzero(layers.owner == 0)[1]
     # The wall point x_w whose line to the projector grazes the square's left edge
     # (x = -0.1 at z = 0.8) has x_w + (0.075 - x_w) / 3 = -0.1, x_w = -0.1875: its column

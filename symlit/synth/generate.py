@@ -42,7 +42,6 @@ from symlit.synth.mesh_frame import (
     RenderMesh,
     render_mesh_frame,
     sample_backdrop,
-    stable_rest_axes,
 )
 from symlit.synth.scene import (
     ObjectClass,
@@ -53,7 +52,7 @@ from symlit.synth.scene import (
     sample_camera,
     sample_layout,
 )
-from symlit.synth.shapes import PointModel, procedural_library
+from symlit.synth.shapes import PointModel, procedural_library, stable_rest_axes
 
 #: Bump when the generator's output changes for the same parameters (invalidates caches).
 GENERATOR_VERSION = 1

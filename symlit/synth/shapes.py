@@ -12,9 +12,11 @@ import math
 from dataclasses import dataclass, field
 from itertools import pairwise
 
+import cv2
 import numpy as np
-from scipy.spatial import cKDTree
+from scipy.spatial import ConvexHull, cKDTree
 
+from symlit.data.meshes import TexturedMesh
 from symlit.data.ycb import SymmetryAnnotation
 
 
@@ -374,3 +376,67 @@ def procedural_library() -> list[ProceduralShape]:
             (0.3, 0.3, 0.3),
         ),
     ]
+
+
+def stable_rest_axes(
+    mesh: TexturedMesh, most: int = 8, tolerance: float = 0.002
+) -> tuple[list[np.ndarray], np.ndarray]:
+    """The object-frame "up" directions a mesh can rest in on a table, with weights.
+
+    A face of the convex hull is a resting face when the centre of mass (of the solid,
+    from the mesh's signed tetrahedra; the vertices' mean for an open mesh) projects
+    inside its support polygon (the hull's vertices within ``tolerance`` of its plane).
+    Faces whose normals lie within 5 degrees of each other are one pose. Each pose is
+    weighted by the solid angle its faces subtend from the centre of mass (the chance
+    that a dropped object lands on them) times its support polygon's area (people set
+    objects down on their broad faces: a can and a pitcher stand more often than they
+    lie); the ``most`` likeliest are kept.
+
+    Returns:
+        up: unit vectors (minus the resting face's outward normal), likeliest first.
+        weights: (K,) their probabilities.
+    """
+    corners = mesh.vertices[mesh.faces]
+    volumes = np.einsum("fi,fi->f", corners[:, 0], np.cross(corners[:, 1], corners[:, 2])) / 6
+    if abs(volumes.sum()) > 1e-9:
+        centre = (volumes[:, None] * corners.sum(1) / 4).sum(0) / volumes.sum()
+    else:
+        centre = mesh.vertices.mean(0)
+    hull = ConvexHull(mesh.vertices)
+    normals, offsets = hull.equations[:, :3], hull.equations[:, 3]
+    triangles = mesh.vertices[hull.simplices] - centre
+    # Solid angle of each hull triangle from the centre (Van Oosterom and Strackee).
+    a, b, c = (triangles[:, k] for k in range(3))
+    la, lb, lc = (np.linalg.norm(x, axis=1) for x in (a, b, c))
+    numerator = np.abs(np.einsum("fi,fi->f", a, np.cross(b, c)))
+    denominator = la * lb * lc + (a * b).sum(1) * lc + (a * c).sum(1) * lb + (b * c).sum(1) * la
+    solid = 2 * np.arctan2(numerator, denominator)
+    poses: list[tuple[np.ndarray, float]] = []
+    order = np.argsort(-solid)
+    taken = np.zeros(len(normals), dtype=bool)
+    cos_tolerance = math.cos(math.radians(5))
+    for face in order:
+        if taken[face]:
+            continue
+        group = (normals @ normals[face] > cos_tolerance) & ~taken
+        taken |= group
+        normal = normals[group].mean(0)
+        normal /= np.linalg.norm(normal)
+        support = mesh.vertices[hull.vertices]
+        on_plane = support[np.abs(support @ normal + offsets[face]) < tolerance]
+        if len(on_plane) < 3:
+            continue
+        u = np.cross(normal, np.eye(3)[np.argmin(np.abs(normal))])
+        u /= np.linalg.norm(u)
+        v = np.cross(normal, u)
+        polygon = np.stack([on_plane @ u, on_plane @ v], 1).astype(np.float32)
+        hull_2d = cv2.convexHull(polygon)
+        inside = cv2.pointPolygonTest(hull_2d, (float(centre @ u), float(centre @ v)), True)
+        if inside > 0.002:  # the centre of mass 2 mm inside the support: stable
+            area = float(cv2.contourArea(hull_2d))
+            poses.append((-normal, float(solid[group].sum()) * area))
+    if not poses:
+        raise ValueError("the mesh has no stable resting face")
+    poses = sorted(poses, key=lambda p: -p[1])[:most]
+    weights = np.array([w for _, w in poses])
+    return [up for up, _ in poses], weights / weights.sum()
