@@ -1,6 +1,6 @@
 """Table 1 of one checkpoint over several seeds: each bin's PxR at 1 cm and their mean.
 
-    python benchmarks/seeds.py --ckpt CKPT [--seeds 0 1 2] [--start-seeds] \
+    python benchmarks/seeds.py --ckpt CKPT [--seeds 0,1,2] [--start-seeds] \
         [evaluate overrides, e.g. data=ycb data.root=../shared/ycb \
          data.test_list=image_sets/real_val.txt inference.verification.templates=null]
 
@@ -21,6 +21,11 @@ from pathlib import Path
 import numpy as np
 
 BINS = ("occ_lt60", "occ_60_80", "occ_ge80", "all")
+
+
+def seed_list(text: str) -> list[int]:
+    """``"0,1,2"`` as [0, 1, 2]."""
+    return [int(part) for part in text.split(",") if part.strip()]
 
 
 def evaluate(ckpt: Path, overrides: list[str], out: Path) -> dict[str, dict[str, float]]:
@@ -45,7 +50,7 @@ def evaluate(ckpt: Path, overrides: list[str], out: Path) -> dict[str, dict[str,
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ckpt", type=Path, required=True)
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--seeds", type=seed_list, default=[0, 1, 2], help="e.g. 0,1,2")
     parser.add_argument("--start-seeds", action="store_true")
     parser.add_argument("--out", type=Path, default=None, help="keep each run's folder here")
     args, overrides = parser.parse_known_args()

@@ -2,7 +2,7 @@
 their digital twins, and on the two mixes of real and twin colour and depth.
 
     python benchmarks/twin_gap.py --ckpt CKPT [--root ../shared/ycb] \
-        [--list image_sets/real_val.txt] [--twins DIR] [--seeds 0 1 2] \
+        [--list image_sets/real_val.txt] [--twins DIR] [--seeds 0,1,2] \
         [--figure docs/twin_frame.png --figure-frame data/0002/000009]
 
 The twins are rendered by ``python -m symlit.synth twin`` (into ``--twins``, or a
@@ -33,7 +33,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from seeds import BINS, evaluate
+from seeds import BINS, evaluate, seed_list
 
 from symlit.data.ycb import normalise_frame_id, read_frame, read_frame_list
 
@@ -95,7 +95,7 @@ def main() -> None:
     parser.add_argument("--root", type=Path, default=Path("../shared/ycb"))
     parser.add_argument("--list", default="image_sets/real_val.txt")
     parser.add_argument("--twins", type=Path, default=None)
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0])
+    parser.add_argument("--seeds", type=seed_list, default=[0], help="e.g. 0,1,2")
     parser.add_argument("--figure", type=Path, default=None)
     parser.add_argument("--figure-frame", default=None, help="default: the list's first")
     args = parser.parse_args()

@@ -1,8 +1,10 @@
 # @package _global_
 # Train on renders of the shared YCB-Video objects' textured meshes for real YCB-Video
 # frames (python -m symlit.train experiment=ycb): ray-cast depth and labels, texture-mapped
-# colour under random lights on textured tables (scene=textured); best.ckpt by the
-# verified planes' validation AP at 1 cm. Measure on the real frames with
+# colour under random lights on textured tables (scene=textured); best.ckpt by
+# val/quality (the network's own on-plane AUROC and normal error: the verified planes'
+# validation AP chose networks that were worse alone on the real frames,
+# docs/results.md). Measure on the real frames with
 #   python -m symlit.evaluate ckpt_path=RUN/checkpoints/best.ckpt data=ycb \
 #       data.root=../shared/ycb data.test_list=image_sets/real_val.txt
 # One head shared by the classes did better on the real frames than the paper's per-class
@@ -19,6 +21,3 @@ model:
     per_class_heads: false   # class-agnostic heads (the class prior stays in the verification)
 trainer:
   max_epochs: 14             # see docs/results.md, Training, for the time
-callbacks:
-  model_checkpoint:
-    monitor: val_planes/all/ap@0.01
