@@ -1,7 +1,8 @@
 """How real RGB-D frames differ from renders: depth holes, noise, quantisation, colour, edges.
 
     python benchmarks/sensor_gap.py --real ../shared/ycb --real-list image_sets/real_val.txt \
-        --synth <cache_dir>/synth/<hash> [--synth-list image_sets/val.txt] [--frames 40]
+        --synth <cache_dir>/synth/<hash> [--synth-list image_sets/val.txt] [--frames 40] \
+        [--real-twins DIR]
 
 Per instance (label pixels, at least 50), over the frames of each list:
 
@@ -14,7 +15,13 @@ Per instance (label pixels, at least 50), over the frames of each list:
 - ``edge``: share of the label's boundary pixels whose depth lies more than 2 cm from the
   instance's median depth (label edges that do not follow depth edges);
 - ``colour std`` and ``saturation``: spread of the instance's colours (8-bit levels, mean
-  over channels) and its mean HSV saturation.
+  over channels) and its mean HSV saturation;
+- ``off twin`` (real frames, with ``--real-twins``: their digital twins from
+  ``python -m symlit.synth twin``, which draw each object at its annotated pose): share of
+  the instance's label pixels with depth in both whose depth lies more than 1 cm from the
+  twin's. The twin's depth is where the annotated pose puts the object, so this is how far
+  the labels (drawn from those poses) bleed off what the sensor saw; the renders' own
+  figure is ``benchmarks/label_bleed.py``'s.
 
 Prints the median of each over the instances of both sources.
 """
@@ -57,17 +64,25 @@ def instance_statistics(color: np.ndarray, depth: np.ndarray, mask: np.ndarray) 
     }
 
 
-def source_statistics(root: Path, frame_list: str, frames: int) -> dict[str, list[float]]:
+def source_statistics(
+    root: Path, frame_list: str, frames: int, twins: Path | None = None
+) -> dict[str, list[float]]:
     """Every instance's statistics over the first ``frames`` frames of a list."""
     classes = len((root / "classes.txt").read_text().split())
     table: dict[str, list[float]] = {}
     for frame_id in read_frame_list(root / frame_list)[:frames]:
         frame = read_frame(root, frame_id, classes)
+        twin = None if twins is None else read_frame(twins, frame_id, classes, load_color=False)
         for class_id in frame.meta.class_ids.tolist():
             mask = frame.label == class_id
             if mask.sum() < 50:
                 continue
-            for key, value in instance_statistics(frame.color, frame.depth, mask).items():
+            statistics_ = instance_statistics(frame.color, frame.depth, mask)
+            if twin is not None:
+                both = mask & (frame.depth > 0) & (twin.depth > 0)
+                off = both & (np.abs(frame.depth - twin.depth) > 0.01)
+                statistics_["off twin"] = off.sum() / max(both.sum(), 1)
+            for key, value in statistics_.items():
                 table.setdefault(key, []).append(float(value))
     return table
 
@@ -79,14 +94,15 @@ def main() -> None:
     parser.add_argument("--synth", type=Path, required=True)
     parser.add_argument("--synth-list", default="image_sets/val.txt")
     parser.add_argument("--frames", type=int, default=40)
+    parser.add_argument("--real-twins", type=Path, default=None)
     args = parser.parse_args()
-    real = source_statistics(args.real, args.real_list, args.frames)
+    real = source_statistics(args.real, args.real_list, args.frames, args.real_twins)
     synth = source_statistics(args.synth, args.synth_list, args.frames)
     print(f"instances: real {len(real['holes'])}, renders {len(synth['holes'])} (medians)")
     print(f"{'':12s} {'real':>8s} {'renders':>8s}")
     for key in real:
         finite_real = [v for v in real[key] if np.isfinite(v)]
-        finite_synth = [v for v in synth[key] if np.isfinite(v)]
+        finite_synth = [v for v in synth.get(key, [np.nan]) if np.isfinite(v)] or [np.nan]
         print(
             f"{key:12s} {statistics.median(finite_real):8.3f} "
             f"{statistics.median(finite_synth):8.3f}"

@@ -17,7 +17,8 @@ meshes_root: ${root}/meshes  # <class>/textured.obj, in the models' frame
 seed: 0
 scene:
   visibility_tolerance: ${reader.visibility_tolerance}
-  label_shift: 0             # the real labels are drawn from the same poses: exact masks
+  label_translation: 0.0     # the real labels are drawn from the same poses: exact masks
+  label_rotation_deg: 0.0
 
 hydra:
   run:

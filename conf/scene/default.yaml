@@ -29,7 +29,8 @@ exposure: [0.8, 1.25]            # the camera's gain
 light_color_jitter: 0.06         # std of the light's colour about white
 white_balance_jitter: 0.05       # std of the camera's channel gains about 1
 floor_drop: 0.75                 # m: the floor beyond the table lies this far below it
-label_shift: 2                   # px: each object's label mask shifted by up to this either way
+label_translation: 0.0015        # m: labels drawn from poses this far off (std per axis),
+label_rotation_deg: 0.75         # and turned by this (std): real labels come from annotated poses
 color_blur: 0.6                  # px: std of the optics' blur of the colour
 saturation: [1.1, 1.7]           # the camera's colour saturation gain
 grazing_cosine: 0.3              # 80 % of pixels seen at a cosine below this lose their depth,

@@ -12,8 +12,10 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+import torch
 
 from symlit.data.meshes import TexturedMesh
+from symlit.geometry import axis_angle_rotations
 from symlit.synth.raycast import TriangleScene, pixel_rays
 from symlit.synth.scene import (
     ObjectClass,
@@ -243,27 +245,35 @@ def render_meshes(
     )
 
 
-def shifted_labels(
-    owner: np.ndarray,
-    depth: np.ndarray,
-    class_ids: np.ndarray,
-    max_shift: int,
-    rng: np.random.Generator,
+def annotated_poses(
+    poses: np.ndarray, translation: float, rotation_deg: float, rng: np.random.Generator
 ) -> np.ndarray:
-    """(H, W) uint8 labels from each object's mask shifted by up to ``max_shift`` pixels
-    either way, the farthest object painted first: labels that bleed over the objects'
-    edges as real labels drawn from annotated poses do. ``max_shift`` 0: the exact masks."""
-    label = np.zeros(owner.shape, dtype=np.uint8)
-    present = [k for k in range(len(class_ids)) if (owner == k).any()]
-    distance = [float(np.median(depth[owner == k])) for k in present]
-    for k in [present[i] for i in np.argsort(distance)[::-1]]:
-        mask = (owner == k).astype(np.uint8)
-        if max_shift > 0:
-            dx, dy = rng.integers(-max_shift, max_shift + 1, 2)
-            shift = np.float32([[1, 0, dx], [0, 1, dy]])
-            mask = cv2.warpAffine(mask, shift, (owner.shape[1], owner.shape[0]))
-        label[mask > 0] = class_ids[k]
-    return label
+    """(N, 3, 4) poses as an annotator would give them: each rotated about its own origin
+    by a normal angle of ``rotation_deg`` standard deviation about a random axis and moved
+    by normal offsets of ``translation`` metres per axis (camera frame)."""
+    count = len(poses)
+    axes = rng.normal(size=(count, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    angles = np.radians(rng.normal(0.0, rotation_deg, count))
+    turns = axis_angle_rotations(torch.from_numpy(axes * angles[:, None])).numpy()
+    rotated = turns @ poses[:, :, :3]
+    moved = poses[:, :, 3] + rng.normal(0.0, translation, (count, 3))
+    return np.concatenate([rotated, moved[:, :, None]], 2)
+
+
+def label_owners(
+    meshes: list[RenderMesh], poses: np.ndarray, intrinsics: np.ndarray, height: int, width: int
+) -> np.ndarray:
+    """(H, W) int64 index of the object each pixel shows when only the objects are drawn
+    at ``poses`` (YCB-Video's labels: its models rendered at the annotated poses), -1
+    where none."""
+    scene = TriangleScene(
+        [
+            (item.mesh.vertices @ pose[:, :3].T + pose[:, 3], item.mesh.faces)
+            for item, pose in zip(meshes, poses, strict=True)
+        ]
+    )
+    return scene.cast_pixels(intrinsics, height, width).mesh
 
 
 def finish_frame(
@@ -274,8 +284,12 @@ def finish_frame(
     intrinsics: np.ndarray,
     config: SceneConfig,
     rng: np.random.Generator,
+    labelled: np.ndarray | None = None,
 ) -> RenderedFrame:
-    """Labels, the sensor's depth and colour, and each object's occlusion of a render."""
+    """The sensor's depth and colour, the labels and each object's occlusion of a render.
+
+    ``labelled`` (H, W) is the object index each pixel's label names (-1: background;
+    :func:`label_owners`); None labels what the render shows."""
     class_ids = np.array([classes[c].class_id for c in class_indices])
     exact = np.where(layers.owner >= 0, class_ids[np.maximum(layers.owner, 0)], 0)
     occlusion = own_occlusion(
@@ -287,7 +301,8 @@ def finish_frame(
         intrinsics,
         config,
     )
-    label = shifted_labels(layers.owner, layers.depth, class_ids, config.label_shift, rng)
+    labelled = layers.owner if labelled is None else labelled
+    label = np.where(labelled >= 0, class_ids[np.maximum(labelled, 0)], 0).astype(np.uint8)
     color = layers.color
     if config.saturation != (1.0, 1.0):
         gain = rng.uniform(*config.saturation)
@@ -380,4 +395,9 @@ def render_mesh_frame(
         light,
         projector_position(config),
     )
-    return finish_frame(classes, layout.classes, poses, layers, intrinsics, config, rng)
+    objects = [meshes[c] for c in layout.classes]
+    labelled = None
+    if config.label_translation > 0 or config.label_rotation_deg > 0:
+        annotated = annotated_poses(poses, config.label_translation, config.label_rotation_deg, rng)
+        labelled = label_owners(objects, annotated, intrinsics, config.height, config.width)
+    return finish_frame(classes, layout.classes, poses, layers, intrinsics, config, rng, labelled)

@@ -64,8 +64,10 @@ class SceneConfig:
         light_color_jitter, white_balance_jitter: standard deviations of the light's
             colour and of the camera's channel gains about 1.
         floor_drop: the floor beyond the table lies this far below it, metres.
-        label_shift: labels are drawn from each object's mask shifted by up to this many
-            pixels either way (real labels come from annotated poses, slightly off).
+        label_translation, label_rotation_deg: labels are drawn from poses off the true
+            ones by normal errors of these standard deviations (metres per axis; degrees
+            about a random axis), as real labels are drawn from annotated poses (textured
+            meshes only; 0 and 0: the exact masks).
         color_blur: standard deviation of the optics' blur of the colour, pixels.
         saturation: range of the camera's colour saturation gain (1: none).
         grazing_cosine, dark_albedo: with ``noise``, 80 % of the pixels whose surface is
@@ -105,7 +107,8 @@ class SceneConfig:
     light_color_jitter: float
     white_balance_jitter: float
     floor_drop: float
-    label_shift: int
+    label_translation: float
+    label_rotation_deg: float
     color_blur: float
     saturation: tuple[float, float]
     grazing_cosine: float
