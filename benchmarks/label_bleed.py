@@ -28,7 +28,7 @@ from hydra import compose, initialize_config_dir
 from symlit.data.ycb import read_frame, read_frame_list
 from symlit.paths import CONFIG_DIR
 from symlit.synth.generate import model_classes, render_meshes_of
-from symlit.synth.mesh_frame import TexturedPlane, annotated_poses
+from symlit.synth.mesh_frame import TexturedPlane, annotated_poses, posed_triangles
 from symlit.synth.raycast import TriangleScene
 from symlit.synth.scene import sample_camera, sample_layout
 
@@ -67,15 +67,9 @@ def render_bleed(root: Path, overrides: list[str], frames: int) -> list[float]:
         ).triangles()
         objects = [meshes[c].mesh for c in layout.classes]
         true, annotated = (
-            TriangleScene(
-                [
-                    *[
-                        (m.vertices @ p[:, :3].T + p[:, 3], m.faces)
-                        for m, p in zip(objects, posed, strict=True)
-                    ],
-                    table,
-                ]
-            ).cast_pixels(intrinsics, config.height, config.width)
+            TriangleScene([*posed_triangles(objects, posed), table]).cast_pixels(
+                intrinsics, config.height, config.width
+            )
             for posed in (
                 poses,
                 annotated_poses(poses, config.label_translation, config.label_rotation_deg, rng),

@@ -147,6 +147,17 @@ class RenderMesh:
         return cls(mesh, mesh.vertex_normals, texture_pyramid(mesh.texture), density)
 
 
+def posed_triangles(
+    meshes: list[TexturedMesh], poses: np.ndarray
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Each mesh's (V, 3) vertices moved by its (3, 4) object-to-camera pose, with its
+    (F, 3) faces: the parts of a :class:`TriangleScene`."""
+    return [
+        (mesh.vertices @ pose[:, :3].T + pose[:, 3], mesh.faces)
+        for mesh, pose in zip(meshes, poses, strict=True)
+    ]
+
+
 def render_meshes(
     meshes: list[RenderMesh],
     poses: np.ndarray,
@@ -169,12 +180,8 @@ def render_meshes(
         projector: (3,) where a structured-light depth sensor's projector sits, camera
             frame, metres (None: no projector shadows).
     """
-    parts = [
-        (item.mesh.vertices @ pose[:, :3].T + pose[:, 3], item.mesh.faces)
-        for item, pose in zip(meshes, poses, strict=True)
-    ]
-    parts += [plane.triangles() for plane in planes]
-    scene = TriangleScene(parts)
+    parts = posed_triangles([item.mesh for item in meshes], poses)
+    scene = TriangleScene(parts + [plane.triangles() for plane in planes])
     rays = pixel_rays(intrinsics, height, width).reshape(-1, 3)
     hits = scene.cast(np.zeros(3), rays)
     # Only the pixels that see something, grouped by what they see.
@@ -267,12 +274,7 @@ def label_owners(
     """(H, W) int64 index of the object each pixel shows when only the objects are drawn
     at ``poses`` (YCB-Video's labels: its models rendered at the annotated poses), -1
     where none."""
-    scene = TriangleScene(
-        [
-            (item.mesh.vertices @ pose[:, :3].T + pose[:, 3], item.mesh.faces)
-            for item, pose in zip(meshes, poses, strict=True)
-        ]
-    )
+    scene = TriangleScene(posed_triangles([item.mesh for item in meshes], poses))
     return scene.cast_pixels(intrinsics, height, width).mesh
 
 
