@@ -323,16 +323,8 @@ def finish_frame(
         color = color + rng.normal(0, config.color_noise, color.shape)
     else:
         depth = np.where(np.isfinite(layers.depth), layers.depth, 0.0)
-    depth_png = np.clip(np.rint(depth * config.depth_factor), 0, 65535).astype(np.uint16)
-    color_bgr = np.clip(np.rint(color), 0, 255).astype(np.uint8)[..., ::-1]
-    return RenderedFrame(
-        color=np.ascontiguousarray(color_bgr),
-        depth=depth_png,
-        label=label,
-        class_ids=class_ids,
-        poses=np.asarray(poses),
-        intrinsics=intrinsics,
-        occlusion=occlusion,
+    return RenderedFrame.encode(
+        color, depth, config.depth_factor, label, class_ids, poses, intrinsics, occlusion
     )
 
 

@@ -233,6 +233,32 @@ class RenderedFrame:
     intrinsics: np.ndarray
     occlusion: np.ndarray
 
+    @classmethod
+    def encode(
+        cls,
+        color: np.ndarray,
+        depth: np.ndarray,
+        depth_factor: float,
+        label: np.ndarray,
+        class_ids: np.ndarray,
+        poses: np.ndarray | list[np.ndarray],
+        intrinsics: np.ndarray,
+        occlusion: np.ndarray,
+    ) -> RenderedFrame:
+        """A frame from an (H, W, 3) RGB image in 8-bit levels (float, unclipped) and an
+        (H, W) depth in metres (0: none), rounded to the files' types."""
+        depth_png = np.clip(np.rint(depth * depth_factor), 0, 65535).astype(np.uint16)
+        color_bgr = np.clip(np.rint(color), 0, 255).astype(np.uint8)[..., ::-1]
+        return cls(
+            color=np.ascontiguousarray(color_bgr),
+            depth=depth_png,
+            label=label,
+            class_ids=class_ids,
+            poses=np.array(poses),
+            intrinsics=intrinsics,
+            occlusion=occlusion,
+        )
+
 
 def rotation_between(source: np.ndarray, target: np.ndarray) -> np.ndarray:
     """The smallest rotation taking unit vector ``source`` to unit vector ``target``."""
@@ -423,16 +449,8 @@ def render_frame(
     else:
         depth = np.where(np.isfinite(depth), depth, 0.0)
         color = color * 255
-    depth_png = np.clip(np.rint(depth * config.depth_factor), 0, 65535).astype(np.uint16)
-    color_bgr = np.clip(np.rint(color), 0, 255).astype(np.uint8)[..., ::-1]
-    return RenderedFrame(
-        color=np.ascontiguousarray(color_bgr),
-        depth=depth_png,
-        label=label,
-        class_ids=class_ids,
-        poses=np.array(poses),
-        intrinsics=intrinsics,
-        occlusion=occlusion,
+    return RenderedFrame.encode(
+        color, depth, config.depth_factor, label, class_ids, poses, intrinsics, occlusion
     )
 
 
