@@ -415,11 +415,16 @@ def test_a_run_killed_inside_an_epoch_resumes_to_the_same_metrics(
     assert not (tmp_path / "resumed" / "tensorboard").exists()
 
 
-def test_ycb_experiment_renders_the_shared_models_and_keeps_the_best_planes(tiny_cache):
+def test_ycb_experiment_renders_the_shared_textured_meshes(tiny_cache):
+    """experiment=ycb: the shared models' points and planes, their textured meshes, the
+    textured scenes' sensor and labels from annotated poses; best.ckpt by the network's
+    own validation quality."""
     cfg = compose_train(f"data.cache_dir={tiny_cache}", "experiment=ycb")
     assert (Path(cfg.data.models_root) / "002_master_chef_can" / "points.xyz").is_file()
+    assert (Path(cfg.data.meshes_root) / "002_master_chef_can" / "textured.obj").is_file()
     assert Path(cfg.data.symmetries).is_file()
-    assert cfg.callbacks.model_checkpoint.monitor == "val_planes/all/ap@0.01"
+    assert cfg.data.scene.depth_quantum == 0.001 and cfg.data.scene.label_translation > 0
+    assert cfg.callbacks.model_checkpoint.monitor == "val/quality"
 
 
 def test_stage_one_experiment_never_switches(tiny_cache, tmp_path):
