@@ -20,4 +20,4 @@ model:
   net:
     per_class_heads: false   # class-agnostic heads (the class prior stays in the verification)
 trainer:
-  max_epochs: 14             # 19 min from an empty cache on the 2-core AVX512-BF16 CPU (docs/results.md)
+  max_epochs: 14             # 19 to 23 min from an empty cache on the 2-core AVX512-BF16 CPU (docs/results.md)

@@ -35,4 +35,5 @@ color_blur: 0.6                  # px: std of the optics' blur of the colour
 saturation: [1.1, 1.7]           # the camera's colour saturation gain
 grazing_cosine: 0.3              # 80 % of pixels seen at a cosine below this lose their depth,
 dark_albedo: 0.08                # and of pixels whose grey albedo is below this
-projector_baseline: 0.075        # m: the depth projector's offset along x (its shadows have no depth)
+projector_baseline: 0            # m: the depth projector's offset along x, its shadows without depth (0.075 like the real
+                                 # sensor's cost experiment=ycb's network alone 0.35 below 60 % on the real frames: off)

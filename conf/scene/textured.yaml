@@ -1,7 +1,9 @@
 # Scenes of textured meshes like YCB-Video's (experiment=ycb): the camera's distance and
 # elevation about those of the shared real frames (0.80 to 1.06 m, 35 to 39 degrees,
 # python benchmarks/camera_poses.py) widened for other videos, and the real sensor's
-# whole-millimetre depth with little noise on smooth surfaces (python benchmarks/sensor_gap.py).
+# whole-millimetre depth with little noise on smooth surfaces (python benchmarks/sensor_gap.py);
+# the projector's shadows stay off (projector_baseline, conf/scene/default.yaml: they cost
+# the network alone on the real frames, docs/results.md).
 defaults:
   - default
 
