@@ -18,6 +18,7 @@ import torch
 from symlit.data.meshes import TexturedMesh
 from symlit.data.ycb import SymmetryAnnotation
 from symlit.geometry import occlusion_degree, transform_points, visible_points
+from symlit.synth.raycast import pixel_rays
 from symlit.synth.render import splat
 from symlit.synth.shapes import PointModel, ProceduralShape, Surfels
 
@@ -363,15 +364,7 @@ def _table(
     config: SceneConfig,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Depth (inf off the table) and RGB in [0, 1] of the table plane z = 0."""
-    cols, rows = np.meshgrid(np.arange(config.width), np.arange(config.height))
-    rays = np.stack(
-        [
-            (cols - intrinsics[0, 2]) / intrinsics[0, 0],
-            (rows - intrinsics[1, 2]) / intrinsics[1, 1],
-            np.ones_like(cols, dtype=np.float64),
-        ],
-        -1,
-    )
+    rays = pixel_rays(intrinsics, config.height, config.width)
     rays_world = rays @ world_to_camera  # camera-to-world rotation is the transpose
     with np.errstate(divide="ignore", invalid="ignore"):
         depth = -camera_position[2] / rays_world[..., 2]

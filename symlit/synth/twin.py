@@ -16,9 +16,11 @@ import dataclasses
 from pathlib import Path
 
 import numpy as np
+import torch
 from rich.progress import track
 
 from symlit.data.ycb import DatasetError, Frame, read_frame, read_frame_list, resolve_list
+from symlit.geometry import backproject
 from symlit.synth.generate import model_classes, render_meshes_of, write_annotation, write_frame
 from symlit.synth.mesh_frame import (
     RenderMesh,
@@ -62,15 +64,12 @@ def fit_support_plane(
             "needs at least 100"
         )
     pick = rng.choice(len(rows), min(samples, len(rows)), replace=False)
-    z = depth[rows[pick], cols[pick]].astype(np.float64)
-    points = np.stack(
-        [
-            (cols[pick] - intrinsics[0, 2]) / intrinsics[0, 0] * z,
-            (rows[pick] - intrinsics[1, 2]) / intrinsics[1, 1] * z,
-            z,
-        ],
-        1,
-    )
+    points = backproject(
+        torch.from_numpy(cols[pick]).double(),
+        torch.from_numpy(rows[pick]).double(),
+        torch.from_numpy(depth[rows[pick], cols[pick]]).double(),
+        torch.from_numpy(np.asarray(intrinsics, dtype=np.float64)),
+    ).numpy()
     best_count, best = -1, None
     for _ in range(trials):
         a, b, c = points[rng.choice(len(points), 3, replace=False)]
