@@ -28,8 +28,8 @@ from hydra import compose, initialize_config_dir
 from symlit.data.ycb import read_frame, read_frame_list
 from symlit.paths import CONFIG_DIR
 from symlit.synth.generate import model_classes, render_meshes_of
-from symlit.synth.mesh_frame import TexturedPlane, annotated_poses, posed_triangles
-from symlit.synth.raycast import TriangleScene
+from symlit.synth.mesh_frame import TexturedPlane, annotated_poses, posed_scene
+from symlit.synth.raycast import pixel_rays
 from symlit.synth.scene import sample_camera, sample_layout
 
 
@@ -64,21 +64,23 @@ def render_bleed(root: Path, overrides: list[str], frames: int) -> list[float]:
         poses = np.concatenate([rotations, translations[:, :, None]], 2)
         table = TexturedPlane(
             translation, world_to_camera[:, 0], world_to_camera[:, 1], 5.0, None, 1.0
-        ).triangles()
-        objects = [meshes[c].mesh for c in layout.classes]
+        )
+        size = (config.height, config.width)
+        table_depth = table.intersect(np.zeros(3), pixel_rays(intrinsics, *size).reshape(-1, 3))
+        table_depth = table_depth.reshape(size)
+        objects = [meshes[c] for c in layout.classes]
         true, annotated = (
-            TriangleScene([*posed_triangles(objects, posed), table]).cast_pixels(
-                intrinsics, config.height, config.width
-            )
+            posed_scene(objects, posed).cast_pixels(intrinsics, *size)
             for posed in (
                 poses,
                 annotated_poses(poses, config.label_translation, config.label_rotation_deg, rng),
             )
         )
         for number in range(len(objects)):
-            label = annotated.mesh == number
+            label = (annotated.mesh == number) & (annotated.depth < table_depth)
             if label.sum() >= 50:
-                off = np.abs(true.depth - annotated.depth)[label] > 0.01
+                seen = np.minimum(true.depth, table_depth)
+                off = np.abs(seen - annotated.depth)[label] > 0.01
                 shares.append(float(off.mean()))
     return shares
 

@@ -7,14 +7,16 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+import torch
 from hydra import compose, initialize_config_dir
 
 from symlit.data import read_frame
 from symlit.data.meshes import TexturedMesh, read_textured_mesh
 from symlit.errors import DatasetError, instantiate
+from symlit.geometry import axis_angle_rotations
 from symlit.paths import CONFIG_DIR
 from symlit.synth import generate_dataset
-from symlit.synth.mesh_frame import RenderMesh, render_meshes
+from symlit.synth.mesh_frame import RenderMesh, TexturedPlane, posed_scene, render_meshes
 from symlit.synth.raycast import TriangleScene, pixel_rays
 from symlit.synth.shading import Light
 from symlit.synth.shapes import stable_rest_axes
@@ -62,6 +64,73 @@ def test_ray_cast_depth_is_the_analytic_ray_triangle_depth():
     both = np.isfinite(expected) & np.isfinite(hits.depth)
     assert np.abs(hits.depth[both] - expected[both]).max() < 1e-4
     assert np.array_equal(hits.mesh[in_near], np.ones(in_near.sum()))
+
+
+def test_posed_instances_cast_as_the_stacked_posed_triangles():
+    """Meshes cast in their own frames and placed by poses (no rebuild per pose) give the
+    depth, mesh and face of one scene of the posed triangles, and the same shadows."""
+    rng = np.random.default_rng(3)
+    meshes, poses = [], []
+    for number in range(3):
+        vertices = rng.normal(0.0, 0.05, (60, 3))
+        faces = rng.integers(0, 60, (80, 3))
+        meshes.append(RenderMesh.prepare(TexturedMesh(vertices, faces, None, None)))
+        turn = axis_angle_rotations(torch.from_numpy(rng.normal(size=(1, 3)))).numpy()[0]
+        poses.append(np.concatenate([turn, [[0.04 * number - 0.04], [0.0], [0.5]]], 1))
+    poses = np.array(poses)
+    posed = [
+        (m.mesh.vertices @ p[:, :3].T + p[:, 3], m.mesh.faces)
+        for m, p in zip(meshes, poses, strict=True)
+    ]
+    stacked = TriangleScene(posed)
+    expected = stacked.cast_pixels(INTRINSICS, 240, 320)
+    hits = posed_scene(meshes, poses).cast_pixels(INTRINSICS, 240, 320)
+    assert (expected.mesh >= 0).sum() > 2000
+    assert np.array_equal(hits.mesh, expected.mesh) and np.array_equal(hits.face, expected.face)
+    seen = expected.mesh >= 0
+    assert np.abs(hits.depth[seen] - expected.depth[seen]).max() < 1e-5
+    # Shadows towards a light: from points on a wall behind the objects.
+    light = np.array([0.3, -0.4, -0.85]) / np.linalg.norm([0.3, -0.4, -0.85])
+    wall = np.stack(np.meshgrid(np.linspace(-0.3, 0.3, 60), np.linspace(-0.3, 0.3, 60)), -1)
+    wall = np.concatenate([wall.reshape(-1, 2), np.full((3600, 1), 0.7)], 1)
+    shadowed = stacked.occluded(wall, np.broadcast_to(light, wall.shape))
+    assert 50 < shadowed.sum() < 3000
+    scene = posed_scene(meshes, poses)
+    assert np.array_equal(scene.occluded_towards(wall, light), shadowed)
+    to_point = np.array([0.1, 0.0, 0.0]) - wall
+    length = np.linalg.norm(to_point, axis=1)
+    assert np.array_equal(
+        scene.occluded_within(wall, to_point / length[:, None], length),
+        stacked.occluded_within(wall, to_point / length[:, None], length),
+    )
+
+
+def test_a_textured_plane_meets_rays_where_its_triangles_do():
+    """The rectangle's closed-form ray intersection equals the cast of its two triangles."""
+    u_axis = np.array([1.0, 0.2, 0.1]) / np.linalg.norm([1.0, 0.2, 0.1])
+    v_axis = np.cross([0.1, -0.5, -1.0], u_axis)
+    v_axis /= np.linalg.norm(v_axis)
+    plane = TexturedPlane(np.array([0.05, 0.1, 1.2]), u_axis, v_axis, 0.3, None, 1.0)
+    h = plane.half_size
+    corners = np.array(
+        [
+            plane.origin + a * h * u_axis + b * h * v_axis
+            for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))
+        ]
+    )
+    expected = TriangleScene([(corners, np.array([[0, 1, 2], [0, 2, 3]]))])
+    expected = expected.cast_pixels(INTRINSICS, 240, 320).depth
+    depth = plane.intersect(np.zeros(3), pixel_rays(INTRINSICS, 240, 320).reshape(-1, 3))
+    depth = depth.reshape(240, 320)
+    seen = np.isfinite(expected)
+    assert 5000 < seen.sum() < 240 * 320
+    # Rays within round-off of the rectangle's edge may go either way.
+    assert (np.isfinite(depth) != seen).sum() < 40
+    both = seen & np.isfinite(depth)
+    assert np.abs(depth[both] - expected[both]).max() < 1e-5
+    # Beyond a ray's distance, or behind its origin, it is not met.
+    assert not np.isfinite(plane.intersect(np.zeros(3), np.array([[0.04, 0.08, 1.0]]), 0.5)).any()
+    assert not np.isfinite(plane.intersect(np.zeros(3), np.array([[-0.04, -0.08, -1.0]]))).any()
 
 
 def test_flat_light_colour_is_the_texture_at_the_interpolated_uv():

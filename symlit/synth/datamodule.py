@@ -15,7 +15,7 @@ from filelock import FileLock, Timeout
 
 from symlit.data.datamodule import SymmetryDataModule, plain_values
 from symlit.data.ycb import DatasetError, frame_path, read_frame_list
-from symlit.synth.generate import GENERATOR_VERSION, generate_dataset
+from symlit.synth.generate import GENERATOR_VERSION, MESH_RENDERER_VERSION, generate_dataset
 from symlit.synth.scene import SceneConfig
 
 log = logging.getLogger(__name__)
@@ -63,6 +63,7 @@ def synth_cache_key(
     }
     if meshes_root is not None:  # surfel renders keep their keys
         description["meshes_root"] = _source_stamp(meshes_root)
+        description["mesh_renderer_version"] = MESH_RENDERER_VERSION
     return hashlib.sha1(json.dumps(description, sort_keys=True).encode()).hexdigest()[:16]
 
 

@@ -56,6 +56,8 @@ from symlit.synth.shapes import PointModel, procedural_library, stable_rest_axes
 
 #: Bump when the generator's output changes for the same parameters (invalidates caches).
 GENERATOR_VERSION = 1
+#: The same for the textured-mesh renderer's frames only (surfel caches keep their keys).
+MESH_RENDERER_VERSION = 2
 #: Model points written per procedural class (about YCB-Video's 2620).
 MODEL_POINTS = 2600
 _MAT_HEADER = b"MATLAB 5.0 MAT-file, written by symlit.synth"

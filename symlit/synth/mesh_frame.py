@@ -16,7 +16,7 @@ import torch
 
 from symlit.data.meshes import TexturedMesh
 from symlit.geometry import axis_angle_rotations
-from symlit.synth.raycast import TriangleScene, pixel_rays
+from symlit.synth.raycast import Instance, InstancedScene, TriangleScene, pixel_rays
 from symlit.synth.scene import (
     ObjectClass,
     RenderedFrame,
@@ -61,14 +61,23 @@ class TexturedPlane:
     def normal(self) -> np.ndarray:
         return np.cross(self.u_axis, self.v_axis)
 
-    def triangles(self) -> tuple[np.ndarray, np.ndarray]:
-        """Its two triangles: (4, 3) corners and (2, 3) faces."""
-        h = self.half_size
-        corners = [
-            self.origin + a * h * self.u_axis + b * h * self.v_axis
-            for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))
-        ]
-        return np.array(corners), np.array([[0, 1, 2], [0, 2, 3]])
+    def intersect(
+        self, origins: np.ndarray, directions: np.ndarray, distances: np.ndarray | float = np.inf
+    ) -> np.ndarray:
+        """(R,) where (R, 3) rays (or one (3,) origin) meet the rectangle, in units of
+        their direction; ``inf`` where they miss it, run parallel to it or meet it beyond
+        ``distances``."""
+        axes = np.stack([self.normal, self.u_axis, self.v_axis], 1)  # (3, 3) columns
+        # In the plane's axes: the ray's rates along (n, u, v) and its origin's offsets.
+        rate = directions @ axes
+        start = (np.asarray(origins) - self.origin) @ axes
+        with np.errstate(divide="ignore", invalid="ignore"):
+            along = -start[..., 0] / rate[:, 0]
+        u = start[..., 1] + along * rate[:, 1]
+        v = start[..., 2] + along * rate[:, 2]
+        half = self.half_size
+        met = (along > 0) & (along <= distances) & (np.abs(u) <= half) & (np.abs(v) <= half)
+        return np.where(met, along, np.inf)
 
 
 @dataclass(frozen=True)
@@ -131,31 +140,29 @@ def _face_texel_density(mesh: TexturedMesh, texture_size: int) -> np.ndarray:
 
 @dataclass(frozen=True)
 class RenderMesh:
-    """A textured mesh prepared for rendering: its mip levels, vertex normals and the
-    texel density of each face."""
+    """A textured mesh prepared for rendering: its mip levels, vertex normals, the texel
+    density of each face and its ray-casting scene in the model frame."""
 
     mesh: TexturedMesh
     normals: np.ndarray
     pyramid: list[np.ndarray] | None
     texel_density: np.ndarray | None
+    scene: TriangleScene
 
     @classmethod
     def prepare(cls, mesh: TexturedMesh) -> RenderMesh:
+        scene = TriangleScene([(mesh.vertices, mesh.faces)])
         if mesh.texture is None or mesh.uv is None:
-            return cls(mesh, mesh.vertex_normals, None, None)
+            return cls(mesh, mesh.vertex_normals, None, None, scene)
         density = _face_texel_density(mesh, max(mesh.texture.shape[:2]))
-        return cls(mesh, mesh.vertex_normals, texture_pyramid(mesh.texture), density)
+        return cls(mesh, mesh.vertex_normals, texture_pyramid(mesh.texture), density, scene)
 
 
-def posed_triangles(
-    meshes: list[TexturedMesh], poses: np.ndarray
-) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Each mesh's (V, 3) vertices moved by its (3, 4) object-to-camera pose, with its
-    (F, 3) faces: the parts of a :class:`TriangleScene`."""
-    return [
-        (mesh.vertices @ pose[:, :3].T + pose[:, 3], mesh.faces)
-        for mesh, pose in zip(meshes, poses, strict=True)
-    ]
+def posed_scene(meshes: list[RenderMesh], poses: np.ndarray) -> InstancedScene:
+    """The meshes placed by their (N, 3, 4) object-to-camera poses, as one scene."""
+    return InstancedScene(
+        [Instance(item.scene, pose) for item, pose in zip(meshes, poses, strict=True)]
+    )
 
 
 def render_meshes(
@@ -180,10 +187,15 @@ def render_meshes(
         projector: (3,) where a structured-light depth sensor's projector sits, camera
             frame, metres (None: no projector shadows).
     """
-    parts = posed_triangles([item.mesh for item in meshes], poses)
-    scene = TriangleScene(parts + [plane.triangles() for plane in planes])
+    scene = posed_scene(meshes, poses)
     rays = pixel_rays(intrinsics, height, width).reshape(-1, 3)
-    hits = scene.cast(np.zeros(3), rays)
+    hits = scene.cast_pixels(intrinsics, height, width).reshape(-1)
+    count = len(meshes)
+    for number, plane in enumerate(planes):  # rectangles in closed form, not as triangles
+        along = plane.intersect(np.zeros(3), rays)
+        closer = np.flatnonzero(along < hits.depth)
+        hits.depth[closer] = along[closer]
+        hits.mesh[closer] = count + number
     # Only the pixels that see something, grouped by what they see.
     pixel = np.flatnonzero(hits.mesh >= 0)
     pixel = pixel[np.argsort(hits.mesh[pixel].astype(np.int16), kind="stable")]  # radix sort
@@ -195,7 +207,6 @@ def render_meshes(
     albedo = np.zeros((len(pixel), 3), dtype=np.float32)
     normal = np.zeros((len(pixel), 3), dtype=np.float32)
     focal = float(intrinsics[0, 0])
-    count = len(meshes)
     for number in range(count + len(planes)):
         span = slice(bounds[number], bounds[number + 1])
         if span.start == span.stop:
@@ -228,7 +239,10 @@ def render_meshes(
     if light.intensity > 0 and light.shadow > 0:
         lit = np.flatnonzero(normal @ light.direction > 0)  # the others get no direct light
         starts = ray[lit] * depth[lit, None] + _SHADOW_OFFSET * normal[lit]
-        shadowed[lit] = scene.occluded(starts, np.broadcast_to(light.direction, starts.shape))
+        towards = np.asarray(light.direction, dtype=np.float64)
+        shadowed[lit] = scene.occluded_towards(starts, towards) | _behind_planes(
+            planes, starts, np.broadcast_to(towards, starts.shape)
+        )
     color = np.zeros((height * width, 3), dtype=np.float32)
     color[pixel] = shade(albedo, normal, -view, light, shadowed)
     slant = np.zeros(height * width, dtype=np.float32)
@@ -240,7 +254,10 @@ def render_meshes(
         surface = ray * depth[:, None] + _SHADOW_OFFSET * normal
         towards = projector - surface
         length = np.sqrt(np.einsum("pc,pc->p", towards, towards))
-        unlit[pixel] = scene.occluded_within(surface, towards / length[:, None], length)
+        towards /= length[:, None]
+        unlit[pixel] = scene.occluded_within(surface, towards, length) | _behind_planes(
+            planes, surface, towards, length
+        )
     owner = np.where(hits.mesh < count, hits.mesh, -1)
     return ShadedLayers(
         depth=hits.depth.reshape(height, width),
@@ -250,6 +267,19 @@ def render_meshes(
         albedo=grey.reshape(height, width),
         unlit=unlit.reshape(height, width),
     )
+
+
+def _behind_planes(
+    planes: list[TexturedPlane],
+    origins: np.ndarray,
+    directions: np.ndarray,
+    distances: np.ndarray | float = np.inf,
+) -> np.ndarray:
+    """(R,) bool: whether a plane lies along each ray within its distance."""
+    blocked = np.zeros(len(origins), dtype=bool)
+    for plane in planes:
+        blocked |= np.isfinite(plane.intersect(origins, directions, distances))
+    return blocked
 
 
 def annotated_poses(
@@ -274,8 +304,7 @@ def label_owners(
     """(H, W) int64 index of the object each pixel shows when only the objects are drawn
     at ``poses`` (YCB-Video's labels: its models rendered at the annotated poses), -1
     where none."""
-    scene = TriangleScene(posed_triangles([item.mesh for item in meshes], poses))
-    return scene.cast_pixels(intrinsics, height, width).mesh
+    return posed_scene(meshes, poses).cast_pixels(intrinsics, height, width).mesh
 
 
 def finish_frame(
