@@ -1,7 +1,7 @@
-"""Time `symlit.predict`: network inference in objects per second, milliseconds per frame
-end to end, and the geometric method's milliseconds per object.
+"""Time `symlit.predict` and `symlit.Detector`: network inference in objects per second,
+milliseconds per frame end to end, and the geometric method's milliseconds per object.
 
-    python benchmarks/bench_predict.py --ckpt RUN/checkpoints/best.ckpt \
+    python benchmarks/bench_predict.py [--ckpt RUN/checkpoints/best.ckpt (default: shipped)] \
         [--frames image_sets/real_val.txt] [--root ../shared/ycb] [--threads 2] [--repeats 3] \
         [overrides of conf/predict.yaml, e.g. data.batch_size=32]
 
@@ -15,7 +15,10 @@ instances), in batches of ``data.batch_size``, best of ``--repeats`` passes:
   class templates) and the paper's fusion (``inference=paper``), reading excluded
   (objects/s);
 - end to end: ``symlit.predict`` on the frames as the command runs it (model loading,
-  reading, detection, ``predictions.jsonl``), without and with the overlays (ms/frame);
+  reading, detection, ``predictions.jsonl``), without and with the overlays (ms/frame,
+  and objects/s without them);
+- the Python API: ``Detector.detect`` on each frame's arrays (decoded beforehand), the
+  model loaded once (objects/s, beside ``symlit.predict``'s);
 - the geometric method per object, its frame already read (ms/object).
 """
 
@@ -37,6 +40,7 @@ from symlit.data.collate import collate_samples
 from symlit.data.dataset import FrameInstanceDataset
 from symlit.data.samples import SampleConfig
 from symlit.data.ycb import read_frame, read_frame_list
+from symlit.detector import Detector
 from symlit.paths import CONFIG_DIR
 from symlit.predict import predict
 from symlit.predictors import GeometricPredictor
@@ -56,7 +60,7 @@ def best_of(repeats: int, work: Callable[[], None]) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--ckpt", required=True)
+    parser.add_argument("--ckpt", default="default", help="a checkpoint; default: shipped")
     parser.add_argument("--frames", default="image_sets/real_val.txt")
     parser.add_argument("--root", default="../shared/ycb")
     parser.add_argument("--threads", type=int, default=2)
@@ -132,8 +136,24 @@ def main() -> None:
             seconds = best_of(args.repeats, lambda run=run: predict(run))
             print(
                 f"  symlit.predict end to end, views={views}: "
-                f"{1e3 * seconds / len(frame_ids):.0f} ms per frame"
+                f"{1e3 * seconds / len(frame_ids):.0f} ms per frame, {objects / seconds:.0f} "
+                "objects/s"
             )
+    detector = Detector.from_checkpoint(args.ckpt, overrides=[*overrides[1:]])
+    frames = [read(frame_id, True) for frame_id in frame_ids]
+    class_ids = list(range(1, module.net.num_classes + 1))  # the label image holds class ids
+
+    def detect_frames() -> None:
+        for frame in frames:
+            detector.detect(
+                frame.color, frame.depth, frame.label, frame.meta.intrinsics, None, class_ids
+            )
+
+    seconds = best_of(args.repeats, detect_frames)
+    print(
+        f"  Detector.detect per frame, arrays in memory, model loaded once: "
+        f"{objects / seconds:.0f} objects/s ({1e3 * seconds / len(frame_ids):.0f} ms per frame)"
+    )
     geometric = GeometricPredictor(hydra.utils.instantiate(cfg.baseline), cfg.seed, dataset.frame)
     timings = []
     for ref in dataset.instances:

@@ -1,4 +1,4 @@
-# python -m symlit.evaluate ckpt_path=CKPT [data=ycb data.root=DIR] [out=DIR]
+# python -m symlit.evaluate [ckpt_path=CKPT] [data=ycb data.root=DIR] [out=DIR]
 # python -m symlit.evaluate method=geometric [data=ycb data.root=DIR] [out=DIR]
 # python -m symlit.evaluate predictions=FILE data=ycb data.root=DIR [out=DIR]
 defaults:
@@ -10,7 +10,7 @@ defaults:
   - _self_
 
 method: network        # network (needs ckpt_path) | geometric (conf/baseline/geometric.yaml)
-ckpt_path: null
+ckpt_path: default     # default: the model shipped with symlit (docs/model_card.md), or a checkpoint of symlit.train
 predictions: null      # score this predictions.jsonl instead of running a model
 split: test            # test | validate | seen | holdout (the test frames' instances of the classes kept / left out by data.holdout_classes)
 out: null              # default: the run folder outputs/evaluate/runs/<time>

@@ -1,16 +1,36 @@
-"""Loading the networks that ``symlit.train`` wrote."""
+"""Loading the networks that ``symlit.train`` wrote, and the model shipped with symlit."""
 
 from __future__ import annotations
 
+import hashlib
 import logging
+import os
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import hydra
 import torch
 
-from symlit.data.ycb import DatasetError
-from symlit.model.module import SymmetryModule
+from symlit.errors import DatasetError
+from symlit.model.module import CHECKPOINT_FORMAT, SymmetryModule
+
+#: The ``ckpt_path`` that names the model shipped in the package (docs/model_card.md).
+SHIPPED = "default"
+#: What a shipped (exported) checkpoint keeps of a training checkpoint.
+EXPORTED_KEYS = (
+    "state_dict",
+    "model_config",
+    "input_config",
+    "holdout_classes",
+    "class_names",
+    "planes_per_class",
+    "class_templates",
+    "stage",
+    "epoch",
+    "global_step",
+    "pytorch-lightning_version",
+)
 
 log = logging.getLogger(__name__)
 
@@ -52,14 +72,25 @@ def with_legacy_defaults(config: dict[str, Any]) -> dict[str, Any]:
     return {**{key: value for key, value in legacy.items() if key != "net"}, **config, "net": net}
 
 
+def shipped_checkpoint() -> Path:
+    """The model shipped with the package (``symlit/pretrained/ycb.ckpt``)."""
+    return Path(str(resources.files("symlit.pretrained") / "ycb.ckpt"))
+
+
+def checkpoint_path(ckpt_path: str | Path) -> Path:
+    """The file of a ``ckpt_path`` setting: ``default`` is the shipped model."""
+    return shipped_checkpoint() if str(ckpt_path) == SHIPPED else Path(ckpt_path).expanduser()
+
+
 def read_checkpoint(path: str | Path, device: torch.device | str = "cpu") -> dict[str, Any]:
-    """A checkpoint written by ``symlit.train``, opened safely (``weights_only``).
+    """A checkpoint written by ``symlit.train`` (or ``default``, the shipped model), opened
+    safely (``weights_only``).
 
     Raises:
         DatasetError: naming the file when it is missing, empty, truncated, not a
-            checkpoint, or lacks the state dict.
+            checkpoint, of a newer format, or lacks the state dict.
     """
-    path = Path(path)
+    path = checkpoint_path(path)
     if not path.is_file():
         raise DatasetError(f"{path}: checkpoint not found")
     if path.stat().st_size == 0:
@@ -74,7 +105,34 @@ def read_checkpoint(path: str | Path, device: torch.device | str = "cpu") -> dic
         ) from error
     if not isinstance(checkpoint, dict) or "state_dict" not in checkpoint:
         raise DatasetError(f"{path}: no 'state_dict' (expected a checkpoint of symlit.train)")
+    version = checkpoint.get("symlit_format", 1)
+    if not isinstance(version, int) or version > CHECKPOINT_FORMAT:
+        raise DatasetError(
+            f"{path}: checkpoint format {version!r}, written by a newer symlit (this one reads "
+            f"formats up to {CHECKPOINT_FORMAT}: upgrade symlit)"
+        )
     return checkpoint
+
+
+def export_checkpoint(source: str | Path, out: str | Path, **provenance: Any) -> dict[str, Any]:
+    """Write the parts of a training checkpoint that detection needs (no optimizer or loop
+    state) to ``out``, with ``provenance`` (command, commit, ...) and the source's SHA-256;
+    written to a temporary file and renamed, so ``out`` is never half written.
+
+    Returns:
+        the exported dict.
+    """
+    checkpoint = read_checkpoint(source)
+    exported = {key: checkpoint[key] for key in EXPORTED_KEYS if key in checkpoint}
+    exported["symlit_format"] = CHECKPOINT_FORMAT
+    digest = hashlib.sha256(checkpoint_path(source).read_bytes()).hexdigest()
+    exported["provenance"] = {**provenance, "source_sha256": digest}
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    partial = out.with_name(f".{out.name}.partial-{os.getpid()}")
+    torch.save(exported, partial)
+    partial.replace(out)
+    return exported
 
 
 def load_module(
@@ -86,13 +144,19 @@ def load_module(
         the module (eval mode, on ``device``) and the sample settings it was trained with
         (``num_points``, ``crop_size``; empty for older checkpoints).
     """
-    path = Path(ckpt_path)
+    path = checkpoint_path(ckpt_path)
     checkpoint = read_checkpoint(path, device)
     config = checkpoint.get("model_config")
     if config is None:
         raise DatasetError(f"{path}: no 'model_config' (expected a checkpoint of symlit.train)")
-    module: SymmetryModule = hydra.utils.instantiate(with_legacy_defaults(config))
-    module.load_state_dict(checkpoint["state_dict"])
+    try:
+        module: SymmetryModule = hydra.utils.instantiate(with_legacy_defaults(config))
+        module.load_state_dict(checkpoint["state_dict"])
+    except Exception as error:  # an unknown network class, or weights of another shape
+        raise DatasetError(
+            f"{path}: its weights do not fit the network its model_config describes "
+            f"(another symlit version's checkpoint?): {str(error).splitlines()[0][:200]}"
+        ) from error
     module.on_load_checkpoint(checkpoint)
     priors = {
         "class_names": module.class_names,

@@ -16,6 +16,11 @@ class DatasetError(RuntimeError):
     """A dataset file is missing, unreadable or not in the expected format."""
 
 
+class InputError(DatasetError, ValueError):
+    """An input (an array or file given to the detector) of the wrong size, type or values:
+    a :class:`DatasetError` for the commands and a ``ValueError`` for Python callers."""
+
+
 class ConfigError(ValueError):
     """A config value is of the wrong type or out of range."""
 

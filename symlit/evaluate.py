@@ -1,6 +1,6 @@
 """Evaluate plane detection by the paper's protocol: Table 1 and the PR curves.
 
-    python -m symlit.evaluate ckpt_path=CKPT [data=ycb data.root=DIR] [out=DIR]
+    python -m symlit.evaluate [ckpt_path=CKPT] [data=ycb data.root=DIR] [out=DIR]
     python -m symlit.evaluate method=geometric [data=ycb data.root=DIR] [out=DIR]
     python -m symlit.evaluate predictions=FILE data=ycb data.root=DIR [out=DIR]
 
@@ -30,7 +30,7 @@ from rich.console import Console
 from rich.table import Table
 from torch import Tensor
 
-from symlit.checkpoints import load_module
+from symlit.checkpoints import SHIPPED, checkpoint_path, load_module
 from symlit.data.datamodule import SymmetryDataModule
 from symlit.data.dataset import SymmetryDataset, skipped_report
 from symlit.data.samples import observed_points
@@ -445,6 +445,8 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     network = not cfg.predictions and cfg.method == "network"
     if network:
         module, overrides = load_module(cfg.ckpt_path)
+        if str(cfg.ckpt_path) == SHIPPED:
+            print(f"ckpt_path=default: the shipped model, {checkpoint_path(SHIPPED)}")
         # Feed the network samples like those it was trained on.
         log.info("sample settings from the checkpoint: %s", overrides)
     # seen / holdout: the test frames' instances of the classes kept / held out in training

@@ -1,9 +1,12 @@
 """Detect the symmetry planes of new frames: no ground truth needed.
 
-    python -m symlit.predict ckpt_path=CKPT frames=LIST data.root=DIR [out=DIR]
-    python -m symlit.predict ckpt_path=CKPT color=PNG depth=PNG mask=PNG \\
+    python -m symlit.predict frames=LIST data.root=DIR [ckpt_path=CKPT] [out=DIR]
+    python -m symlit.predict color=PNG depth=PNG mask=PNG \\
         intrinsics=[fx,fy,cx,cy] depth_scale=S [class_ids=[c1,c2,...]]
     python -m symlit.predict method=geometric ...   (the baseline: no checkpoint)
+
+Without ``ckpt_path`` (``ckpt_path=default``) the model shipped with symlit detects
+(docs/model_card.md). The work is :class:`symlit.detector.Detector`'s, as from Python.
 
 Frames in the YCB-Video layout take their instances from the label image and the camera
 from ``-meta.mat``; a plain frame takes them from an instance mask of any segmenter and
@@ -27,15 +30,12 @@ import matplotlib.pyplot as plt
 import numpy as np
 import torch
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
-from torch.utils.data import DataLoader
+from omegaconf import DictConfig
 
-from symlit.checkpoints import load_module
-from symlit.data.collate import collate_samples
-from symlit.data.dataset import FrameInstanceDataset, FrameReader, skipped_report
-from symlit.data.objects import ObjectLibrary
+from symlit.checkpoints import SHIPPED
+from symlit.data.dataset import FrameReader, skipped_report
 from symlit.data.rgbd import read_rgbd_frame
-from symlit.data.samples import SampleConfig, observed_points, valid_pixel_mask
+from symlit.data.samples import observed_points, valid_pixel_mask
 from symlit.data.ycb import (
     Frame,
     normalise_frame_id,
@@ -44,16 +44,10 @@ from symlit.data.ycb import (
     read_frame_list,
     resolve_list,
 )
-from symlit.errors import exit_on_bad_input, instantiate
+from symlit.detector import Detector
+from symlit.errors import exit_on_bad_input
 from symlit.paths import CONFIG_PATH
 from symlit.predictions import prediction_rows
-from symlit.predictors import (
-    GeometricPredictor,
-    NetworkPredictor,
-    PlanePredictor,
-    accelerator,
-    prediction_trainer,
-)
 from symlit.visualize import InstanceDrawing, draw_frame_planes, draw_instance_planes
 
 log = logging.getLogger(__name__)
@@ -78,11 +72,6 @@ def open_frames(cfg: DictConfig, num_classes: int | None) -> tuple[list[str], Fr
         frame = read_rgbd_frame(
             cfg.color, cfg.depth, cfg.mask, cfg.intrinsics, cfg.depth_scale, class_ids
         )
-        if num_classes is not None and frame.meta.class_ids.max() > num_classes:
-            raise ValueError(
-                f"class_ids: {frame.meta.class_ids.max()} is not a class of the model "
-                f"(expected 1..{num_classes})"
-            )
         return [frame.frame_id], lambda frame_id, load_color: frame
     if cfg.frames is None:
         raise ValueError(
@@ -103,19 +92,6 @@ def open_frames(cfg: DictConfig, num_classes: int | None) -> tuple[list[str], Fr
         return read_frame(root, frame_id, num_classes, load_color, annotated=False)
 
     return frame_ids, read
-
-
-def class_library(cfg: DictConfig) -> ObjectLibrary | None:
-    """The class models and annotation under ``data.root`` (``data.classes``,
-    ``data.symmetries``, ``data.models_root``) where it has all three, else None."""
-    if cfg.data.root is None:
-        return None
-    files = [Path(cfg.data[key]).expanduser() for key in ("classes", "symmetries", "models_root")]
-    missing = [str(path) for path in files if not path.exists()]
-    if missing:
-        log.info("no class library (missing %s): the checkpoint's class priors", ", ".join(missing))
-        return None
-    return ObjectLibrary(*files, cfg.data.circumference_band)
 
 
 def instance_labels(cfg: DictConfig) -> dict[int, str]:
@@ -195,60 +171,22 @@ def draw_frame(
 def predict(cfg: DictConfig) -> list[dict[str, Any]]:
     """Detect the planes of the frames of ``cfg`` and write its outputs; returns the
     predictions-file rows."""
-    if cfg.method not in ("network", "geometric"):
-        raise ValueError(f"method={cfg.method!r} is not available (expected network or geometric)")
-    if cfg.method == "network" and not cfg.ckpt_path:
-        raise ValueError("method=network needs ckpt_path=CKPT (method=geometric needs none)")
     unknown = sorted(set(cfg.views) - set(VIEWS))
     if unknown:
         raise ValueError(f"views: {unknown} not available (expected some of {list(VIEWS)})")
-    accelerator(cfg.device)  # checked before any work
-    module, sample_settings = None, {}
-    if cfg.method == "network":
-        module, sample_settings = load_module(cfg.ckpt_path)
-    num_classes = None if module is None else module.net.num_classes
-    frame_ids, read = open_frames(cfg, num_classes)
-    data = {**OmegaConf.to_container(cfg.data, resolve=True), **sample_settings}
-    config = SampleConfig(
-        num_points=data["num_points"],
-        min_valid_pixels=data["min_valid_pixels"],
-        visibility_tolerance=data["visibility_tolerance"],
-        depth_window=data["depth_window"],
-        depth_window_scale=data["depth_window_scale"],
-        crop_size=data["crop_size"],
-    )
-    dataset = FrameInstanceDataset(frame_ids, read, config, cfg.seed, data["skip_bad_frames"])
-    unknown = any(ref.class_id == 0 for ref in dataset.instances)
-    if module is not None and module.net.needs_class_ids and unknown:
-        raise ValueError(
-            f"{cfg.ckpt_path}: the network's heads are per class: give class_ids=[...] "
-            "(the class id of each mask value, in order)"
-        )
-    if len(dataset) == 0:
-        raise ValueError(
-            f"no instance with at least data.min_valid_pixels = {config.min_valid_pixels} "
-            f"pixels with depth in {len(frame_ids)} frame(s)"
-        )
+    detector = Detector(cfg)
+    if detector.module is not None and str(cfg.ckpt_path) == SHIPPED:
+        print(f"ckpt_path=default: the shipped model, {detector.checkpoint}")
+    frame_ids, read = open_frames(cfg, detector.num_classes)
+    dataset = detector.instances(frame_ids, read)
     out = Path(cfg.out) if cfg.out else Path(HydraConfig.get().runtime.output_dir)
     out.mkdir(parents=True, exist_ok=True)
-    loader = DataLoader(
-        dataset,
-        batch_size=data["batch_size"],
-        num_workers=data["num_workers"] if len(frame_ids) > 1 else 0,
-        collate_fn=collate_samples,
-    )
-    predictor: PlanePredictor
-    if module is not None:
-        inference = instantiate(cfg.inference)
-        trainer = prediction_trainer(cfg.device, cfg.precision)
-        library = class_library(cfg)
-        if library is not None:  # as symlit.evaluate does, e.g. for an older checkpoint
-            module.adopt_classes(library, inference.verification)
-        predictor = NetworkPredictor(module, inference, trainer, cfg.seed)
-    else:
-        predictor = GeometricPredictor(instantiate(cfg.baseline), cfg.seed, dataset.frame)
     names = instance_labels(cfg)
-    rows = (row for detections in predictor.detect(loader) for row in prediction_rows(detections))
+    rows = (
+        row
+        for detections in detector.detect_instances(dataset)
+        for row in prediction_rows(detections)
+    )
     written: list[dict[str, Any]] = []
     with (out / "predictions.jsonl").open("w") as stream:
         for frame_id, frame_rows in frames_of(rows):

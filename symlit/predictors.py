@@ -130,12 +130,13 @@ def accelerator(device: str) -> str:
     return accelerators[device]
 
 
-def prediction_trainer(device: str, precision: str) -> L.Trainer:
+def prediction_trainer(device: str, precision: str, progress: bool = True) -> L.Trainer:
     """A quiet Lightning trainer for ``trainer.predict`` on one device.
 
     Args:
         device: ``auto``, ``cpu`` or ``cuda``.
         precision: Lightning's precision (``32-true``, ``bf16-mixed``, ...).
+        progress: show a progress bar.
     """
     chosen = accelerator(device)
     # Inference needs none of the trainer's start-up notes (devices found, tips).
@@ -148,6 +149,7 @@ def prediction_trainer(device: str, precision: str) -> L.Trainer:
         logger=False,
         enable_checkpointing=False,
         enable_model_summary=False,
+        enable_progress_bar=progress,
     )
 
 

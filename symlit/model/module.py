@@ -36,6 +36,10 @@ from symlit.verification import (
 
 log = logging.getLogger(__name__)
 
+#: The layout of the checkpoints this version writes (``symlit_format``); a reader refuses
+#: newer ones. Checkpoints without the key are format 1.
+CHECKPOINT_FORMAT = 1
+
 _IMAGENET_MEAN = torch.tensor([0.485, 0.456, 0.406])[:, None, None]
 _IMAGENET_STD = torch.tensor([0.229, 0.224, 0.225])[:, None, None]
 
@@ -504,6 +508,7 @@ class SymmetryModule(L.LightningModule):
             compile_in_place(self.net)
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        checkpoint["symlit_format"] = CHECKPOINT_FORMAT
         checkpoint["stage"] = self.stage
         checkpoint["model_config"] = self.model_config
         checkpoint["input_config"] = self.input_config
