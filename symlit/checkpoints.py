@@ -11,6 +11,7 @@ from typing import Any
 
 import hydra
 import torch
+from lightning.pytorch.plugins.io import TorchCheckpointIO
 
 from symlit.errors import DatasetError
 from symlit.model.module import CHECKPOINT_FORMAT, SymmetryModule
@@ -112,6 +113,67 @@ def read_checkpoint(path: str | Path, device: torch.device | str = "cpu") -> dic
             f"formats up to {CHECKPOINT_FORMAT}: upgrade symlit)"
         )
     return checkpoint
+
+
+def previous_checkpoint(path: str | Path) -> Path:
+    """Where :class:`SafeCheckpointIO` keeps the save before ``path``'s last one
+    (``last.ckpt`` -> ``last.prev.ckpt``)."""
+    path = Path(path)
+    return path.with_name(f"{path.stem}.prev{path.suffix}")
+
+
+class SafeCheckpointIO(TorchCheckpointIO):
+    """Lightning's checkpoint writer, with a save that cannot leave a checkpoint half
+    written: each save goes to a temporary file beside the target, is flushed to disk,
+    and only then takes the target's name; the target's previous save is kept as
+    :func:`previous_checkpoint` until the next save is complete."""
+
+    def save_checkpoint(
+        self, checkpoint: dict[str, Any], path: str | Path, storage_options: Any | None = None
+    ) -> None:
+        if storage_options is not None:
+            raise TypeError(f"{type(self).__name__} takes no storage_options")
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        partial = path.with_name(f".{path.name}.partial-{os.getpid()}")
+        try:
+            with partial.open("wb") as stream:
+                torch.save(checkpoint, stream)
+                stream.flush()
+                os.fsync(stream.fileno())
+        except BaseException:
+            partial.unlink(missing_ok=True)
+            raise
+        if path.exists():
+            path.replace(previous_checkpoint(path))
+        partial.replace(path)
+
+    def remove_checkpoint(self, path: str | Path) -> None:
+        super().remove_checkpoint(path)
+        previous_checkpoint(path).unlink(missing_ok=True)
+
+
+def read_resumable(path: str | Path) -> tuple[Path, dict[str, Any]]:
+    """The checkpoint to resume from at ``path``, or, where it cannot be read (cut short,
+    deleted), the save before it (:func:`previous_checkpoint`), saying so.
+
+    Returns:
+        the file read and its checkpoint.
+
+    Raises:
+        DatasetError: naming ``path`` when neither can be read.
+    """
+    path = Path(path)
+    try:
+        return path, read_checkpoint(path)
+    except DatasetError as error:
+        previous = previous_checkpoint(path)
+        try:
+            checkpoint = read_checkpoint(previous)
+        except DatasetError:
+            raise error from None
+        log.warning("%s; resuming from %s, the save before it", error, previous)
+        return previous, checkpoint
 
 
 def export_checkpoint(source: str | Path, out: str | Path, **provenance: Any) -> dict[str, Any]:

@@ -30,13 +30,13 @@ from torch.utils.data import DataLoader
 
 from symlit.checkpoints import SHIPPED, checkpoint_path, load_module
 from symlit.data.collate import collate_samples
-from symlit.data.dataset import FrameInstanceDataset, FrameReader
+from symlit.data.dataset import FrameInstanceDataset, FrameReader, require_instances
 from symlit.data.objects import ObjectLibrary
 from symlit.data.rgbd import rgbd_frame
 from symlit.data.samples import SampleConfig
 from symlit.data.ycb import Frame
 from symlit.detections import Detections, FusedAxes, FusedPlanes
-from symlit.errors import InputError, instantiate
+from symlit.errors import DatasetError, InputError, instantiate
 from symlit.paths import CONFIG_DIR
 from symlit.predictors import (
     GeometricPredictor,
@@ -223,12 +223,19 @@ class Detector:
                 f"{self.cfg.ckpt_path} are per class: give class_ids=[...] (the class id of "
                 "each mask value, in order)"
             )
-        if len(dataset) == 0:
-            raise InputError(
-                f"no instance with at least data.min_valid_pixels = "
-                f"{self.sample_config.min_valid_pixels} pixels with depth in "
-                f"{len(frame_ids)} frame(s)"
+        frames = self.cfg.get("frames")
+        where = f"frames={frames}" if frames else "mask"
+        try:
+            require_instances(
+                len(dataset),
+                frame_ids,
+                dataset.skipped,
+                where,
+                self.sample_config.min_valid_pixels,
+                "detect",
             )
+        except DatasetError as error:
+            raise InputError(str(error)) from None
         return dataset
 
     def detect_instances(self, dataset: FrameInstanceDataset) -> Iterator[Detections]:

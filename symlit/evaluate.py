@@ -34,7 +34,6 @@ from symlit.checkpoints import SHIPPED, checkpoint_path, load_module
 from symlit.data.datamodule import SymmetryDataModule
 from symlit.data.dataset import SymmetryDataset, skipped_report
 from symlit.data.samples import observed_points
-from symlit.data.ycb import DatasetError
 from symlit.detections import Detections
 from symlit.errors import exit_on_bad_input, instantiate, is_integer, is_number, require
 from symlit.metrics import AxisPR, SymmetryPR, occlusion_labels
@@ -459,12 +458,6 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     split = "validate" if cfg.split == "validate" else "test"
     datamodule.setup(split)
     dataset = datamodule.datasets[split]
-    if len(dataset) == 0:
-        list_file = datamodule.lists[split]
-        raise DatasetError(
-            f"{list_file}: no instance with at least data.min_valid_pixels pixels with depth "
-            f"in the {split} split (under {datamodule.root}); nothing to evaluate"
-        )
     loader = datamodule.test_dataloader() if split == "test" else datamodule.val_dataloader()
     metric: SymmetryPR = instantiate(cfg.metric)
     predictor: PlanePredictor

@@ -1,9 +1,11 @@
-"""Synthetic inputs with known answers, shared by tests and benchmarks."""
+"""Synthetic inputs with known answers, and damaged files, shared by tests and benchmarks."""
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import Tensor
@@ -42,3 +44,43 @@ def box_predictions(
         normals = F.normalize(torch.randn(batch, num_points, 3, generator=generator), dim=-1)
     confidence = torch.where(on_plane.any(-1), 0.9, 0.1)
     return points, confidence, normals, gt_normals, centre
+
+
+#: The ways :func:`corrupt` damages a file.
+FAULTS = ("truncate", "zero-fill", "garbage", "delete", "wrong-dtype", "wrong-shape")
+
+
+def corrupt(path: Path, how: str, seed: int = 0) -> None:
+    """Damage ``path`` as a full disk, an interrupted copy or another tool would.
+
+    Args:
+        path: the file.
+        how: ``truncate`` (cut to half), ``zero-fill`` (its second half zeroed, size
+            kept), ``garbage`` (a block of random bytes in its middle, size kept),
+            ``delete``, or for a ``.npy`` array ``wrong-dtype`` / ``wrong-shape`` (a valid
+            array of another dtype or shape in its place).
+        seed: seeds the garbage.
+    """
+    if how not in FAULTS:
+        raise ValueError(f"how={how!r}: expected one of {FAULTS}")
+    if how == "delete":
+        path.unlink()
+        return
+    data = bytearray(path.read_bytes())
+    if how == "truncate":
+        path.write_bytes(bytes(data[: len(data) // 2]))
+    elif how == "zero-fill":
+        half = len(data) // 2
+        path.write_bytes(bytes(data[:half]) + bytes(len(data) - half))
+    elif how == "garbage":
+        rng = np.random.default_rng(seed)
+        size = max(1, min(4096, len(data) // 4))
+        start = (len(data) - size) // 2
+        data[start : start + size] = rng.integers(0, 256, size, dtype=np.uint8).tobytes()
+        path.write_bytes(bytes(data))
+    else:
+        array = np.load(path)
+        if how == "wrong-dtype":
+            np.save(path, array.astype(np.float16 if array.dtype != np.float16 else np.float32))
+        else:
+            np.save(path, array.reshape(-1)[: max(1, array.size // 2)])

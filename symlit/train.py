@@ -27,7 +27,7 @@ from lightning.pytorch.callbacks import ModelCheckpoint
 from omegaconf import DictConfig, OmegaConf
 
 from symlit.callbacks import StageSwitch
-from symlit.checkpoints import read_checkpoint
+from symlit.checkpoints import read_checkpoint, read_resumable
 from symlit.errors import (
     ConfigError,
     DatasetError,
@@ -90,13 +90,14 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     check_run_config(cfg)
     # Damaged checkpoints are named before any data is rendered or prepared.
     init_state = read_checkpoint(cfg.init_from) if cfg.init_from else None
-    resume_dir = None
+    resume_dir, resume_from = None, None
     if cfg.ckpt_path:
-        check_resumable(read_checkpoint(cfg.ckpt_path), cfg)
+        resume_from, state = read_resumable(cfg.ckpt_path)
+        check_resumable(state, cfg)
         # The resumed run's checkpoints go on in its own folder: its best score and best
         # checkpoint carry on (a new folder would make Lightning drop them).
-        resume_dir = Path(cfg.ckpt_path).resolve().parent
-        log.info("resuming %s: checkpoints continue in %s", cfg.ckpt_path, resume_dir)
+        resume_dir = resume_from.resolve().parent
+        log.info("resuming %s: checkpoints continue in %s", resume_from, resume_dir)
     L.seed_everything(cfg.seed, workers=True)
     datamodule = instantiate(cfg.data)
     model = instantiate(
@@ -123,7 +124,7 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
         logger_dir = {"save_dir": str(resume_dir.parent)}
     logger = instantiate(cfg.logger, **logger_dir)
     trainer: L.Trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=logger)
-    trainer.fit(model, datamodule=datamodule, ckpt_path=cfg.ckpt_path)
+    trainer.fit(model, datamodule=datamodule, ckpt_path=resume_from)
 
     checkpoint = next(
         (c for c in callbacks if isinstance(c, ModelCheckpoint) and c.monitor is not None), None
@@ -135,7 +136,7 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     switch_step = None if switch is None else switch.switched_at_step
     results = trainer.validate(model, datamodule=datamodule, ckpt_path=best or None)
     metrics: dict[str, Any] = {key: float(value) for key, value in results[0].items()}
-    check_finite(metrics, cfg.ckpt_path or best)
+    check_finite(metrics, str(resume_from or best))
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     metrics["stage_switch_step"] = switch_step
     # Relative to the run folder, so that a moved or copied run stays valid (a resumed run's
@@ -143,7 +144,7 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     metrics["best_ckpt"] = (
         os.path.relpath(Path(best).resolve(), run_dir.resolve()) if best else None
     )
-    metrics["resumed_from"] = str(Path(cfg.ckpt_path).resolve()) if cfg.ckpt_path else None
+    metrics["resumed_from"] = str(resume_from.resolve()) if resume_from else None
     metrics["global_step"] = trainer.global_step
     if trainer.is_global_zero:
         (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")

@@ -227,7 +227,9 @@ def test_a_config_value_out_of_range_is_named_before_any_work(tmp_path, override
 def test_an_empty_frame_list_is_an_error_not_a_table_of_zeros(ycb_root, tmp_path):
     (tmp_path / "empty.txt").write_text("# no frames\n")
     out = tmp_path / "out"
-    with pytest.raises(DatasetError, match=r"empty\.txt: no instance .* nothing to evaluate"):
+    with pytest.raises(
+        DatasetError, match=r"empty\.txt \(under .*\): lists no frames; nothing to evaluate"
+    ):
         evaluate(
             compose_evaluate(
                 ycb_root,

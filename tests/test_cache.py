@@ -54,9 +54,10 @@ def render(cache: Path, workers: int = 1, *overrides: str) -> subprocess.Popen:
 
 
 def digest(root: Path) -> str:
-    """One hash of every file under ``root`` (paths and contents)."""
+    """One hash of every file under ``root`` (paths and contents), the manifest aside (it
+    records the files' times)."""
     total = hashlib.sha1()
-    for path in sorted(p for p in root.rglob("*") if p.is_file()):
+    for path in sorted(p for p in root.rglob("*") if p.is_file() and p.name != "manifest.json"):
         total.update(str(path.relative_to(root)).encode())
         total.update(path.read_bytes())
     return total.hexdigest()

@@ -319,9 +319,11 @@ def test_a_frame_unreadable_when_preparing_is_reported_and_its_instances_skipped
     (ycb_copy / "data/sample/000002-color.png").write_bytes(b"broken before preparing")
     with caplog.at_level(logging.WARNING):
         datamodule = make_datamodule(ycb_copy, *overrides)
-        datamodule.setup("fit")
+        # The split's only frame: nothing to train on, said with the frame's reason.
+        expected = r"data\.train_list=.*1 of its 1 frame\(s\) could not be read, e\.g\. .*-color"
+        with pytest.raises(DatasetError, match=expected):
+            datamodule.setup("fit")
         assert "000002-color.png" in caplog.text
-        assert [batch for batch in datamodule.train_dataloader()] == [None]
     assert not (tmp_path / "instances").exists()  # retried by the next run
     strict = make_datamodule(ycb_copy, *overrides, "data.skip_bad_frames=false")
     with pytest.raises(DatasetError, match=r"000002-color\.png"):

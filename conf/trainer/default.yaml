@@ -7,3 +7,5 @@ precision: ${symlit.precision:}   # bf16-mixed where the hardware has bfloat16 (
 log_every_n_steps: 20
 deterministic: false
 default_root_dir: ${hydra:runtime.output_dir}
+plugins:                    # checkpoints written whole or not at all; the save before last.ckpt kept as last.prev.ckpt
+  - _target_: symlit.checkpoints.SafeCheckpointIO

@@ -17,7 +17,7 @@ from torch.utils.data import DataLoader
 
 from symlit.data.augment import Augmentation
 from symlit.data.collate import collate_samples
-from symlit.data.dataset import SymmetryDataset
+from symlit.data.dataset import SymmetryDataset, require_instances
 from symlit.data.objects import ObjectLibrary
 from symlit.data.sampler import FrameGroupedSampler, ResumableLoader
 from symlit.data.samples import SampleConfig
@@ -172,29 +172,50 @@ class SymmetryDataModule(L.LightningDataModule):
 
     def _dataset(self, split: str) -> SymmetryDataset:
         if split not in self.datasets:
-            list_file = self.lists[split]
-            if list_file is None:
-                raise ValueError(f"no frame list configured for the {split!r} split")
-            if self.objects is None:
-                self.objects = ObjectLibrary(
-                    self.classes, self.symmetries, self.models_root, self.circumference_band
-                )
-            frames = read_frame_list(resolve_list(self.root, list_file))
-            self.datasets[split] = SymmetryDataset(
-                self.root,
-                frames,
-                self.objects,
-                self.sample_config,
-                classes=self._split_classes(split),
-                augmentation=self.augmentation if split == "fit" else None,
-                seed=self.seed,
-                skip_bad_frames=self.skip_bad_frames,
-                cache_dir=self.cache_dir,
-                prepare=self.prepare_instances and split in ("fit", "validate"),
-                prepared_dir=self.prepared_dir,
-                prepare_workers=self.num_workers,
-            )
+            dataset = self._build_dataset(split)
+            self._require_instances(split, dataset)
+            self.datasets[split] = dataset
         return self.datasets[split]
+
+    def _build_dataset(self, split: str) -> SymmetryDataset:
+        list_file = self.lists[split]
+        if list_file is None:
+            raise ValueError(f"no frame list configured for the {split!r} split")
+        if self.objects is None:
+            self.objects = ObjectLibrary(
+                self.classes, self.symmetries, self.models_root, self.circumference_band
+            )
+        frames = read_frame_list(resolve_list(self.root, list_file))
+        return SymmetryDataset(
+            self.root,
+            frames,
+            self.objects,
+            self.sample_config,
+            classes=self._split_classes(split),
+            augmentation=self.augmentation if split == "fit" else None,
+            seed=self.seed,
+            skip_bad_frames=self.skip_bad_frames,
+            cache_dir=self.cache_dir,
+            prepare=self.prepare_instances and split in ("fit", "validate"),
+            prepared_dir=self.prepared_dir,
+            prepare_workers=self.num_workers,
+        )
+
+    def _require_instances(self, split: str, dataset: SymmetryDataset) -> None:
+        """Raise a :class:`DatasetError` naming the split's list when it holds no usable
+        instance."""
+        key = {"fit": "data.train_list", "validate": "data.val_list", "test": "data.test_list"}
+        task = {"fit": "train on", "validate": "validate", "test": "evaluate"}[split]
+        prepared = dataset.prepared
+        count = len(dataset) if prepared is None else int(prepared.arrays["usable"].sum())
+        require_instances(
+            count,
+            dataset.frames,
+            dataset.skipped,
+            f"{key[split]}={self.lists[split]} (under {self.root})",
+            self.sample_config.min_valid_pixels,
+            task,
+        )
 
     def held_out(self) -> set[int]:
         """The ids of ``holdout_classes`` (names resolved through ``classes.txt``)."""

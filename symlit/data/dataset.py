@@ -6,6 +6,7 @@ import hashlib
 import json
 import logging
 import os
+import zlib
 from collections.abc import Callable, Collection, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,7 +35,7 @@ from symlit.data.ycb import DatasetError, Frame, frame_path, read_frame
 log = logging.getLogger(__name__)
 
 #: Bump when the index layout changes, so stale cache files are not reused.
-_INDEX_VERSION = 1
+_INDEX_VERSION = 2
 
 
 @dataclass(frozen=True)
@@ -96,6 +97,34 @@ def skipped_report(skipped: Sequence[Skipped]) -> list[str]:
     return lines
 
 
+def require_instances(
+    count: int,
+    frames: Sequence[str],
+    skipped: Sequence[Skipped],
+    where: str,
+    min_valid_pixels: int,
+    task: str,
+) -> None:
+    """Raise a :class:`DatasetError` ``"<where>: ..."`` when ``count`` usable instances is
+    none: no frames listed, every frame unreadable (the first reason given), or no
+    instance with ``min_valid_pixels`` pixels with depth; ``task`` ends it ("nothing to
+    <task>")."""
+    if count > 0:
+        return
+    if not frames:
+        raise DatasetError(f"{where}: lists no frames; nothing to {task}")
+    unreadable = [why for _, instance, why in skipped if instance is None]
+    detail = (
+        f"; {len(unreadable)} of its {len(frames)} frame(s) could not be read, e.g. {unreadable[0]}"
+        if unreadable
+        else f" in its {len(frames)} frame(s)"
+    )
+    raise DatasetError(
+        f"{where}: no instance with at least data.min_valid_pixels = {min_valid_pixels} "
+        f"pixels with depth{detail}; nothing to {task}"
+    )
+
+
 def build_index(
     root: Path,
     frames: Sequence[str],
@@ -109,7 +138,7 @@ def build_index(
 
     A frame that cannot be read raises, or is logged and left out when ``skip_bad_frames``;
     an index with a skipped frame is not cached, so the next run reads it again. A cache
-    file that cannot be read is rebuilt with a warning naming it.
+    file that cannot be read or fails its checksum is rebuilt with a warning naming it.
 
     Returns:
         the instances, and the frames left out.
@@ -119,9 +148,12 @@ def build_index(
         cache_file = Path(cache_dir) / f"index-{_index_key(root, frames, min_valid_pixels)}.json"
         if cache_file.is_file():
             try:
-                entries = json.loads(cache_file.read_text())
+                stored = json.loads(cache_file.read_text())
+                entries = stored["instances"]
+                if zlib.crc32(json.dumps(entries).encode()) != stored["crc32"]:
+                    raise ValueError("its entries differ from those written (checksum)")
                 return [InstanceRef(**entry) for entry in entries], []
-            except (OSError, ValueError, TypeError) as error:
+            except (OSError, ValueError, TypeError, KeyError) as error:
                 log.warning("rebuilding the unreadable index cache %s: %s", cache_file, error)
     refs: list[InstanceRef] = []
     skipped: list[Skipped] = []
@@ -147,7 +179,9 @@ def build_index(
         cache_file.parent.mkdir(parents=True, exist_ok=True)
         # A name of this process's own: DDP ranks index the same frames at once.
         tmp = cache_file.with_name(f"{cache_file.stem}.tmp-{os.getpid()}")
-        tmp.write_text(json.dumps([ref.__dict__ for ref in refs]))
+        entries = [ref.__dict__ for ref in refs]
+        crc = zlib.crc32(json.dumps(entries).encode())
+        tmp.write_text(json.dumps({"crc32": crc, "instances": entries}))
         tmp.replace(cache_file)
     return refs, skipped
 
@@ -195,6 +229,8 @@ class SymmetryDataset(Dataset):
         self.augmentation = augmentation
         self.seed = seed
         self.skip_bad_frames = skip_bad_frames
+        #: The frames listed, in order.
+        self.frames = list(frames)
         #: What was left out: unreadable frames (and instances, once observed).
         self.skipped: list[Skipped]
         self.instances, self.skipped = build_index(
@@ -217,6 +253,9 @@ class SymmetryDataset(Dataset):
                 config,
                 skip_bad_frames,
                 prepare_workers,
+            )
+            self.skipped.extend(
+                (frame, None, why) for frame, why in self.prepared.unreadable.items()
             )
         self._frame_cache: tuple[str, Frame] | None = None
         # Ground truth and visibility do not change between epochs: worked out once per

@@ -19,7 +19,7 @@ from typing import Any
 import hydra
 from omegaconf import DictConfig
 
-from symlit.data.dataset import Skipped, SymmetryDataset, skipped_report
+from symlit.data.dataset import Skipped, SymmetryDataset, require_instances, skipped_report
 from symlit.data.objects import ObjectLibrary
 from symlit.data.samples import SampleConfig
 from symlit.data.ycb import read_frame_list, resolve_list
@@ -49,6 +49,10 @@ def inspect_frames(cfg: DictConfig) -> tuple[list[dict[str, Any]], list[Skipped]
     dataset = SymmetryDataset(
         root, frames, objects, config, skip_bad_frames=cfg.data.skip_bad_frames
     )
+    where = f"frames={cfg.frames} (under {root})"
+    require_instances(
+        len(dataset), frames, dataset.skipped, where, config.min_valid_pixels, "inspect"
+    )
     entries = []
     for ref, gt in dataset.annotations():
         model = objects[ref.class_id]
@@ -75,6 +79,9 @@ def inspect_frames(cfg: DictConfig) -> tuple[list[dict[str, Any]], list[Skipped]
                 else {"direction": _round(gt.axis), "point": _round(gt.axis_point)},
             }
         )
+    require_instances(
+        len(entries), frames, dataset.skipped, where, config.min_valid_pixels, "inspect"
+    )
     return entries, dataset.skipped
 
 

@@ -8,7 +8,9 @@ under one. :class:`PreparedInstances` holds the fixed part of every instance of 
 data loader's workers and saved as ``.npy`` files under ``<cache_dir>/<key>/``, memory-mapped
 by every later run and every worker process. The key hashes everything the arrays depend
 on (frame and model files with their modification times, the sample settings), so a
-changed dataset or setting builds a new cache.
+changed dataset or setting builds a new cache. ``meta.json`` records each array's dtype,
+shape and file (size, time and checksum, :mod:`symlit.data.integrity`); a store that
+fails its check when opened is built again, with one warning naming the file and why.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import torch
 from rich.progress import track
 from torch.utils.data import DataLoader, Dataset
 
+from symlit.data.integrity import check_file, parse_record, record_file
 from symlit.data.objects import ObjectLibrary
 from symlit.data.samples import InstanceAnnotation, PreparedInstance, SampleConfig, prepare_instance
 from symlit.data.ycb import MAX_PLANES, DatasetError, frame_path, read_frame
@@ -34,7 +37,7 @@ from symlit.data.ycb import MAX_PLANES, DatasetError, frame_path, read_frame
 log = logging.getLogger(__name__)
 
 #: Bump when the arrays' layout or their meaning changes.
-PREPARED_VERSION = 3
+PREPARED_VERSION = 4
 _FRAME_FILES = ("color.png", "depth.png", "label.png", "meta.mat")
 
 
@@ -134,8 +137,10 @@ class PreparedInstances:
     :func:`symlit.data.samples.draw_sample` copies what it takes of them.
     """
 
-    def __init__(self, arrays: dict[str, np.ndarray]) -> None:
+    def __init__(self, arrays: dict[str, np.ndarray], unreadable: dict[str, str] | None = None):
         self.arrays = arrays
+        #: The frames that could not be read when built, with why (a built store only).
+        self.unreadable = dict(unreadable or {})
 
     def __len__(self) -> int:
         return len(self.arrays["usable"])
@@ -203,25 +208,25 @@ class PreparedInstances:
         )
         log.info("preparing %d instances of %d frames under %s", len(instances), len(groups), root)
         prepared: list[PreparedInstance | None] = [None] * len(instances)
-        bad = 0
+        unreadable = {}
         for frame_id, members, error in track(
             loader, description="Preparing instances", total=len(groups), transient=True
         ):
             if error:
                 if not skip_bad_frames:
                     raise DatasetError(error)
-                bad += 1
+                unreadable[frame_id] = error
                 log.warning("skipping frame %s: %s", frame_id, error)
             for index, item in members:
                 prepared[index] = _owned(item)
-        if bad:
+        if unreadable:
             log.warning(
                 "%d of %d frames under %s could not be read: their instances are skipped",
-                bad,
+                len(unreadable),
                 len(groups),
                 root,
             )
-        return cls(_pack(prepared, config.depth_window))
+        return cls(_pack(prepared, config.depth_window), unreadable)
 
     @classmethod
     def cached(
@@ -240,13 +245,19 @@ class PreparedInstances:
         if cache_dir is None:
             return cls.build(root, instances, objects, config, skip_bad_frames, num_workers)
         folder = Path(cache_dir) / prepared_key(root, instances, objects, config)
-        if not (folder / "meta.json").is_file():
-            store = cls.build(root, instances, objects, config, skip_bad_frames, num_workers)
-            if not bool(store.arrays["usable"].all()):
+        if folder.exists():
+            try:
+                store = cls.load(folder)
+            except DatasetError as error:
+                log.warning("rebuilding the prepared instances: %s", error)
+                shutil.rmtree(folder, ignore_errors=True)
+            else:
+                log.info("using the prepared instances in %s", folder)
                 return store
-            store.save(folder)
-        else:
-            log.info("using the prepared instances in %s", folder)
+        store = cls.build(root, instances, objects, config, skip_bad_frames, num_workers)
+        if not bool(store.arrays["usable"].all()):
+            return store
+        store.save(folder)
         return cls.load(folder)
 
     def save(self, folder: Path) -> None:
@@ -257,11 +268,17 @@ class PreparedInstances:
         partial = folder.with_name(f"{folder.name}.partial-{os.getpid()}")
         shutil.rmtree(partial, ignore_errors=True)
         partial.mkdir(parents=True)
+        arrays = {}
         for name, array in self.arrays.items():
             np.save(partial / f"{name}.npy", array)
-        (partial / "meta.json").write_text(
-            json.dumps({"version": PREPARED_VERSION, "instances": len(self)})
-        )
+            record = record_file(partial / f"{name}.npy")
+            arrays[name] = {
+                "dtype": array.dtype.str,
+                "shape": list(array.shape),
+                **dataclasses.asdict(record),
+            }
+        meta = {"version": PREPARED_VERSION, "instances": len(self), "arrays": arrays}
+        (partial / "meta.json").write_text(json.dumps(meta))
         try:
             partial.rename(folder)
         except OSError:  # another run saved the same store first
@@ -269,9 +286,42 @@ class PreparedInstances:
 
     @classmethod
     def load(cls, folder: Path) -> PreparedInstances:
-        """Memory-map a saved store."""
-        names = [path.stem for path in sorted(folder.glob("*.npy"))]
-        return cls({name: np.load(folder / f"{name}.npy", mmap_mode="r") for name in names})
+        """Memory-map a saved store, checked against its ``meta.json``.
+
+        Raises:
+            DatasetError: naming the file that is missing, of another size, dtype or shape,
+                or whose bytes differ from those written.
+        """
+        meta_file = folder / "meta.json"
+        try:
+            meta = json.loads(meta_file.read_text())
+            arrays = dict(meta["arrays"])
+            version = meta["version"]
+        except (OSError, ValueError, TypeError, KeyError) as error:
+            raise DatasetError(f"{meta_file}: missing or unreadable ({error})") from error
+        if version != PREPARED_VERSION:
+            raise DatasetError(f"{meta_file}: version {version}, expected {PREPARED_VERSION}")
+        loaded = {}
+        for name, expected in arrays.items():
+            path = folder / f"{name}.npy"
+            try:
+                record = parse_record(expected)
+            except (KeyError, TypeError, ValueError) as error:
+                raise DatasetError(f"{meta_file}: no record of {path.name} ({error})") from error
+            why = check_file(path, record)
+            if why is not None:
+                raise DatasetError(why)
+            try:
+                array = np.load(path, mmap_mode="r")
+            except (OSError, ValueError) as error:
+                raise DatasetError(f"{path}: cannot be read as an array ({error})") from error
+            if array.dtype.str != expected["dtype"] or list(array.shape) != expected["shape"]:
+                raise DatasetError(
+                    f"{path}: {array.dtype.str} {list(array.shape)}, expected "
+                    f"{expected['dtype']} {expected['shape']}"
+                )
+            loaded[name] = array
+        return cls(loaded)
 
 
 def _pack(prepared: Sequence[PreparedInstance | None], window: int) -> dict[str, np.ndarray]:

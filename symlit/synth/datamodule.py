@@ -14,6 +14,8 @@ from typing import Any
 from filelock import FileLock, Timeout
 
 from symlit.data.datamodule import SymmetryDataModule, plain_values
+from symlit.data.dataset import SymmetryDataset
+from symlit.data.integrity import failed_files, read_manifest, restore_time, write_manifest
 from symlit.data.ycb import DatasetError, frame_path, read_frame_list
 from symlit.synth.generate import GENERATOR_VERSION, MESH_RENDERER_VERSION, generate_dataset
 from symlit.synth.scene import SceneConfig
@@ -21,6 +23,17 @@ from symlit.synth.scene import SceneConfig
 log = logging.getLogger(__name__)
 
 _COMPLETE = ".complete"
+#: Each rendered file's size, time and checksum (:mod:`symlit.data.integrity`).
+_MANIFEST = "manifest.json"
+
+
+def rendered_files(root: Path) -> list[Path]:
+    """Every file of a render under ``root`` (its frames, annotation and lists)."""
+    return sorted(
+        path
+        for path in root.rglob("*")
+        if path.is_file() and path.name not in (_COMPLETE, _MANIFEST)
+    )
 
 
 def _source_stamp(path: str | Path | None) -> Any:
@@ -89,7 +102,9 @@ class SyntheticDataModule(SymmetryDataModule):
     On first use (``prepare_data``) the dataset is rendered into
     ``<cache_dir>/synth/<hash of the generator's parameters>`` with a progress bar; later
     runs with the same parameters reuse it, changed parameters render a new one. An
-    interrupted render is discarded and redone.
+    interrupted render is discarded and redone. A later run checks the files against the
+    render's manifest, and redraws the scenes of a missing, truncated or overwritten file,
+    or of a frame that cannot be decoded, from their seeds (one warning line each).
 
     Args:
         scenes, frames_per_scene, generator_seed: dataset size and seed.
@@ -193,6 +208,7 @@ class SyntheticDataModule(SymmetryDataModule):
         """
         if self.is_rendered:
             log.info("using the cached synthetic dataset %s", self.root)
+            self._check_render()
             return
         lock = FileLock(str(self.root) + ".lock")
         try:
@@ -214,10 +230,77 @@ class SyntheticDataModule(SymmetryDataModule):
             partial = self.root.with_name(f"{self.root.name}.partial-{os.getpid()}")
             generate_dataset(partial, **self.generator)
             check_rendered(partial)
+            write_manifest(partial, rendered_files(partial), partial / _MANIFEST)
             (partial / _COMPLETE).write_text("")
             partial.rename(self.root)
         finally:
             lock.release()
+
+    def _check_render(self) -> None:
+        """Redraw what fails the render's manifest (a render without one gets one)."""
+        records = read_manifest(self.root / _MANIFEST)
+        if records is None:
+            log.warning(
+                "%s: no readable %s (an older render, or a damaged one): recording the files "
+                "as they are (an undecodable frame is still redrawn when read)",
+                self.root,
+                _MANIFEST,
+            )
+            with FileLock(str(self.root) + ".lock"):
+                write_manifest(self.root, rendered_files(self.root), self.root / _MANIFEST)
+            return
+        failures = failed_files(self.root, records)
+        if failures:
+            self.redraw(failures)
+
+    def redraw(self, damaged: dict[str, str]) -> None:
+        """Render the scenes of ``damaged`` files (root-relative names, with why) again
+        from their seeds, and put their files in place of the damaged ones."""
+        scenes = sorted({int(Path(name).parts[1]) for name in damaged if name.startswith("data/")})
+        first = next(iter(damaged.values()))
+        log.warning(
+            "redrawing %d damaged file(s) of %s, scene(s) %s: %s",
+            len(damaged),
+            self.root,
+            scenes,
+            first,
+        )
+        with FileLock(str(self.root) + ".lock"):
+            partial = self.root.with_name(f"{self.root.name}.redraw-{os.getpid()}")
+            shutil.rmtree(partial, ignore_errors=True)
+            try:
+                generate_dataset(partial, **self.generator, progress=False, only_scenes=scenes)
+                for name in damaged:
+                    (partial / name).replace(self.root / name)
+            finally:
+                shutil.rmtree(partial, ignore_errors=True)
+            records = read_manifest(self.root / _MANIFEST) or {}
+            still = failed_files(self.root, {n: records[n] for n in damaged if n in records})
+            for name in set(damaged) - set(still):
+                if name in records:  # the same bytes: the keyed caches stay valid
+                    restore_time(self.root / name, records[name])
+            if still or not records:  # another machine's arithmetic: other bytes
+                log.warning(
+                    "%s: %d redrawn file(s) differ from the first render's bytes; recorded anew",
+                    self.root,
+                    len(still),
+                )
+                write_manifest(self.root, rendered_files(self.root), self.root / _MANIFEST)
+
+    def _build_dataset(self, split: str) -> SymmetryDataset:
+        dataset = super()._build_dataset(split)
+        unreadable = sorted({frame for frame, instance, _ in dataset.skipped if instance is None})
+        if not unreadable:
+            return dataset
+        # A frame the reader could not decode is redrawn from its seed, then read again.
+        damaged = {}
+        for frame in unreadable:
+            why = next(w for f, i, w in dataset.skipped if f == frame and i is None)
+            for suffix in ("color.png", "depth.png", "label.png", "meta.mat"):
+                name = frame_path(self.root, frame, suffix).relative_to(self.root)
+                damaged[str(name)] = why
+        self.redraw(damaged)
+        return super()._build_dataset(split)
 
     def setup(self, stage: str | None = None) -> None:
         if not self.is_rendered:  # e.g. used without a Trainer

@@ -20,6 +20,7 @@ import multiprocessing
 import os
 import threading
 import time
+from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -343,6 +344,7 @@ def generate_dataset(
     workers: int = 1,
     progress: bool = True,
     png_compression: int = 1,
+    only_scenes: Sequence[int] | None = None,
 ) -> list[dict]:
     """Render ``scenes x frames_per_scene`` frames into ``out`` (YCB-Video layout).
 
@@ -364,6 +366,9 @@ def generate_dataset(
             depend on it; 0 (stored) files are about twice the size of level 1 ones and
             decode about 3.7 times faster (``benchmarks/bench_png.py``), which matters when
             a CPU both reads and trains.
+        only_scenes: render only these scenes (numbers 0..scenes-1), each as the whole
+            dataset would (a scene's frames depend on the seed and its number alone): the
+            redraw of damaged frames. The annotation and the frame lists are written whole.
 
     Returns:
         One dict per rendered instance: ``frame``, ``class_id``, ``occlusion`` (the
@@ -380,12 +385,11 @@ def generate_dataset(
     classes = _render_classes(*source)
     out.mkdir(parents=True, exist_ok=True)
     write_annotation(out, classes)
-    jobs = [
-        SceneJob(out, scene, frames_per_scene, seed, png_compression) for scene in range(scenes)
-    ]
+    numbers = range(scenes) if only_scenes is None else sorted(set(only_scenes))
+    jobs = [SceneJob(out, scene, frames_per_scene, seed, png_compression) for scene in numbers]
     stats: list[dict] = []
     with Progress(disable=not progress, transient=False) as bar:
-        task = bar.add_task(f"Rendering {scenes * frames_per_scene} frames", total=scenes)
+        task = bar.add_task(f"Rendering {len(jobs) * frames_per_scene} frames", total=len(jobs))
         if workers > 1:
             # Spawned, not forked: a fork after torch has started its thread pool deadlocks.
             context = multiprocessing.get_context("spawn")
