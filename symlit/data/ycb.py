@@ -130,6 +130,38 @@ def read_symmetries(path: str | Path, num_classes: int | None = None) -> list[Sy
     return annotations
 
 
+def _format_row(values) -> str:
+    return " ".join(f"{float(v):.9g}" for v in values)
+
+
+def write_symmetries(path: Path, symmetries: list[SymmetryAnnotation]) -> None:
+    """``symmetries.txt`` (:func:`read_symmetries`' format), one block per class."""
+    blocks = []
+    for symmetry in symmetries:
+        rows = [symmetry.center]
+        rows += [
+            symmetry.normals[k] if k < len(symmetry.normals) else np.zeros(3) for k in range(3)
+        ]
+        rows.append(np.zeros(3) if symmetry.axis is None else symmetry.axis)
+        blocks.append("\n".join(_format_row(row) for row in rows))
+    path.write_text("\n\n".join(blocks) + "\n")
+
+
+def write_annotation(
+    out: Path, names: list[str], symmetries: list[SymmetryAnnotation], points: list[np.ndarray]
+) -> None:
+    """``classes.txt``, ``symmetries.txt`` and ``models/<class>/points.xyz`` of classes
+    (the readers' formats: :func:`read_classes`, :func:`read_symmetries`,
+    :func:`read_model_points`)."""
+    (out / "classes.txt").write_text("".join(f"{name}\n" for name in names))
+    write_symmetries(out / "symmetries.txt", symmetries)
+    for name, model_points in zip(names, points, strict=True):
+        folder = out / "models" / name
+        folder.mkdir(parents=True, exist_ok=True)
+        lines = "".join(f"{x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in model_points)
+        (folder / "points.xyz").write_text(lines)
+
+
 def read_model_points(path: str | Path) -> np.ndarray:
     """A model's surface points: (M, 3) float32, metres, object frame."""
     path = Path(path)
@@ -227,10 +259,12 @@ class Frame:
     meta: FrameMeta
 
 
-def _load_mat(path: Path, fields: tuple[str, ...]) -> dict[str, np.ndarray]:
+def _load_mat(
+    path: Path, fields: tuple[str, ...], optional: tuple[str, ...] = ()
+) -> dict[str, np.ndarray]:
     _require_file(path, f"MATLAB meta file with {', '.join(fields)}")
     try:
-        mat = scipy.io.loadmat(path, variable_names=fields)
+        mat = scipy.io.loadmat(path, variable_names=(*fields, *optional))
     except Exception as error:  # scipy raises several types for corrupt files
         raise DatasetError(f"{path}: cannot be read as a MATLAB file: {error}") from error
     missing = [field for field in fields if field not in mat]
@@ -266,9 +300,11 @@ def read_camera(path: str | Path) -> tuple[np.ndarray, float]:
 
 
 def read_meta(path: str | Path, num_classes: int | None = None) -> FrameMeta:
-    """Read a ``-meta.mat`` file (without its large ``vertmap``)."""
+    """Read a ``-meta.mat`` file (without its large ``vertmap``). An optional field
+    ``label_values`` (N x 1) gives each instance's value in the label image, where one
+    class may show several instances (frames converted from the BOP format)."""
     path = Path(path)
-    mat = _load_mat(path, META_FIELDS)
+    mat = _load_mat(path, META_FIELDS, ("label_values",))
     class_ids = np.asarray(mat["cls_indexes"]).reshape(-1).astype(np.int64)
     poses = np.asarray(mat["poses"], dtype=np.float64)
     if poses.ndim == 2:  # MATLAB drops the trailing singleton dimension of a 3x4x1 array
@@ -292,11 +328,20 @@ def read_meta(path: str | Path, num_classes: int | None = None) -> FrameMeta:
                 f"{path}: class id(s) {unknown} in 'cls_indexes' are not in the classes file "
                 f"(expected ids 1..{num_classes})"
             )
+    label_values = None
+    if "label_values" in mat:
+        label_values = np.asarray(mat["label_values"]).reshape(-1).astype(np.int64)
+        if label_values.shape != class_ids.shape or (label_values <= 0).any():
+            raise DatasetError(
+                f"{path}: field 'label_values' is {label_values.tolist()}, expected one value "
+                f"> 0 per instance of 'cls_indexes' ({len(class_ids)})"
+            )
     return FrameMeta(
         class_ids=class_ids,
         poses=np.ascontiguousarray(poses.transpose(2, 0, 1)),
         intrinsics=intrinsics,
         depth_factor=depth_factor,
+        label_values=label_values,
     )
 
 

@@ -34,10 +34,10 @@ from rich.progress import Progress
 from symlit.data.meshes import read_textured_mesh
 from symlit.data.ycb import (
     DatasetError,
-    SymmetryAnnotation,
     read_classes,
     read_model_points,
     read_symmetries,
+    write_annotation,
 )
 from symlit.synth.mesh_frame import (
     RenderMesh,
@@ -149,28 +149,14 @@ def render_meshes_of(classes: list[ObjectClass]) -> list[RenderMesh] | None:
     return [RenderMesh.prepare(item.mesh) for item in classes]
 
 
-def _format_row(values) -> str:
-    return " ".join(f"{float(v):.9g}" for v in values)
-
-
-def write_annotation(out: Path, classes: list[ObjectClass]) -> None:
-    """``classes.txt``, ``symmetries.txt`` and ``models/<class>/points.xyz``."""
-    (out / "classes.txt").write_text("".join(f"{c.name}\n" for c in classes))
-    blocks = []
-    for item in classes:
-        symmetry: SymmetryAnnotation = item.symmetry
-        rows = [symmetry.center]
-        rows += [
-            symmetry.normals[k] if k < len(symmetry.normals) else np.zeros(3) for k in range(3)
-        ]
-        rows.append(np.zeros(3) if symmetry.axis is None else symmetry.axis)
-        blocks.append("\n".join(_format_row(row) for row in rows))
-    (out / "symmetries.txt").write_text("\n\n".join(blocks) + "\n")
-    for item in classes:
-        folder = out / "models" / item.name
-        folder.mkdir(parents=True, exist_ok=True)
-        lines = "".join(f"{x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in item.model_points)
-        (folder / "points.xyz").write_text(lines)
+def write_classes(out: Path, classes: list[ObjectClass]) -> None:
+    """The classes' ``classes.txt``, ``symmetries.txt`` and model points."""
+    write_annotation(
+        out,
+        [item.name for item in classes],
+        [item.symmetry for item in classes],
+        [item.model_points for item in classes],
+    )
 
 
 def write_meta(path: Path, fields: dict[str, np.ndarray]) -> None:
@@ -384,7 +370,7 @@ def generate_dataset(
     source = (models_root, symmetries, classes_file, meshes_root, config.render_spacing)
     classes = _render_classes(*source)
     out.mkdir(parents=True, exist_ok=True)
-    write_annotation(out, classes)
+    write_classes(out, classes)
     numbers = range(scenes) if only_scenes is None else sorted(set(only_scenes))
     jobs = [SceneJob(out, scene, frames_per_scene, seed, png_compression) for scene in numbers]
     stats: list[dict] = []

@@ -21,7 +21,7 @@ from rich.progress import track
 
 from symlit.data.ycb import DatasetError, Frame, read_frame, read_frame_list, resolve_list
 from symlit.geometry import backproject
-from symlit.synth.generate import model_classes, render_meshes_of, write_annotation, write_frame
+from symlit.synth.generate import model_classes, render_meshes_of, write_classes, write_frame
 from symlit.synth.mesh_frame import (
     RenderMesh,
     TexturedPlane,
@@ -165,7 +165,7 @@ def render_twins(
     classes = model_classes(models_root, symmetries, classes_file, meshes_root)
     meshes = render_meshes_of(classes)
     out.mkdir(parents=True, exist_ok=True)
-    write_annotation(out, classes)
+    write_classes(out, classes)
     for number, frame_id in enumerate(
         track(frame_ids, description=f"Twins of {len(frame_ids)} frames", disable=not progress)
     ):
