@@ -4,6 +4,7 @@ field by field with plain `json`, and read back to the same ground truth and Tab
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import cv2
@@ -11,6 +12,8 @@ import hydra
 import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import OmegaConf
 from scipy.spatial import cKDTree
 
 from symlit.data.bop import convert_bop, export_bop, model_offset, read_ply_vertices
@@ -19,6 +22,8 @@ from symlit.data.inspect import inspect_frames
 from symlit.data.ycb import DatasetError, read_frame_list, read_model_points, read_symmetries
 from symlit.evaluate import evaluate
 from symlit.paths import CONFIG_DIR
+from symlit.synth import generate_dataset
+from symlit.train import train
 
 FRAMES = "image_sets/real_val.txt"
 
@@ -126,6 +131,8 @@ def test_read_back_the_instances_have_the_same_ground_truth(ycb_root, read_back)
             np.testing.assert_allclose(moved["normal"], normal, atol=2e-6)
             assert abs((np.array(moved["point"]) - plane["point"]) @ normal) < 2e-6
         assert (entry["axis"] is None) == (other["axis"] is None)
+        # BOP's visible fraction beside ours (its silhouette is the hull of the model).
+        assert 0 <= other["bop_visib_fract"] <= 1 and "bop_visib_fract" not in entry
 
 
 def test_one_predictions_file_scores_the_same_table_on_both(ycb_root, read_back, tmp_path):
@@ -258,3 +265,76 @@ def test_planes_found_on_a_complete_box_are_its_three_mid_planes():
     cut = points[~((points[:, 0] > 0.3) & (points[:, 1] > -0.1))]
     (normal,) = model_planes(cut).normals
     assert abs(normal[2]) > 0.999
+
+
+@pytest.mark.parametrize(
+    ("damage", "expected"),
+    [
+        ("obj_id", r"scene_gt\.json: image 1: obj_id \[99\] has no model"),
+        ("mask", r"000001_000000\.png: expected a mask of the depth's size"),
+    ],
+)
+def test_a_pose_of_an_unknown_object_or_a_mask_of_another_size_is_named(
+    exported, tmp_path, damage, expected
+):
+    root = tmp_path / "broken"
+    (root / "test").mkdir(parents=True)
+    (root / "models").symlink_to(exported / "models")
+    scene = root / "test" / "000001"
+    scene.symlink_to(exported / "test" / "000001", target_is_directory=True)
+    if damage == "obj_id":
+        scene.unlink()
+        shutil.copytree(exported / "test" / "000001", scene, symlinks=True)
+        gt = json.loads((scene / "scene_gt.json").read_text())
+        gt["1"][0]["obj_id"] = 99
+        (scene / "scene_gt.json").write_text(json.dumps(gt))
+    else:
+        scene.unlink()
+        shutil.copytree(exported / "test" / "000001", scene)
+        cv2.imwrite(str(scene / "mask_visib" / "000001_000000.png"), np.zeros((10, 10), np.uint8))
+    with pytest.raises(DatasetError, match=expected):
+        convert_bop(root, "test", tmp_path / "out")
+
+
+def test_training_and_validation_run_on_a_bop_root(tmp_path):
+    """Procedural renders exported as a BOP dataset (train_pbr and val splits, their own
+    annotation): symlit.train with data=bop trains and validates on it."""
+    renders = tmp_path / "renders"
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        scene = hydra.utils.instantiate(compose("synth", overrides=["out=unused"]).scene)
+    generate_dataset(renders, scenes=4, frames_per_scene=2, seed=1, config=scene, progress=False)
+    bop = tmp_path / "bop"
+    for listing, split in (("train", "train_pbr"), ("val", "val")):
+        frames = read_frame_list(renders / "image_sets" / f"{listing}.txt")
+        export_bop(renders, bop / "renders", frames, split)
+    overrides = [
+        "data=bop",
+        f"data.root={bop}",
+        "data.dataset=renders",
+        "data.train_split=train_pbr",
+        "data.val_split=val",
+        "data.test_split=null",
+        "data.targets=null",
+        f"data.classes={renders / 'classes.txt'}",
+        f"data.symmetries={renders / 'symmetries.txt'}",
+        f"data.ycb_models={renders / 'models'}",
+        f"data.cache_dir={tmp_path / 'cache'}",
+        "data.num_workers=0",
+        "data.crop_size=32",
+        "data.num_points=256",
+        "trainer.max_epochs=1",
+        "+trainer.limit_train_batches=2",
+        "+trainer.num_sanity_val_steps=0",
+    ]
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose("config", overrides=overrides, return_hydra_config=True)
+    OmegaConf.set_struct(cfg, False)
+    cfg.hydra.runtime.output_dir = str(tmp_path / "run")
+    HydraConfig.instance().set_config(cfg)
+    try:
+        metrics, _ = train(cfg)
+    finally:
+        HydraConfig.instance().cfg = None
+    assert metrics["val_planes/all/pxr@0.01"] >= 0 and metrics["global_step"] >= 1
+    converted = next((tmp_path / "cache" / "bop").glob("*/image_sets/train_pbr.txt"))
+    assert read_frame_list(converted)[0].startswith("data_train_pbr/")

@@ -399,6 +399,11 @@ def convert_bop(
             if ycb_models is not None:
                 offset = model_offset(points, read_model_points(ycb_models / name / "points.xyz"))
                 symmetry = moved_symmetry(symmetry, offset)
+        discrete = info[str(obj_id)].get("symmetries_discrete") or []
+        if discrete:
+            log.info(
+                "obj_%06d: %d discrete rotational symmetries (not planes)", obj_id, len(discrete)
+            )
         continuous = info[str(obj_id)].get("symmetries_continuous") or []
         if continuous:
             axis = np.asarray(continuous[0]["axis"], dtype=np.float64)

@@ -6,7 +6,8 @@ One entry per instance with at least `data.min_valid_pixels` valid pixels: `fram
 `class_id`, `class_name`, `instance`, `valid_points`, `occlusion`, `planes`, each with
 `normal`, `point` (camera frame, metres), `circumference` and `visible_circumference`
 (metres), and `axis`, the rotation axis's `direction` and a `point` on it (camera frame),
-or null.
+or null; frames converted from the BOP format add BOP's `bop_visib_fract` beside
+`occlusion`.
 """
 
 from __future__ import annotations
@@ -54,7 +55,7 @@ def inspect_frames(cfg: DictConfig) -> tuple[list[dict[str, Any]], list[Skipped]
         len(dataset), frames, dataset.skipped, where, config.min_valid_pixels, "inspect"
     )
     entries = []
-    for ref, gt in dataset.annotations():
+    for ref, frame, gt in dataset.observations():
         model = objects[ref.class_id]
         planes = [
             {
@@ -79,6 +80,8 @@ def inspect_frames(cfg: DictConfig) -> tuple[list[dict[str, Any]], list[Skipped]
                 else {"direction": _round(gt.axis), "point": _round(gt.axis_point)},
             }
         )
+        if frame.meta.visib_fract is not None:  # converted from BOP: its own measure too
+            entries[-1]["bop_visib_fract"] = round(float(frame.meta.visib_fract[ref.instance]), 6)
     require_instances(
         len(entries), frames, dataset.skipped, where, config.min_valid_pixels, "inspect"
     )

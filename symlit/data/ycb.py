@@ -226,6 +226,8 @@ class FrameMeta:
         depth_factor: depth PNG units per metre.
         label_values: (N,) the label image's value of each instance; None: its class id
             (the YCB-Video convention, one instance per class).
+        visib_fract: (N,) BOP's visible fraction of each instance's silhouette, for frames
+            converted from the BOP format (``bop_visib_fract``), else None.
     """
 
     class_ids: np.ndarray
@@ -233,6 +235,7 @@ class FrameMeta:
     intrinsics: np.ndarray
     depth_factor: float
     label_values: np.ndarray | None = None
+    visib_fract: np.ndarray | None = None
 
     def label_value(self, instance: int) -> int:
         """The label image's value of the pixels of ``instance``."""
@@ -304,7 +307,7 @@ def read_meta(path: str | Path, num_classes: int | None = None) -> FrameMeta:
     ``label_values`` (N x 1) gives each instance's value in the label image, where one
     class may show several instances (frames converted from the BOP format)."""
     path = Path(path)
-    mat = _load_mat(path, META_FIELDS, ("label_values",))
+    mat = _load_mat(path, META_FIELDS, ("label_values", "bop_visib_fract"))
     class_ids = np.asarray(mat["cls_indexes"]).reshape(-1).astype(np.int64)
     poses = np.asarray(mat["poses"], dtype=np.float64)
     if poses.ndim == 2:  # MATLAB drops the trailing singleton dimension of a 3x4x1 array
@@ -336,12 +339,21 @@ def read_meta(path: str | Path, num_classes: int | None = None) -> FrameMeta:
                 f"{path}: field 'label_values' is {label_values.tolist()}, expected one value "
                 f"> 0 per instance of 'cls_indexes' ({len(class_ids)})"
             )
+    visib_fract = None
+    if "bop_visib_fract" in mat:
+        visib_fract = np.asarray(mat["bop_visib_fract"], dtype=np.float64).reshape(-1)
+        if visib_fract.shape != class_ids.shape:
+            raise DatasetError(
+                f"{path}: field 'bop_visib_fract' has {visib_fract.size} values, expected one "
+                f"per instance of 'cls_indexes' ({len(class_ids)})"
+            )
     return FrameMeta(
         class_ids=class_ids,
         poses=np.ascontiguousarray(poses.transpose(2, 0, 1)),
         intrinsics=intrinsics,
         depth_factor=depth_factor,
         label_values=label_values,
+        visib_fract=visib_fract,
     )
 
 
