@@ -13,13 +13,13 @@ import json
 import os
 import zlib
 from collections.abc import Iterable
-from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 
-@dataclass(frozen=True)
-class FileRecord:
-    """A file's size (bytes), modification time (ns) and CRC-32."""
+class FileRecord(NamedTuple):
+    """A file's size (bytes), modification time (ns) and CRC-32 (a tuple: a manifest of a
+    render holds thousands, read at every start)."""
 
     size: int
     mtime_ns: int
@@ -63,7 +63,7 @@ def restore_time(path: Path, record: FileRecord) -> None:
 
 def write_manifest(root: Path, paths: Iterable[Path], manifest: Path) -> None:
     """Record ``paths`` (under ``root``) in ``manifest`` (JSON, written whole or not)."""
-    records = {str(path.relative_to(root)): asdict(record_file(path)) for path in paths}
+    records = {str(path.relative_to(root)): record_file(path)._asdict() for path in paths}
     partial = manifest.with_name(f"{manifest.name}.partial-{os.getpid()}")
     partial.write_text(json.dumps(records, sort_keys=True))
     partial.replace(manifest)
@@ -86,8 +86,15 @@ def read_manifest(manifest: Path) -> dict[str, FileRecord] | None:
 
 def failed_files(root: Path, records: dict[str, FileRecord]) -> dict[str, str]:
     """The recorded files under ``root`` that fail their check, with why."""
+    base = os.fspath(root)
     failures = {}
     for name, record in records.items():
+        try:  # the common case, one stat without pathlib's parsing: thousands per start
+            stat = os.stat(os.path.join(base, name))
+            if stat.st_size == record.size and stat.st_mtime_ns == record.mtime_ns:
+                continue
+        except FileNotFoundError:
+            pass
         why = check_file(root / name, record)
         if why is not None:
             failures[name] = why

@@ -275,7 +275,7 @@ class PreparedInstances:
             arrays[name] = {
                 "dtype": array.dtype.str,
                 "shape": list(array.shape),
-                **dataclasses.asdict(record),
+                **record._asdict(),
             }
         meta = {"version": PREPARED_VERSION, "instances": len(self), "arrays": arrays}
         (partial / "meta.json").write_text(json.dumps(meta))
