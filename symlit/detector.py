@@ -168,6 +168,7 @@ class Detector:
             depth_window=data["depth_window"],
             depth_window_scale=data["depth_window_scale"],
             crop_size=data["crop_size"],
+            depth_gap=data["depth_gap"],
         )
         self._network: NetworkPredictor | None = None
         if self.module is not None:

@@ -9,10 +9,12 @@ import weakref
 from pathlib import Path
 
 import hydra
+import numpy as np
 import pytest
 import torch
 
 from symlit.data import DatasetError, SymmetryDataModule
+from symlit.data.samples import depth_bulk
 from symlit.errors import ConfigError, instantiate
 
 from .conftest import compose_data_config
@@ -395,3 +397,17 @@ def test_training_batches_do_not_depend_on_the_worker_count(ycb_root):
         for key, value in alone.items():
             if isinstance(value, torch.Tensor):
                 assert torch.equal(value, parallel[key]), key
+
+
+def test_depth_gap_drops_label_pixels_off_the_objects_depth():
+    """A patch at 1.00 to 1.02 m with a label bleeding onto the table 30 cm behind and onto
+    an occluder 10 cm in front: with a 1 cm gap only the patch is left, without one all."""
+    depth = np.full((40, 40), 1.3, dtype=np.float32)
+    depth[10:30, 10:30] = np.linspace(1.0, 1.02, 20, dtype=np.float32)[None]
+    depth[10:12, 10:30] = 0.9
+    mask = np.zeros((40, 40), dtype=bool)
+    mask[9:31, 9:31] = True
+    kept = depth_bulk(mask, depth, 0.01)
+    assert np.array_equal(kept, mask & (depth >= 0.99) & (depth <= 1.03))
+    assert kept.sum() == 18 * 20
+    assert np.array_equal(depth_bulk(mask, depth, 0.5), mask)

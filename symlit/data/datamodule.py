@@ -64,6 +64,7 @@ class SymmetryDataModule(L.LightningDataModule):
         depth_window, depth_window_scale: the depth window of each sample (pixels, and
             times the instance's box side) for verifying planes against free space.
         crop_size: None keeps DenseFusion crops; an int resizes crops to that square size.
+        depth_gap: see :class:`symlit.data.samples.SampleConfig`.
         batch_size: samples per batch.
         num_workers: DataLoader worker processes.
         augmentation: training-time perturbations (see :class:`Augmentation`); None for none.
@@ -97,6 +98,7 @@ class SymmetryDataModule(L.LightningDataModule):
         depth_window_scale: float,
         *,
         crop_size: int | None,
+        depth_gap: float | None,
         batch_size: int,
         num_workers: int,
         augmentation: Augmentation | None,
@@ -128,6 +130,7 @@ class SymmetryDataModule(L.LightningDataModule):
             depth_window=depth_window,
             depth_window_scale=depth_window_scale,
             crop_size=crop_size,
+            depth_gap=depth_gap,
         )
         require(
             is_integer(batch_size) and batch_size >= 1,

@@ -46,6 +46,7 @@ def inspect_frames(cfg: DictConfig) -> tuple[list[dict[str, Any]], list[Skipped]
         visibility_tolerance=cfg.data.visibility_tolerance,
         depth_window=cfg.data.depth_window,
         depth_window_scale=cfg.data.depth_window_scale,
+        depth_gap=cfg.data.depth_gap,
     )
     dataset = SymmetryDataset(
         root, frames, objects, config, skip_bad_frames=cfg.data.skip_bad_frames

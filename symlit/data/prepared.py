@@ -57,6 +57,8 @@ def prepared_key(
         key: getattr(config, key)
         for key in ("visibility_tolerance", "depth_window", "depth_window_scale", "crop_size")
     }
+    if config.depth_gap is not None:  # stores made without it keep their keys
+        fields["depth_gap"] = config.depth_gap
     digest.update(f"{PREPARED_VERSION}|{root.resolve()}|{sorted(fields.items())}".encode())
     digest.update(f"|{objects.circumference_band}".encode())
     for path in (objects.classes_file, objects.symmetries_file):

@@ -52,6 +52,9 @@ class SampleConfig:
         depth_window_scale: the window covers this many times the instance's box side.
         crop_size: None keeps DenseFusion's crop (side from :data:`CROP_LADDER`); an integer
             resizes every crop to ``crop_size x crop_size`` pixels.
+        depth_gap: None keeps every labelled pixel with depth; a distance (metres) drops the
+            pixels cut off from the instance's bulk by a depth jump larger than it (labels
+            that bleed onto the background or an occluder: :func:`depth_bulk`).
     """
 
     num_points: int
@@ -60,6 +63,7 @@ class SampleConfig:
     depth_window: int
     depth_window_scale: float
     crop_size: int | None = None
+    depth_gap: float | None = None
 
     def __post_init__(self) -> None:
         for key in ("num_points", "min_valid_pixels", "depth_window"):
@@ -73,6 +77,12 @@ class SampleConfig:
             "data.crop_size",
             self.crop_size,
             "null or an integer >= 8 (pixels)",
+        )
+        require(
+            self.depth_gap is None or (is_number(self.depth_gap) and self.depth_gap > 0),
+            "data.depth_gap",
+            self.depth_gap,
+            "null or a distance > 0 (metres)",
         )
 
 
@@ -132,6 +142,24 @@ class InstanceAnnotation:
 def instance_mask(frame: Frame, instance: int) -> np.ndarray:
     """(H, W) bool: the pixels labelled as ``instance`` (an index into ``frame.meta``)."""
     return frame.label == frame.meta.label_value(instance)
+
+
+def depth_bulk(mask: np.ndarray, depth: np.ndarray, gap: float) -> np.ndarray:
+    """(H, W) bool: the pixels of ``mask`` whose depths (metres) reach the median's without
+    a jump larger than ``gap`` between consecutive sorted depths. Labels drawn from
+    annotated poses bleed a pixel or two over the object's outline, onto the background
+    behind it or an occluder in front: a real_val instance has 2.5 % such pixels (a median;
+    docs/results.md), cut off from the object by the jump in depth at its outline."""
+    values = np.sort(depth[mask])
+    if values.size < 2:
+        return mask
+    middle = np.median(values)
+    jumps = np.diff(values) > gap
+    above = np.flatnonzero(jumps & (values[:-1] >= middle))
+    below = np.flatnonzero(jumps & (values[1:] <= middle))
+    upper = values[above[0]] if above.size else np.inf
+    lower = values[below[-1] + 1] if below.size else -np.inf
+    return mask & (depth >= lower) & (depth <= upper)
 
 
 def valid_pixel_mask(frame: Frame, instance: int) -> np.ndarray:
@@ -375,6 +403,8 @@ def prepare_instance(
         )
     pixels = instance_mask(frame, instance)
     valid = pixels & (frame.depth > 0)
+    if config.depth_gap is not None:
+        valid = depth_bulk(valid, frame.depth, config.depth_gap)
     row_min, row_max, col_min, col_max = densefusion_bbox(pixels)
     crop_rows, crop_cols = np.nonzero(valid[row_min:row_max, col_min:col_max])
     crop = np.ascontiguousarray(frame.color[row_min:row_max, col_min:col_max])
