@@ -9,7 +9,7 @@ defaults:
   - baseline: geometric
   - _self_
 
-method: network        # network (needs ckpt_path) | geometric (conf/baseline/geometric.yaml)
+method: network        # network (needs ckpt_path) | geometric (conf/baseline/geometric.yaml) | registration (the class models alone, no network)
 ckpt_path: default     # default: the model shipped with symlit (docs/model_card.md), or a checkpoint of symlit.train
 predictions: null      # score this predictions.jsonl instead of running a model
 split: test            # test | validate | seen | holdout (the test frames' instances of the classes kept / left out by data.holdout_classes)

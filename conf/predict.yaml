@@ -10,7 +10,7 @@ defaults:
   - baseline: geometric
   - _self_
 
-method: network        # network (needs ckpt_path) | geometric (conf/baseline/geometric.yaml)
+method: network        # network (needs ckpt_path) | geometric (conf/baseline/geometric.yaml) | registration (the class models alone, no network)
 ckpt_path: default     # default: the model shipped with symlit (docs/model_card.md), or a checkpoint of symlit.train
 frames: null           # a frame list file (under data.root, or a path) or a list of frame ids
 color: null            # or one plain frame: an 8-bit colour image,

@@ -41,13 +41,15 @@ from symlit.paths import CONFIG_DIR
 from symlit.predictors import (
     GeometricPredictor,
     NetworkPredictor,
+    RegistrationPredictor,
     accelerator,
     prediction_trainer,
+    registration_predictor,
 )
 
 log = logging.getLogger(__name__)
 
-METHODS = ("network", "geometric")
+METHODS = ("network", "geometric", "registration")
 
 
 @dataclass(frozen=True)
@@ -143,7 +145,8 @@ class Detector:
     def __init__(self, cfg: DictConfig) -> None:
         if cfg.method not in METHODS:
             raise ValueError(
-                f"method={cfg.method!r} is not available (expected network or geometric)"
+                f"method={cfg.method!r} is not available (expected network, geometric or "
+                "registration)"
             )
         if cfg.method == "network" and not cfg.ckpt_path:
             raise ValueError(
@@ -171,6 +174,7 @@ class Detector:
             depth_gap=data["depth_gap"],
         )
         self._network: NetworkPredictor | None = None
+        self._registration: RegistrationPredictor | None = None
         if self.module is not None:
             inference = instantiate(cfg.inference)
             library = class_library(cfg)
@@ -178,6 +182,16 @@ class Detector:
                 self.module.adopt_classes(library, inference.verification)
             trainer = prediction_trainer(cfg.device, cfg.precision, cfg.progress)
             self._network = NetworkPredictor(self.module, inference, trainer, cfg.seed)
+        elif cfg.method == "registration":
+            library = class_library(cfg)
+            if library is None:
+                raise InputError(
+                    "method=registration needs the class models: data.root with classes.txt, "
+                    "symmetries.txt and models/"
+                )
+            self._registration = registration_predictor(
+                instantiate(cfg.inference), library, cfg.seed
+            )
         else:
             self.baseline = instantiate(cfg.baseline)
 
@@ -218,6 +232,11 @@ class Detector:
                 f"class_ids: {largest} is not a class of the model (expected 1..{known})"
             )
         unknown = any(ref.class_id == 0 for ref in dataset.instances)
+        if self._registration is not None and unknown:
+            raise InputError(
+                "class_ids: missing, and method=registration registers each instance's class "
+                "model: give class_ids=[...] (the class id of each mask value, in order)"
+            )
         if self.module is not None and self.module.net.needs_class_ids and unknown:
             raise InputError(
                 f"class_ids: missing, and the heads of the network of ckpt_path="
@@ -249,6 +268,8 @@ class Detector:
         )
         if self._network is not None:
             yield from self._network.detect(loader)
+        elif self._registration is not None:
+            yield from self._registration.detect(loader)
         else:
             yield from GeometricPredictor(self.baseline, self.cfg.seed, dataset.frame).detect(
                 loader

@@ -53,6 +53,7 @@ from symlit.predictors import (
     PlanePredictor,
     accelerator,
     prediction_trainer,
+    registration_predictor,
 )
 from symlit.visualize import draw_instance_planes
 
@@ -419,9 +420,10 @@ def print_classes(per_class: dict[str, Any], d_th: str, console) -> None:
 def evaluate(cfg: DictConfig) -> dict[str, Any]:
     """Run the evaluation described by ``cfg`` and write its outputs; returns the metrics."""
     if not cfg.predictions:
-        if cfg.method not in ("network", "geometric"):
+        if cfg.method not in ("network", "geometric", "registration"):
             raise ValueError(
-                f"method={cfg.method!r} is not available (expected network or geometric)"
+                f"method={cfg.method!r} is not available (expected network, geometric or "
+                "registration)"
             )
         if cfg.method == "network" and not cfg.ckpt_path:
             raise ValueError("method=network needs ckpt_path=CKPT (or predictions=FILE)")
@@ -477,6 +479,8 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
         # The objects scored are the split's classes: their models and annotation.
         module.adopt_classes(dataset.objects, inference.verification)
         predictor = NetworkPredictor(module, inference, trainer, cfg.seed)
+    elif cfg.method == "registration":
+        predictor = registration_predictor(instantiate(cfg.inference), dataset.objects, cfg.seed)
     else:
         predictor = GeometricPredictor(instantiate(cfg.baseline), cfg.seed, dataset.frame)
     # Made only once every input has been checked: a bad input leaves no run folder behind.

@@ -9,6 +9,8 @@ the loader's order.
   (batching, devices and precision as in training) and its ``predict_step``;
 - :class:`GeometricPredictor`: the geometric baseline (Ecins et al.) on every valid pixel
   of each instance, with the frame's depth image (planes and, with ``axes``, the axis);
+- :class:`RegistrationPredictor`: the class model alone, registered to each instance's
+  points with no network (``method=registration``);
 - :class:`FilePredictor`: planes read from a predictions file.
 """
 
@@ -32,12 +34,15 @@ from symlit.baselines.geometric import (
     planes_of_cloud,
     prepare_cloud,
 )
+from symlit.data.objects import ObjectLibrary
 from symlit.data.samples import observed_points
 from symlit.data.ycb import Frame
 from symlit.detections import Detections, FusedAxes, FusedPlanes
+from symlit.errors import ConfigError
+from symlit.geometry import Templates
 from symlit.model.module import SymmetryModule
 from symlit.predictions import RowEntries, RowKey, entries_from_json, entries_of, has_axes
-from symlit.verification import InferenceConfig
+from symlit.verification import InferenceConfig, TemplateConfig, template_candidates
 
 
 class PlanePredictor(Protocol):
@@ -120,6 +125,66 @@ class GeometricPredictor:
             )
             axes_found = None if self.config.axes is None else FusedAxes.cat(axes)
             yield Detections.of_batch(batch, FusedPlanes.cat(planes), axes_found)
+
+
+class RegistrationPredictor:
+    """The class model registered to each instance's observed points, no network: the best
+    pose's annotated planes and axis (:func:`symlit.verification.template_candidates`, the
+    verified default's registration), the confidence of each its pose's inlier share times
+    one minus its seen-through share. What the network adds is the gap to this.
+
+    Args:
+        templates: one row per class id (:meth:`symlit.data.objects.ObjectLibrary.templates`).
+        config: the registration's settings (``inference.verification.templates``).
+        seed: seeds the registered subset of each batch's points, once per run.
+    """
+
+    def __init__(self, templates: Templates, config: TemplateConfig, seed: int) -> None:
+        self.templates = templates
+        self.config = config
+        self.seed = seed
+
+    def detect(self, loader: DataLoader) -> Iterator[Detections]:
+        generator = torch.Generator().manual_seed(self.seed)
+        for batch in track(loader, description="Registration", transient=True):
+            if batch is None:
+                continue
+            points = batch["points"]
+            found = template_candidates(
+                points,
+                self.templates.rows(batch["class_id"]),
+                batch["depth_window"],
+                batch["window_intrinsics"],
+                self.config,
+                generator,
+            )
+            best = slice(0, found.planes_per_pose)  # the best pose's planes
+            planes, mask = found.planes[:, best], found.mask[:, best]
+            normals = planes[..., :3]
+            # Each plane's point: the foot of the instance's centroid on it.
+            centroid = points.mean(1, keepdim=True)
+            offset = (normals * centroid).sum(-1, keepdim=True) + planes[..., 3:]
+            score = found.inliers[:, best] * (1 - found.violation[:, best])
+            fused = FusedPlanes(
+                normals, centroid - offset * normals, torch.where(mask, score, 0.0), mask
+            )
+            yield Detections.of_batch(batch, fused, found.axes)
+
+
+def registration_predictor(
+    inference: InferenceConfig, objects: ObjectLibrary, seed: int
+) -> RegistrationPredictor:
+    """``method=registration``'s predictor: the templates of ``objects`` with the settings of
+    ``inference.verification.templates``."""
+    verification = inference.verification
+    if verification is None or verification.templates is None:
+        raise ConfigError(
+            "method=registration registers the class models with "
+            "inference.verification.templates: it may not be null"
+        )
+    config = verification.templates
+    templates = objects.templates(config.points, verification.neighbours)
+    return RegistrationPredictor(templates, config, seed)
 
 
 def accelerator(device: str) -> str:

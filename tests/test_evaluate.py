@@ -280,3 +280,46 @@ def test_the_validation_split_and_an_unknown_device_in_process(ycb_root, tmp_pat
     assert metrics["all"]["0.01"]["num_gt"] == 8  # the sample frame's GT planes
     with pytest.raises(ValueError, match=r"device='tpu' is not available"):
         run_evaluate(config(f"ckpt_path={tmp_path / 'x.ckpt'}", "split=validate", "device=tpu"))
+
+
+def test_registration_alone_writes_the_predictions_format_and_scores_as_its_file(
+    ycb_root, tmp_path
+):
+    """method=registration (the class models, no network) on the sample frame: its
+    predictions file holds planes and axes like every method's, and scoring that file
+    gives the same Table 1."""
+    common = [
+        "data=ycb",
+        f"data.root={ycb_root}",
+        "data.test_list=image_sets/sample.txt",
+        "data.num_workers=0",
+        "metrics=[]",
+    ]
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        direct = compose(
+            "evaluate", overrides=[*common, "method=registration", f"out={tmp_path / 'a'}"]
+        )
+    run_evaluate(direct)
+    rows = [
+        json.loads(line) for line in (tmp_path / "a" / "predictions.jsonl").read_text().splitlines()
+    ]
+    assert len(rows) == 4 and all(row["planes"] for row in rows)
+    assert all(
+        set(entry) == {"normal", "point", "confidence"} for r in rows for entry in r["planes"]
+    )
+    assert any(row["axes"] for row in rows)  # the can's annotated axis, posed
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        scored = compose(
+            "evaluate",
+            overrides=[
+                *common,
+                f"predictions={tmp_path / 'a' / 'predictions.jsonl'}",
+                f"out={tmp_path / 'b'}",
+            ],
+        )
+    run_evaluate(scored)
+    first, second = (json.loads((tmp_path / n / "metrics.json").read_text()) for n in "ab")
+    assert first["all"]["0.01"]["pxr"] > 0.5
+    for key in ("occ_lt60", "occ_60_80", "occ_ge80", "all"):
+        for threshold, row in first[key].items():
+            assert row == pytest.approx(second[key][threshold], abs=1e-6, nan_ok=True)
