@@ -4,6 +4,7 @@
     python -m symlit.predict color=PNG depth=PNG mask=PNG \\
         intrinsics=[fx,fy,cx,cy] depth_scale=S [class_ids=[c1,c2,...]]
     python -m symlit.predict method=geometric ...   (the baseline: no checkpoint)
+    python -m symlit.predict method=registration data.root=DIR ...   (the class models alone)
 
 Without ``ckpt_path`` (``ckpt_path=default``) the model shipped with symlit detects
 (docs/model_card.md). The work is :class:`symlit.detector.Detector`'s, as from Python.
