@@ -107,6 +107,8 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     )
     model.model_config = OmegaConf.to_container(cfg.model, resolve=True)
     model.input_config = {"num_points": cfg.data.num_points, "crop_size": cfg.data.crop_size}
+    if cfg.data.get("depth_gap") is not None:  # its samples' points: evaluated the same way
+        model.input_config["depth_gap"] = cfg.data.depth_gap
     model.holdout_classes = list(cfg.data.get("holdout_classes") or [])
     if init_state is not None:
         model.load_state_dict(init_state["state_dict"])

@@ -14,6 +14,7 @@ from hydra import compose, initialize_config_dir
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import OmegaConf
 
+from symlit import Detector
 from symlit.checkpoints import SafeCheckpointIO, previous_checkpoint
 from symlit.data.inspect import inspect_frames
 from symlit.data.ycb import DatasetError
@@ -268,3 +269,14 @@ def test_the_fault_table_lists_every_case_tested():
     table = (REPO_ROOT / "docs" / "protocol.md").read_text()
     for kind, name, how in CACHE_FAULTS:
         assert f"| {kind} | `{name.lstrip('-')}` | {how} |" in table, (kind, name, how)
+
+
+def test_a_model_trained_with_a_depth_gap_carries_it_to_evaluation(clean, tmp_path):
+    """data.depth_gap is a setting of the samples: the checkpoint stores it beside
+    num_points, and evaluate and predict cut their samples with it."""
+    cache, _ = clean
+    train_here(tmp_path / "run", f"data.cache_dir={cache}", *QUICK, "data.depth_gap=0.02")
+    checkpoint = torch.load(tmp_path / "run" / "checkpoints" / "last.ckpt", weights_only=True)
+    assert checkpoint["input_config"]["depth_gap"] == 0.02
+    detector = Detector.from_checkpoint(tmp_path / "run" / "checkpoints" / "last.ckpt")
+    assert detector.sample_config.depth_gap == 0.02

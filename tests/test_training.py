@@ -458,6 +458,7 @@ def test_paper_experiment_trains_the_paper_size_on_densefusion_crops(tiny_cache,
     checkpoint = torch.load(run / "checkpoints" / "last.ckpt", weights_only=True)
     assert checkpoint["model_config"]["net"]["point_widths"] == [64, 128, 512, 1024]
     assert checkpoint["input_config"]["crop_size"] is None
+    assert "depth_gap" not in checkpoint["input_config"]  # off: not a setting of the samples
     parameters = sum(v.numel() for k, v in checkpoint["state_dict"].items() if "weight" in k)
     assert parameters > 5_000_000
     assert "val/onplane_auroc" in metrics
