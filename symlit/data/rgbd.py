@@ -35,13 +35,15 @@ def _image(path: Path, flags: int, what: str) -> np.ndarray:
         raise DatasetError(f"{path}: cannot be read as a NumPy array (expected {what})") from error
 
 
+_DEPTH = "a single-channel 16-bit depth image or float depth in metres"
+
+
 def depth_metres(raw: np.ndarray, depth_scale: float | None, source: str) -> np.ndarray:
     """(H, W) float32 metres, 0 where there is no reading, from a 16-bit depth in
     ``depth_scale`` units per metre or a float depth in metres; ``source`` (a file or an
     argument) is named in errors."""
-    what = "a single-channel 16-bit depth image or float depth in metres"
     if raw.ndim != 2:
-        raise InputError(f"{source}: expected {what}, got shape {raw.shape}")
+        raise InputError(f"{source}: expected {_DEPTH}, got shape {raw.shape}")
     if raw.dtype == np.uint16:
         if depth_scale is None or not depth_scale > 0:
             raise InputError(
@@ -50,7 +52,7 @@ def depth_metres(raw: np.ndarray, depth_scale: float | None, source: str) -> np.
             )
         return raw.astype(np.float32) / np.float32(depth_scale)
     if raw.dtype not in (np.float32, np.float64):
-        raise InputError(f"{source}: expected {what}, got {raw.dtype}")
+        raise InputError(f"{source}: expected {_DEPTH}, got {raw.dtype}")
     depth = raw.astype(np.float32)
     missing = ~np.isfinite(depth)
     if missing.any():
@@ -64,20 +66,6 @@ def depth_metres(raw: np.ndarray, depth_scale: float | None, source: str) -> np.
             "is read with depth_scale)"
         )
     return depth
-
-
-def read_depth(path: str | Path, depth_scale: float | None) -> np.ndarray:
-    """(H, W) float32 metres, 0 where there is no reading.
-
-    Args:
-        path: a 16-bit image (PNG, TIFF) in ``depth_scale`` units per metre, or a float
-            image (TIFF, EXR, ``.npy``) in metres.
-        depth_scale: units per metre of a 16-bit depth; ignored for float depth.
-    """
-    path = Path(path)
-    what = "a single-channel 16-bit depth image or float depth in metres"
-    raw = _image(path, cv2.IMREAD_UNCHANGED | cv2.IMREAD_ANYDEPTH, what)
-    return depth_metres(raw, depth_scale, str(path))
 
 
 def camera_matrix(intrinsics: Sequence[float] | np.ndarray | None) -> np.ndarray:
@@ -192,7 +180,8 @@ def read_rgbd_frame(
 
     Args:
         color: 8-bit colour image (as OpenCV reads it).
-        depth: see :func:`read_depth`.
+        depth: a 16-bit image (PNG, TIFF) in ``depth_scale`` units per metre, or a float
+            image (TIFF, EXR, ``.npy``) in metres.
         mask: single-channel integer image, value k = instance k, 0 = background.
         intrinsics: ``[fx, fy, cx, cy]`` of the depth and colour images, pixels.
         depth_scale: units per metre of a 16-bit depth.
@@ -200,15 +189,15 @@ def read_rgbd_frame(
         frame_id: the frame's id in predictions (default: the colour file's stem).
     """
     color, depth, mask = Path(color), Path(depth), Path(mask)
-    camera = camera_matrix(intrinsics)
-    depth_image = read_depth(depth, depth_scale)
+    camera_matrix(intrinsics)  # named before any file is read
+    raw_depth = _image(depth, cv2.IMREAD_UNCHANGED | cv2.IMREAD_ANYDEPTH, _DEPTH)
     labels = _image(mask, cv2.IMREAD_UNCHANGED, "a single-channel integer instance mask")
     bgr = _image(color, cv2.IMREAD_COLOR, "an 8-bit colour image")
     return rgbd_frame(
         bgr[..., ::-1],
-        depth_image,
+        raw_depth,
         labels,
-        camera,
+        intrinsics,
         depth_scale,
         class_ids,
         frame_id or color.stem.removesuffix("-color"),
