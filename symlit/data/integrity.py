@@ -41,16 +41,16 @@ def record_file(path: Path) -> FileRecord:
     return FileRecord(stat.st_size, stat.st_mtime_ns, file_crc32(path))
 
 
-def check_file(path: Path, record: FileRecord) -> str | None:
+def check_file(path: str | Path, record: FileRecord) -> str | None:
     """Why ``path`` is not what ``record`` says (missing, another size, other bytes), or
     None where it is."""
-    try:
-        stat = path.stat()
+    try:  # one stat, without pathlib's parsing: a render's check makes thousands
+        stat = os.stat(path)
     except FileNotFoundError:
         return f"{path}: missing"
     if stat.st_size != record.size:
         return f"{path}: {stat.st_size} bytes, expected {record.size} (truncated or overwritten)"
-    if stat.st_mtime_ns != record.mtime_ns and file_crc32(path) != record.crc32:
+    if stat.st_mtime_ns != record.mtime_ns and file_crc32(Path(path)) != record.crc32:
         return f"{path}: its bytes differ from those written (checksum)"
     return None
 
@@ -89,13 +89,7 @@ def failed_files(root: Path, records: dict[str, FileRecord]) -> dict[str, str]:
     base = os.fspath(root)
     failures = {}
     for name, record in records.items():
-        try:  # the common case, one stat without pathlib's parsing: thousands per start
-            stat = os.stat(os.path.join(base, name))
-            if stat.st_size == record.size and stat.st_mtime_ns == record.mtime_ns:
-                continue
-        except FileNotFoundError:
-            pass
-        why = check_file(root / name, record)
+        why = check_file(os.path.join(base, name), record)
         if why is not None:
             failures[name] = why
     return failures
