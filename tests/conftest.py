@@ -67,16 +67,23 @@ def compose_train(*overrides: str, run_dir: Path | None = None) -> DictConfig:
     return cfg
 
 
-def train_here(run_dir: Path, *overrides: str) -> dict:
-    """``symlit.train`` on :data:`TINY` with ``overrides``, in this process, writing its
-    run into ``run_dir``; the metrics it wrote."""
-    cfg = compose_train(*overrides, run_dir=run_dir)
+def train_config_here(cfg: DictConfig, run_dir: Path) -> dict:
+    """``symlit.train`` on a config composed with its Hydra part, in this process, writing
+    its run into ``run_dir``; the metrics it wrote."""
+    with open_dict(cfg):
+        cfg.hydra.runtime.output_dir = str(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     HydraConfig.instance().set_config(cfg)
     try:
         return train(cfg)[0]
     finally:
         HydraConfig.instance().cfg = None
+
+
+def train_here(run_dir: Path, *overrides: str) -> dict:
+    """``symlit.train`` on :data:`TINY` with ``overrides``, in this process, writing its
+    run into ``run_dir``; the metrics it wrote."""
+    return train_config_here(compose_train(*overrides, run_dir=run_dir), run_dir)
 
 
 @pytest.fixture(scope="session")

@@ -12,8 +12,6 @@ import hydra
 import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
-from hydra.core.hydra_config import HydraConfig
-from omegaconf import OmegaConf
 from scipy.spatial import cKDTree
 
 from symlit.data.bop import convert_bop, export_bop, model_offset, read_ply_vertices
@@ -23,7 +21,8 @@ from symlit.data.ycb import DatasetError, read_frame_list, read_model_points, re
 from symlit.evaluate import evaluate
 from symlit.paths import CONFIG_DIR
 from symlit.synth import generate_dataset
-from symlit.train import train
+
+from .conftest import train_config_here
 
 FRAMES = "image_sets/real_val.txt"
 
@@ -328,13 +327,7 @@ def test_training_and_validation_run_on_a_bop_root(tmp_path):
     ]
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose("config", overrides=overrides, return_hydra_config=True)
-    OmegaConf.set_struct(cfg, False)
-    cfg.hydra.runtime.output_dir = str(tmp_path / "run")
-    HydraConfig.instance().set_config(cfg)
-    try:
-        metrics, _ = train(cfg)
-    finally:
-        HydraConfig.instance().cfg = None
+    metrics = train_config_here(cfg, tmp_path / "run")
     assert metrics["val_planes/all/pxr@0.01"] >= 0 and metrics["global_step"] >= 1
     converted = next((tmp_path / "cache" / "bop").glob("*/image_sets/train_pbr.txt"))
     assert read_frame_list(converted)[0].startswith("data_train_pbr/")

@@ -11,8 +11,6 @@ from pathlib import Path
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
-from hydra.core.hydra_config import HydraConfig
-from omegaconf import OmegaConf
 
 from symlit import Detector
 from symlit.checkpoints import SafeCheckpointIO, previous_checkpoint
@@ -25,7 +23,7 @@ from symlit.predict import predict
 from symlit.testing import corrupt
 from symlit.train import train
 
-from .conftest import REPO_ROOT, TINY, train_here
+from .conftest import REPO_ROOT, TINY, train_config_here, train_here
 
 #: A training run of a few steps on the TINY renders (4 steps, 2 validations).
 QUICK = ["trainer.max_epochs=2", "+trainer.limit_train_batches=2", "+trainer.limit_val_batches=2"]
@@ -184,9 +182,9 @@ def test_an_empty_training_list_is_one_line_and_exit_1(ycb_root, tmp_path):
 
 def compose_ycb(name: str, root: Path, *overrides: str, hydra: bool = False):
     """A config of ``name`` on the real frames under ``root`` (with ``hydra``, its Hydra
-    part too, for :func:`train`)."""
+    part too, for :func:`train_config_here`)."""
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose(
+        return compose(
             name,
             overrides=[
                 "data=ycb",
@@ -197,9 +195,6 @@ def compose_ycb(name: str, root: Path, *overrides: str, hydra: bool = False):
             ],
             return_hydra_config=hydra,
         )
-    if hydra:
-        OmegaConf.set_struct(cfg, False)
-    return cfg
 
 
 def test_a_list_whose_every_frame_is_missing_is_named_for_each_command(ycb_root, tmp_path):
@@ -208,13 +203,8 @@ def test_a_list_whose_every_frame_is_missing_is_named_for_each_command(ycb_root,
     pattern = r"missing\.txt .*no instance .* 2 of its 2 frame\(s\) could not be read"
     cache = f"data.cache_dir={tmp_path / 'cache'}"
     cfg = compose_ycb("config", ycb_root, f"data.train_list={missing}", cache, *QUICK, hydra=True)
-    cfg.hydra.runtime.output_dir = str(tmp_path / "run")
-    HydraConfig.instance().set_config(cfg)
-    try:
-        with pytest.raises(DatasetError, match=pattern + ".*nothing to train on"):
-            train(cfg)
-    finally:
-        HydraConfig.instance().cfg = None
+    with pytest.raises(DatasetError, match=pattern + ".*nothing to train on"):
+        train_config_here(cfg, tmp_path / "run")
     with pytest.raises(DatasetError, match=pattern + ".*nothing to evaluate"):
         evaluate(compose_ycb("evaluate", ycb_root, f"data.test_list={missing}", cache))
     with pytest.raises(
