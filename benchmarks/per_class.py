@@ -6,7 +6,9 @@ the class model registered alone, side by side.
 
 Runs ``python -m symlit.evaluate per_class=true seed=S`` once per method (the verified
 default, ``inference.verification.templates=null`` and ``method=registration``) and prints
-one markdown row per class: its GT planes and each method's P / R / PxR / AP at 1 cm.
+two markdown tables, one row per class: its GT planes and each method's P / R / PxR / AP at
+1 cm over all bins with the precision of its planes of confidence >= 0.5 (``confident``:
+how often a confident plane is right), then each method's PxR per occlusion bin.
 """
 
 from __future__ import annotations
@@ -54,21 +56,47 @@ def main() -> None:
         for name, extra in METHODS.items():
             out = Path(folder) / name.replace(" ", "_")
             tables[name] = per_class(args.ckpt, args.seed, [*overrides, *extra], out)
-    print(
-        "| class | GT planes | " + " | ".join(f"{name} P / R / PxR / AP" for name in METHODS) + " |"
-    )
-    print("| --- | --- |" + " --- |" * len(METHODS))
-    for class_id in sorted(tables["verified default"], key=int):
-        first = tables["verified default"][class_id]
-        cells = []
-        for name in METHODS:
-            row = tables[name].get(class_id)
-            if row is None or not row["num_gt"]:
-                cells.append("-")
-                continue
-            values = (row["precision"], row["recall"], row["pxr"], row["ap"])
-            cells.append(" / ".join(f"{v:.2f}" for v in values))
-        print(f"| {class_id} {first['name']} | {first['num_gt']} | " + " | ".join(cells) + " |")
+    print_tables(tables)
+
+
+def cell(row: dict | None, values) -> str:
+    """One method's cell: the figures ``values(row)`` or ``-`` where the class has no GT
+    plane (or the figure is undefined)."""
+    if row is None or not row["num_gt"]:
+        return "-"
+    return " / ".join("-" if v is None else f"{v:.2f}" for v in values(row))
+
+
+def summary(row: dict) -> tuple:
+    """All bins: P, R, PxR, AP and the confident planes' precision."""
+    return (row["precision"], row["recall"], row["pxr"], row["ap"], row["confident_precision"])
+
+
+def occlusion_pxr(row: dict) -> list:
+    """PxR per occlusion bin (None where the bin has no GT plane of the class)."""
+    bins = [key for key in row["bins"] if key.startswith("occ_")]
+    return [row["bins"][key]["pxr"] if row["bins"][key]["num_gt"] else None for key in bins]
+
+
+def print_tables(tables: dict[str, dict]) -> None:
+    """All bins (P / R / PxR / AP and the confident planes' precision), then PxR per
+    occlusion bin."""
+    names = list(tables)
+    first = tables[names[0]]
+    classes = sorted(first, key=int)
+    header = " | ".join(f"{name} P / R / PxR / AP / conf. P" for name in names)
+    print(f"| class | GT planes | {header} |")
+    print("| --- | --- |" + " --- |" * len(names))
+    for c in classes:
+        cells = " | ".join(cell(tables[name].get(c), summary) for name in names)
+        print(f"| {c} {first[c]['name']} | {first[c]['num_gt']} | {cells} |")
+    print()
+    header = " | ".join(f"{name} PxR < 60 / 60-80 / >= 80 %" for name in names)
+    print(f"| class | {header} |")
+    print("| --- |" + " --- |" * len(names))
+    for c in classes:
+        cells = " | ".join(cell(tables[name].get(c), occlusion_pxr) for name in names)
+        print(f"| {c} {first[c]['name']} | {cells} |")
 
 
 if __name__ == "__main__":

@@ -15,7 +15,8 @@ predictions: null      # score this predictions.jsonl instead of running a model
 split: test            # test | validate | seen | holdout (the test frames' instances of the classes kept / left out by data.holdout_classes)
 out: null              # default: the run folder outputs/evaluate/runs/<time>
 seed: 0
-per_class: false       # also P, R, PxR, AP and the median angle error per class (metrics.json per_class)
+per_class: false       # also Table 1 per class and bin, the median angle error and the confident planes' precision (metrics.json per_class)
+confident: 0.5         # per class: the precision of the planes at least this confident (1 - how often a confident plane is wrong)
 figures: 6             # planes_<k>.png: points with predicted and GT planes of this many instances
 metrics: [fscore, errors, symmetrynet, shrec, sde, axis_planes, axes]   # sections of metrics.json beside Table 1 (always there; axes: where the method detects them)
 symmetrynet:           # SymmetryNet's protocol (symlit.plane_errors.ReflectionPR), metrics.json "symmetrynet"

@@ -37,7 +37,7 @@ from symlit.data.samples import observed_points
 from symlit.detections import Detections
 from symlit.detector import METHODS
 from symlit.errors import exit_on_bad_input, instantiate, is_integer, is_number, require
-from symlit.metrics import AxisPR, SymmetryPR, occlusion_labels
+from symlit.metrics import AxisPR, SymmetryPR, occlusion_labels, precision_at
 from symlit.paths import CONFIG_PATH
 from symlit.plane_errors import (
     ANGLE_LIMITS,
@@ -69,8 +69,8 @@ SECTIONS = ("fscore", "errors", "symmetrynet", "shrec", "sde", "axis_planes", "a
 class Scoring:
     """Table 1 and the chosen :data:`SECTIONS` of a split (the one-to-one F1, the matched
     planes' errors, SymmetryNet's protocol, SHREC's MAP and PHC, the symmetry distance
-    error), overall and, with ``per_class``, Table 1 and the median angle error per class
-    (bin ``all``, the first ``d_th``).
+    error), overall and, with ``per_class``, Table 1 per class and bin, its median angle
+    error and the precision of its confident planes (the first ``d_th``).
 
     Args:
         sections: which of :data:`SECTIONS` to score.
@@ -86,6 +86,7 @@ class Scoring:
         models: (num_classes + 1, M, 3) each class's model points, model frame
             (:meth:`symlit.data.objects.ObjectLibrary.sampled_points`).
         per_class: also score each class on its own.
+        confident: per class, the precision of the planes at least this confident.
     """
 
     def __init__(
@@ -98,6 +99,7 @@ class Scoring:
         diagonals: Tensor,
         models: Tensor,
         per_class: bool,
+        confident: float,
     ) -> None:
         self.sections = set(sections)
         self.metric = metric
@@ -116,6 +118,7 @@ class Scoring:
         self.diagonals = diagonals
         self.models = models
         self.per_class = per_class
+        self.confident = confident
         self.classes: dict[int, tuple[SymmetryPR, PlaneErrors]] = {}
 
     def _update(self, metrics: tuple[SymmetryPR, PlaneErrors], batch: Detections) -> None:
@@ -236,13 +239,22 @@ class Scoring:
         if self.per_class:
             first = f"{self.metric.distance_thresholds[0]:.2f}"
             metrics["per_class"] = {}
+            figures = ("precision", "recall", "pxr", "ap", "num_gt")
             for class_id in sorted(self.classes):
                 pr, errors = self.classes[class_id]
-                table = pr.compute()["all"][first]
+                table = pr.compute()
+                confident = precision_at(
+                    table["curves"], pr.bin_keys.index("all"), 0, self.confident
+                )
                 metrics["per_class"][str(class_id)] = {
                     "name": names[class_id - 1],
-                    **{key: table[key] for key in ("precision", "recall", "pxr", "ap", "num_gt")},
+                    **{key: table["all"][first][key] for key in figures},
                     "median_angle_deg": errors.compute()["errors"]["all"]["median_angle_deg"],
+                    "confident_precision": confident,
+                    "bins": {
+                        key: {name: table[key][first][name] for name in figures}
+                        for key in pr.bin_keys
+                    },
                 }
         return metrics, result
 
@@ -403,16 +415,18 @@ def print_sde(section: dict[str, Any], d_th: str, labels: dict[str, str], consol
 
 
 def print_classes(per_class: dict[str, Any], d_th: str, console) -> None:
-    """P, R, PxR, AP and the median angle error per class (all bins)."""
+    """P, R, PxR, AP, the median angle error and the confident planes' precision per class
+    (all bins)."""
     table = Table(title=f"Per class at d_th = {d_th} m, 20 deg")
-    for column in ("class", "P", "R", "PxR", "AP", "angle", "GT planes"):
+    for column in ("class", "P", "R", "PxR", "AP", "angle", "confident P", "GT planes"):
         table.add_column(column, justify="right")
     for class_id, row in per_class.items():
-        angle = row["median_angle_deg"]
+        angle, confident = row["median_angle_deg"], row["confident_precision"]
         table.add_row(
             f"{class_id} {row['name']}",
             *(f"{row[key]:.3f}" for key in ("precision", "recall", "pxr", "ap")),
             "-" if angle is None else f"{angle:.1f} deg",
+            "-" if confident is None else f"{confident:.3f}",
             str(row["num_gt"]),
         )
     console.print(table)
@@ -504,6 +518,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
         objects.diagonals(),
         objects.sampled_points(cfg.sde.model_points),
         cfg.per_class,
+        cfg.confident,
     )
     rows = score(predictor.detect(loader), scoring)
     written = []

@@ -194,6 +194,23 @@ def pr_from_histograms(gt_hist: Tensor, fp_hist: Tensor, num_gt: Tensor) -> dict
     }
 
 
+def precision_at(curves: dict[str, Tensor], bin_index: int, d_index: int, threshold: float):
+    """The precision of the planes at least ``threshold`` confident, from
+    :meth:`SymmetryPR.compute`'s ``curves``, or None where there are none.
+
+    Args:
+        curves: ``thresholds`` (T,), ``precision`` (bins, D, T).
+        bin_index, d_index: the bin and ``d_th``.
+        threshold: a confidence in (0, 1].
+    """
+    thresholds = curves["thresholds"]
+    index = int(
+        torch.searchsorted(thresholds, torch.tensor(threshold, dtype=thresholds.dtype) - 1e-9)
+    )
+    value = float(curves["precision"][bin_index, d_index, min(index, len(thresholds) - 1)])
+    return None if math.isnan(value) else value
+
+
 def binned_confusion_matrix(scores: Tensor, labels: Tensor, thresholds: Tensor) -> Tensor:
     """Confusion matrices of ``scores >= t`` against ``labels`` at every threshold ``t``.
 

@@ -26,6 +26,7 @@ from typing import Protocol
 import lightning as L
 import torch
 from rich.progress import track
+from torch import Tensor
 from torch.utils.data import DataLoader
 
 from symlit.baselines.geometric import (
@@ -131,7 +132,9 @@ class RegistrationPredictor:
     """The class model registered to each instance's observed points, no network: the best
     pose's annotated planes and axis (:func:`symlit.verification.template_candidates`, the
     verified default's registration), the confidence of each its pose's inlier share times
-    one minus its seen-through share. What the network adds is the gap to this.
+    one minus its seen-through share times the plane's consensus (the share of the poses
+    that explain the view about as well that pose it too). What the network adds is the
+    gap to this.
 
     Args:
         templates: one row per class id (:meth:`symlit.data.objects.ObjectLibrary.templates`).
@@ -149,26 +152,44 @@ class RegistrationPredictor:
         for batch in track(loader, description="Registration", transient=True):
             if batch is None:
                 continue
-            points = batch["points"]
-            found = template_candidates(
-                points,
+            planes, axes = registered_planes(
+                batch["points"],
                 self.templates.rows(batch["class_id"]),
                 batch["depth_window"],
                 batch["window_intrinsics"],
                 self.config,
                 generator,
             )
-            best = slice(0, found.planes_per_pose)  # the best pose's planes
-            planes, mask = found.planes[:, best], found.mask[:, best]
-            normals = planes[..., :3]
-            # Each plane's point: the foot of the instance's centroid on it.
-            centroid = points.mean(1, keepdim=True)
-            offset = (normals * centroid).sum(-1, keepdim=True) + planes[..., 3:]
-            score = found.inliers[:, best] * (1 - found.violation[:, best])
-            fused = FusedPlanes(
-                normals, centroid - offset * normals, torch.where(mask, score, 0.0), mask
-            )
-            yield Detections.of_batch(batch, fused, found.axes)
+            yield Detections.of_batch(batch, planes, axes)
+
+
+def registered_planes(
+    points: Tensor,
+    templates: Templates,
+    depth: Tensor,
+    intrinsics: Tensor,
+    config: TemplateConfig,
+    generator: torch.Generator | None = None,
+) -> tuple[FusedPlanes, FusedAxes | None]:
+    """``method=registration`` on a batch: the best pose's annotated planes, each through
+    the foot of the object's centroid, confidence inliers x (1 - violation) x consensus
+    (:class:`symlit.verification.TemplateCandidates`), and its axis.
+
+    Args:
+        points: (B, N, 3) observed points, camera frame, metres.
+        templates: one row per object; depth (B, S, S) depth windows, metres;
+            intrinsics (B, 3, 3).
+        config: the registration's settings; generator: draws the registered points.
+    """
+    found = template_candidates(points, templates, depth, intrinsics, config, generator)
+    best = slice(0, found.planes_per_pose)  # the best pose's planes
+    planes, mask = found.planes[:, best], found.mask[:, best]
+    normals = planes[..., :3]
+    centroid = points.mean(1, keepdim=True)
+    offset = (normals * centroid).sum(-1, keepdim=True) + planes[..., 3:]
+    score = found.inliers[:, best] * (1 - found.violation[:, best]) * found.consensus[:, best]
+    fused = FusedPlanes(normals, centroid - offset * normals, torch.where(mask, score, 0.0), mask)
+    return fused, found.axes
 
 
 def registration_predictor(

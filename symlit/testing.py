@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import Tensor
+
+if TYPE_CHECKING:
+    from symlit.geometry import Templates
 
 
 def box_predictions(
@@ -84,3 +89,84 @@ def corrupt(path: Path, how: str, seed: int = 0) -> None:
             np.save(path, array.astype(np.float16 if array.dtype != np.float16 else np.float32))
         else:
             np.save(path, array.reshape(-1)[: max(1, array.size // 2)])
+
+
+@dataclass(frozen=True)
+class ShapeView:
+    """One object z-buffered by a pinhole camera (:func:`mug_view`).
+
+    Attributes:
+        points: (N, 3) the object's back-projected pixels, camera frame, metres.
+        depth_window: (S, S) its depth window (:func:`symlit.data.samples.depth_window`).
+        intrinsics: (3, 3) the window's camera matrix.
+        plane: (4,) the object's true symmetry plane, camera frame.
+        template: its class model (:class:`symlit.geometry.Templates`, one row).
+    """
+
+    points: Tensor
+    depth_window: Tensor
+    intrinsics: Tensor
+    plane: Tensor
+    template: Templates
+
+
+#: The camera of :func:`mug_view`: 640 x 480 pixels, 500 px focal length.
+VIEW_INTRINSICS = np.array([[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]])
+
+
+def zbuffer(points: np.ndarray, intrinsics: np.ndarray, shape: tuple[int, int], background: float):
+    """Depth (H, W) of points splatted as 3 x 3 pixel squares, nearest wins, over a wall at
+    ``background`` metres, and the (H, W) mask of the pixels they cover."""
+    pixels = points @ intrinsics.T
+    cols = np.round(pixels[:, 0] / pixels[:, 2]).astype(int)
+    rows = np.round(pixels[:, 1] / pixels[:, 2]).astype(int)
+    depth = np.full(shape, np.inf)
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            r, c = rows + dr, cols + dc
+            inside = (r >= 0) & (r < shape[0]) & (c >= 0) & (c < shape[1])
+            np.minimum.at(depth, (r[inside], c[inside]), points[inside, 2])
+    mask = np.isfinite(depth)
+    return np.where(mask, depth, background), mask
+
+
+def mug_view(
+    handle_deg: float, elevation_deg: float, distance: float = 0.6, template_points: int = 1000
+) -> ShapeView:
+    """The procedural mug (``synth.shapes``, 4 cm radius, 3 cm handle) standing upright
+    ``distance`` metres in front of the camera and a wall at 1 m, seen from
+    ``elevation_deg`` above; ``handle_deg`` turns its handle about its axis from straight
+    behind the body (0: hidden) towards the camera's right (90: seen from the side, 180:
+    in front). Its symmetry plane is the one through the handle."""
+    from symlit.data.samples import depth_window
+    from symlit.geometry import Templates, backproject
+    from symlit.synth.shapes import procedural_library
+
+    mug = next(shape for shape in procedural_library() if shape.name == "mug")
+    surfels = mug.sample(0.0015)
+    turn, tilt = math.radians(handle_deg), math.radians(elevation_deg)
+    handle = np.array([math.sin(turn), 0.0, math.cos(turn)])  # model x, camera frame
+    up = np.array([0.0, -1.0, 0.0])  # model z
+    rotation = np.stack([handle, np.cross(up, handle), up], axis=1)
+    cos, sin = math.cos(tilt), math.sin(tilt)
+    rotation = np.array([[1.0, 0.0, 0.0], [0.0, cos, -sin], [0.0, sin, cos]]) @ rotation
+    centre = np.array([0.0, 0.0, distance])
+    depth, mask = zbuffer(surfels.points @ rotation.T + centre, VIEW_INTRINSICS, (480, 640), 1.0)
+    rows, cols = np.nonzero(mask)
+    as_tensor = lambda array: torch.from_numpy(np.ascontiguousarray(array, dtype=np.float32))  # noqa: E731
+    points = backproject(
+        as_tensor(cols), as_tensor(rows), as_tensor(depth[rows, cols]), as_tensor(VIEW_INTRINSICS)
+    )
+    window, camera = depth_window(depth, mask, VIEW_INTRINSICS, 64, 2.5)
+    normal = mug.symmetry.normals[0]
+    kept = np.random.default_rng(0).permutation(len(surfels.points))[:template_points]
+    template = Templates(
+        points=as_tensor(surfels.points[kept])[None],
+        normals=as_tensor(surfels.normals[kept])[None],
+        plane_normals=as_tensor(normal)[None, None],
+        plane_points=torch.zeros(1, 1, 3),
+        plane_mask=torch.ones(1, 1, dtype=torch.bool),
+    )
+    camera_normal = as_tensor(rotation @ normal)
+    plane = torch.cat([camera_normal, -(camera_normal @ as_tensor(centre))[None]])
+    return ShapeView(points, as_tensor(window), as_tensor(camera), plane, template)

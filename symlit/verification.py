@@ -19,7 +19,11 @@ Batched over objects ``B`` and candidates ``H`` (CPU or GPU). Per object:
 4. a calibrated confidence, ``sigmoid(bias + sum_k w_k feature_k)``: a logistic model
    fitted on candidates of a synthetic validation split labelled by Table 1's matching
    rule (``benchmarks/calibrate_verification.py``; the weights live in
-   ``conf/verification/default.yaml``);
+   ``conf/verification/default.yaml``), times, for a candidate that agrees with a posed
+   model plane, that plane's consensus (:attr:`TemplateCandidates.consensus`): the share
+   of the poses that explain the view about as well that pose it too, 1 where the view
+   decides and less where it cannot (a mug whose handle is hidden); any other candidate
+   of an object with posed planes takes the least of their consensuses;
 5. greedy selection: a candidate is dropped when a more confident kept plane is a
    near-duplicate of it or oblique to it (a bounded object's reflective planes are
    mutually perpendicular), and, with the class prior, once the object has as many planes
@@ -40,11 +44,13 @@ from symlit.axis_fusion import AxisFusionConfig, fuse_axes
 from symlit.detections import FusedAxes, FusedPlanes
 from symlit.geometry import (
     RegistrationConfig,
+    TemplateFit,
     Templates,
     estimate_normals,
     fit_template,
     mirror_evidence,
     mirror_pair_planes,
+    plane_consensus,
     plane_from_normal_point,
     plane_modes,
     plane_normal_point,
@@ -66,6 +72,10 @@ RANSAC, PROPOSAL, PRINCIPAL, MIRROR_PAIRS, TEMPLATE, TEMPLATE_LATER = 0, 1, 2, 3
 #: The per-candidate scores its origin gives (0 for candidates of other origins).
 ORIGIN_SCORES = ("ransac_score", "template_inliers", "template_violation")
 
+#: The origin score of a model plane that is no feature itself: its pose's consensus
+#: (:attr:`TemplateCandidates.consensus`), which the agreement with it carries.
+TEMPLATE_CONSENSUS = "template_consensus"
+
 
 @dataclass(frozen=True)
 class TemplateConfig:
@@ -78,6 +88,10 @@ class TemplateConfig:
         registration: the settings of :func:`fit_template`.
         agreement_angle, agreement_distance: a candidate agrees with a posed model plane
             within this angle (degrees) and offset at the object (metres).
+        consensus_margin: the alternative poses of the registration
+            (:class:`symlit.geometry.TemplateFit`) ranked within this of the best (the
+            ranking score of :func:`symlit.geometry.score_poses`) explain the view about as
+            well: a posed plane's consensus is the share of them that pose it too.
         start_seed: seed of the one draw of the registration's start rotations (the
             same for every object and evaluation seed).
     """
@@ -87,6 +101,7 @@ class TemplateConfig:
     registration: RegistrationConfig
     agreement_angle: float
     agreement_distance: float
+    consensus_margin: float
     start_seed: int
 
     @classmethod
@@ -97,6 +112,7 @@ class TemplateConfig:
         observed_points: int,
         agreement_angle: float,
         agreement_distance: float,
+        consensus_margin: float,
         start_seed: int,
         **registration: Any,
     ) -> TemplateConfig:
@@ -108,6 +124,7 @@ class TemplateConfig:
             registration=RegistrationConfig(**registration),
             agreement_angle=agreement_angle,
             agreement_distance=agreement_distance,
+            consensus_margin=consensus_margin,
             start_seed=start_seed,
         )
 
@@ -354,8 +371,8 @@ def verify_planes(
         sources: (B, H) int64 origin codes (:data:`RANSAC`, :data:`PROPOSAL`,
             :data:`PRINCIPAL`, :data:`TEMPLATE`, :data:`TEMPLATE_LATER`; the
             :data:`MIRROR_PAIRS` candidates are added here).
-        origin_scores: (B, H) each, the scores of :data:`ORIGIN_SCORES` (0 where the
-            candidate's origin gives none).
+        origin_scores: (B, H) each, the scores of :data:`ORIGIN_SCORES` and
+            :data:`TEMPLATE_CONSENSUS` (0 where the candidate's origin gives none).
         depth: (B, S, S) each object's depth window, metres (0: no reading);
             intrinsics (B, 3, 3) its camera matrix.
         config: settings.
@@ -432,12 +449,21 @@ def verify_planes(
     )
     mean_onplane, support = vote_features(centred, onplane, predicted_normals, planes, config)
     agreement = torch.zeros_like(refined)
+    held = torch.ones_like(refined)  # the consensus the confidence is scaled by
     if config.templates is not None:
         posed = candidate_mask & (sources == TEMPLATE) & (refined == 0)
         close = same_plane(
             planes, planes, config.templates.agreement_angle, config.templates.agreement_distance
         )
-        agreement = (close & posed[:, None, :]).any(-1).to(dtype)
+        agrees = close & posed[:, None, :]
+        agreement = agrees.any(-1).to(dtype)
+        consensus = origin_scores[TEMPLATE_CONSENSUS].to(dtype)
+        # A candidate of no posed plane is held no surer than the least sure of them, so
+        # that the consensus never ranks it above a posed plane it did not rank above.
+        least = torch.where(posed, consensus, torch.inf).amin(-1, keepdim=True)
+        least = torch.where(least.isinf(), 1.0, least)
+        held = torch.where(agrees, consensus[:, None, :], 0.0).amax(-1)
+        held = torch.where(agrees.any(-1), held, least)
     features = CandidateFeatures(
         fit=evidence.fit,
         violation=evidence.violation,
@@ -453,7 +479,7 @@ def verify_planes(
         is_template=((sources == TEMPLATE) | (sources == TEMPLATE_LATER)).to(dtype),
         is_refined=refined,
     )
-    confidence = calibrated_confidence(features, config.calibration)
+    confidence = calibrated_confidence(features, config.calibration) * held
     confidence = torch.where(candidate_mask, confidence, torch.zeros_like(confidence))
     normals_out, closest = plane_normal_point(planes)
     # Every candidate, refined and scored, its point the plane's nearest to the centroid
@@ -513,6 +539,9 @@ class TemplateCandidates:
             camera frame.
         mask: (B, P * K) the real ones.
         inliers, violation: (B, P * K) each candidate's pose's inlier and violation shares.
+        consensus: (B, P * K) the share of the alternative poses (:class:`TemplateFit`)
+            ranked within ``consensus_margin`` of the best that pose the candidate too
+            (:func:`symlit.geometry.plane_consensus`).
         axes: (B, 1) the annotated rotation axis posed by the best pose, confidence its
             inlier share times (1 - its violation share); none where the class has no axis;
             None where the templates do not know the axes.
@@ -523,6 +552,7 @@ class TemplateCandidates:
     mask: Tensor
     inliers: Tensor
     violation: Tensor
+    consensus: Tensor
     axes: FusedAxes | None
     planes_per_pose: int
 
@@ -560,6 +590,7 @@ def template_candidates(
     planes = plane_from_normal_point(normals, centres).flatten(1, 2)
     poses, planes_per_pose = fit.inliers.shape[1], templates.plane_mask.shape[1]
     mask = templates.plane_mask[:, None].expand(-1, poses, -1).flatten(1)
+    consensus = pose_consensus(points.mean(1), normals, centres, templates, fit, config)
     axes = None
     if templates.axis_mask is not None:
         # A line poses like a plane: direction R a through R c + t (the best pose).
@@ -582,8 +613,45 @@ def template_candidates(
         mask=mask,
         inliers=fit.inliers[..., None].expand(-1, -1, planes_per_pose).flatten(1),
         violation=fit.violation[..., None].expand(-1, -1, planes_per_pose).flatten(1),
+        consensus=consensus,
         axes=axes,
         planes_per_pose=planes_per_pose,
+    )
+
+
+def pose_consensus(
+    centroid: Tensor,
+    normals: Tensor,
+    centres: Tensor,
+    templates: Templates,
+    fit: TemplateFit,
+    config: TemplateConfig,
+) -> Tensor:
+    """(B, P * K) the consensus of each posed plane (:attr:`TemplateCandidates.consensus`).
+
+    Args:
+        centroid: (B, 3) the observed points' centroid, camera frame, metres.
+        normals, centres: (B, P, K, 3) the planes of the best poses, camera frame.
+        templates: one row per object; fit: its registration.
+    """
+    refined_normals, refined_centres = pose_planes(
+        templates.plane_normals[:, None],
+        templates.plane_points[:, None],
+        fit.alternative_rotations,
+        fit.alternative_translations,
+    )
+    at_object = centroid[:, None, None]
+    alternatives = plane_from_normal_point(refined_normals, refined_centres - at_object)
+    ranking = fit.alternative_ranking  # the first is the best pose's
+    near_best = ranking >= ranking[:, :1] - config.consensus_margin
+    refined = ranking.shape[1]
+    return plane_consensus(
+        plane_from_normal_point(normals, centres - at_object).flatten(1, 2),
+        alternatives,
+        templates.plane_mask[:, None].expand(-1, refined, -1),
+        near_best,
+        config.agreement_angle,
+        config.agreement_distance,
     )
 
 
@@ -600,12 +668,14 @@ def candidate_planes(
 
     Returns:
         planes (B, H, 4) camera frame, mask (B, H), source codes (B, H), and the
-        :data:`ORIGIN_SCORES` (B, H) each.
+        :data:`ORIGIN_SCORES` and :data:`TEMPLATE_CONSENSUS` (B, H) each.
     """
     parts = [plane_from_normal_point(fused.normals, fused.points)]
     masks = [fused.mask]
     codes = [torch.full_like(fused.mask, RANSAC, dtype=torch.int64)]
-    scores = {name: [torch.zeros_like(fused.confidence)] for name in ORIGIN_SCORES}
+    scores = {
+        name: [torch.zeros_like(fused.confidence)] for name in (*ORIGIN_SCORES, TEMPLATE_CONSENSUS)
+    }
     scores["ransac_score"] = [fused.confidence]
     extra = []
     if proposal_normals is not None and proposal_points is not None:
@@ -616,7 +686,7 @@ def candidate_planes(
         parts.append(planes.to(points.dtype))
         masks.append(torch.ones_like(planes[..., 0], dtype=torch.bool))
         codes.append(torch.full_like(planes[..., 0], code, dtype=torch.int64))
-        for name in ORIGIN_SCORES:
+        for name in scores:
             scores[name].append(torch.zeros_like(planes[..., 0]))
     if template is not None:
         parts.append(template.planes)
@@ -627,6 +697,7 @@ def candidate_planes(
         scores["ransac_score"].append(torch.zeros_like(template.inliers))
         scores["template_inliers"].append(template.inliers)
         scores["template_violation"].append(template.violation)
+        scores[TEMPLATE_CONSENSUS].append(template.consensus)
     return (
         torch.cat(parts, 1),
         torch.cat(masks, 1),

@@ -126,6 +126,10 @@ def test_scoring_a_predictions_file_of_the_gt_itself(ycb_root, tmp_path, capsys)
         found = entry is not entries[-1]
         assert row["recall"] == (1.0 if found else 0.0)
         assert row["median_angle_deg"] == (pytest.approx(0.0, abs=1e-3) if found else None)
+        # Its planes (confidence 0.9) are all right; the left-out class has none.
+        assert row["confident_precision"] == (1.0 if found else None)
+        assert row["bins"]["all"]["recall"] == row["recall"]
+        assert set(row["bins"]) == set(PAPER_BIN_KEYS)
     assert set(metrics) == WRITTEN_WITH_AXES
     assert metrics["skipped"] == []
     axes = metrics["axes"]["all"]["0.01"]

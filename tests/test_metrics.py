@@ -16,6 +16,7 @@ from symlit.metrics import (
     bin_labels,
     occlusion_labels,
     pr_from_histograms,
+    precision_at,
 )
 
 from .test_inference import ransac_config
@@ -204,6 +205,20 @@ def test_pr_from_histograms_skips_empty_thresholds_and_breaks_ties_low():
     assert float(result["ap"]) == pytest.approx(1.0)
     empty = pr_from_histograms(torch.zeros(5, dtype=torch.long), fp_hist, torch.tensor(2))
     assert float(empty["pxr"]) == 0.0 and float(empty["ap"]) == 0.0
+
+
+def test_precision_at_a_confidence_counts_the_planes_at_least_that_confident():
+    # 4 thresholds (0.25 ... 1.0): GT scores 0.5 and 1.0, a false positive at 0.25.
+    gt_hist = torch.tensor([0, 0, 1, 0, 1])
+    fp_hist = torch.tensor([0, 1, 0, 0, 0])
+    result = pr_from_histograms(gt_hist, fp_hist, torch.tensor(2))
+    curves = {"thresholds": result["thresholds"], "precision": result["precision"][None, None]}
+    assert precision_at(curves, 0, 0, 0.5) == 1.0
+    assert precision_at(curves, 0, 0, 0.3) == 1.0  # the next threshold up: 0.5
+    assert precision_at(curves, 0, 0, 0.25) == pytest.approx(2 / 3)
+    empty = pr_from_histograms(torch.zeros(5, dtype=torch.long), fp_hist, torch.tensor(2))
+    curves = {"thresholds": empty["thresholds"], "precision": empty["precision"][None, None]}
+    assert precision_at(curves, 0, 0, 0.5) is None  # no plane that confident
 
 
 def test_binned_auroc_equals_torchmetrics_binned_auroc() -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import hydra
@@ -11,6 +12,7 @@ from hydra import compose, initialize_config_dir
 from scipy.spatial.transform import Rotation
 
 from symlit.data.objects import ObjectLibrary
+from symlit.detections import FusedPlanes
 from symlit.geometry import (
     RegistrationConfig,
     Templates,
@@ -18,6 +20,8 @@ from symlit.geometry import (
     fit_template,
     model_grid,
     normal_angle_deg,
+    plane_consensus,
+    plane_from_normal_point,
     plane_match_errors,
     point_line_distance,
     point_to_plane_step,
@@ -25,8 +29,11 @@ from symlit.geometry import (
     uniform_rotations,
     weighted_kabsch,
 )
-from symlit.geometry.registration import _nearest_facing
+from symlit.geometry.registration import _nearest_facing, turned_poses
+from symlit.metrics import match_planes
 from symlit.paths import CONFIG_DIR
+from symlit.predictors import registered_planes
+from symlit.testing import mug_view
 from symlit.verification import (
     RANSAC,
     TEMPLATE,
@@ -651,3 +658,114 @@ def test_only_the_best_poses_planes_lend_agreement():
     # The candidates as given (before the mirror-pair modes and the refined copies).
     assert features.template_agreement[0, :4].tolist() == [1.0, 0.0, 1.0, 0.0]
     assert features.is_template[0, :4].tolist() == [1.0, 1.0, 0.0, 0.0]
+
+
+def test_plane_consensus_is_the_weighted_share_of_alternatives_holding_the_plane():
+    plane = torch.tensor([[[1.0, 0.0, 0.0, 0.0]]])  # x = 0
+    turn = math.radians(5)
+    near = plane_from_normal_point(
+        torch.tensor([math.cos(turn), math.sin(turn), 0.0]), torch.tensor([0.004, 0.0, 0.0])
+    )  # 5 degrees and 4 mm off: the same plane within 10 degrees and 1 cm
+    far = torch.tensor([0.0, 1.0, 0.0, 0.0])  # y = 0
+    # Three alternatives of two planes each: (near, far), (far, far), (far, near but unreal).
+    alternatives = torch.stack(
+        [torch.stack([near, far]), torch.stack([far, far]), torch.stack([far, near])]
+    )[None]
+    real = torch.tensor([[[True, True], [True, True], [True, False]]])
+    share = plane_consensus(plane, alternatives, real, torch.tensor([[1.0, 1.0, 1.0]]), 10, 0.01)
+    torch.testing.assert_close(share, torch.tensor([[1 / 3]]))
+    share = plane_consensus(plane, alternatives, real, torch.tensor([[3.0, 1.0, 0.0]]), 10, 0.01)
+    torch.testing.assert_close(share, torch.tensor([[0.75]]))
+    assert float(plane_consensus(plane, alternatives, real, torch.zeros(1, 3), 10, 0.01)) == 0
+    # A sign flip of the normal and offset is the same plane.
+    assert (
+        float(plane_consensus(-plane, alternatives[:, :1], real[:, :1], torch.ones(1, 1), 10, 0.01))
+        == 1
+    )
+
+
+def test_turned_poses_turn_about_the_models_principal_axes_through_its_posed_centroid():
+    # Box points mirrored about its three planes: its principal axes are exactly x, y, z.
+    half = box_template(400).points
+    signs = torch.tensor([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
+    model = (half[:, None] * signs[:, None].float()).reshape(1, -1, 3)
+    rotation = uniform_rotations(1, torch.Generator().manual_seed(3))
+    translation = torch.tensor([[0.05, -0.02, 0.7]])
+    turns = 4
+    rotations, translations = turned_poses(rotation, translation, model, turns)
+    assert rotations.shape == (1, 3 * (turns - 1), 3, 3)
+    identity = torch.eye(3).expand(9, 3, 3)
+    torch.testing.assert_close(
+        rotations[0] @ rotations[0].transpose(-1, -2), identity, atol=1e-5, rtol=0
+    )
+    centroid = model[0].mean(0)
+    pivot = rotation[0] @ centroid + translation[0]
+    posed = model[0] @ rotations[0].transpose(-1, -2) + translations[0, :, None]
+    torch.testing.assert_close(posed.mean(1), pivot.expand(9, 3), atol=1e-5, rtol=0)
+    # The box's principal axes are its model axes (longest first): in the model frame
+    # each turn keeps its axis and turns by 90, 180 and 270 degrees (trace 1 + 2 cos).
+    in_model = rotation[0].T @ rotations[0]  # (9, 3, 3)
+    for index in range(9):
+        axis, step = divmod(index, turns - 1)
+        kept = in_model[index] @ torch.eye(3)[axis]
+        torch.testing.assert_close(kept, torch.eye(3)[axis], atol=1e-4, rtol=0)
+        trace = 1 + 2 * math.cos(math.pi / 2 * (step + 1))
+        assert abs(float(in_model[index].trace()) - trace) < 1e-3
+
+
+@pytest.mark.parametrize("elevation", [0.0, 10.0, 20.0])
+def test_a_mug_whose_handle_is_hidden_gives_no_confident_wrong_plane(elevation):
+    """Seen from the front with its handle straight behind its body, a mug's visible part
+    is a surface of revolution: the poses that turn the handle within the hidden space
+    explain the view as well, so the detector finds the true plane first or says it is
+    unsure (every plane's confidence below 0.5), for the verified default (votes that say
+    nothing) and ``method=registration`` alike."""
+    for planes in mug_planes(mug_view(0.0, elevation)):
+        right = mug_plane_right(planes, mug_view(0.0, elevation))
+        assert right[0] or float(planes.confidence[planes.mask].max()) < 0.5
+
+
+@pytest.mark.parametrize("elevation", [0.0, 10.0, 20.0])
+def test_a_mug_whose_handle_is_in_view_gives_its_true_plane_confidently(elevation):
+    view = mug_view(90.0, elevation)  # the handle seen from the side
+    for planes in mug_planes(view):
+        assert mug_plane_right(planes, view)[0]
+        assert float(planes.confidence[0, 0]) > 0.5
+
+
+def mug_planes(view) -> list:
+    """The verified default's planes (uninformative votes, the mug's model known, one
+    plane) and ``method=registration``'s, best first, of 1000 points of the view."""
+    chosen = torch.randperm(len(view.points), generator=torch.Generator().manual_seed(0))
+    points = view.points[chosen[:1000]][None]
+    scene = (view.depth_window[None], view.intrinsics[None])
+    config = inference_config("default")
+    verified, _ = detect_network(
+        points, uninformative_outputs(1000, 0), *scene, config, torch.Generator().manual_seed(0),
+        plane_limits=torch.tensor([1]), templates=view.template,
+    )  # fmt: skip
+    registered, _ = registered_planes(
+        points, view.template, *scene, config.verification.templates,
+        torch.Generator().manual_seed(0),
+    )  # fmt: skip
+    order = registered.confidence.argsort(dim=1, descending=True)
+    index = order[..., None].expand(-1, -1, 3)
+    registered = FusedPlanes(
+        registered.normals.gather(1, index),
+        registered.points.gather(1, index),
+        registered.confidence.gather(1, order),
+        registered.mask.gather(1, order),
+    )
+    return [verified, registered]
+
+
+def mug_plane_right(planes: FusedPlanes, view) -> torch.Tensor:
+    """(P,) whether each plane matches the mug's by Table 1's rule (20 degrees, 1 cm)."""
+    normal, offset = view.plane[:3], view.plane[3]
+    centre = view.points.mean(0)
+    gt_point = centre - (normal @ centre + offset) * normal
+    _, matched = match_planes(
+        planes.normals, planes.points, planes.mask, normal[None, None], gt_point[None, None],
+        torch.ones(1, 1, dtype=torch.bool), 20.0, torch.tensor([0.01]),
+    )  # fmt: skip
+    return matched[0, :, 0]

@@ -21,6 +21,7 @@ from symlit.testing import box_predictions
 from symlit.verification import (
     ORIGIN_SCORES,
     PROPOSAL,
+    TEMPLATE_CONSENSUS,
     InferenceConfig,
     TemplateConfig,
     VerificationConfig,
@@ -100,7 +101,8 @@ def verify(
 ):
     """verify_planes on one object with uninformative network votes; the candidates
     (H, 4) are proposals without origin scores unless ``sources`` (H,) and ``scores``
-    (:data:`ORIGIN_SCORES` names to (H,)) say otherwise."""
+    (:data:`ORIGIN_SCORES` names to (H,)) say otherwise; a model plane's consensus is 1
+    unless ``scores`` gives :data:`TEMPLATE_CONSENSUS`."""
     count = candidates.shape[0]
     sources = torch.full((count,), PROPOSAL) if sources is None else sources
     scores = scores or {}
@@ -111,7 +113,10 @@ def verify(
         candidates[None],
         torch.ones(1, count, dtype=torch.bool),
         sources[None],
-        {name: scores.get(name, torch.zeros(count))[None] for name in ORIGIN_SCORES},
+        {
+            name: scores.get(name, torch.full((count,), float(name == TEMPLATE_CONSENSUS)))[None]
+            for name in (*ORIGIN_SCORES, TEMPLATE_CONSENSUS)
+        },
         window[None],
         camera[None],
         config,

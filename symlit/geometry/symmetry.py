@@ -166,6 +166,39 @@ def same_plane(first: Tensor, second: Tensor, angle: float, distance: float) -> 
     return (cosine.abs() >= math.cos(math.radians(angle))) & (offsets <= distance)
 
 
+def plane_consensus(
+    planes: Tensor,
+    alternatives: Tensor,
+    alternative_mask: Tensor,
+    weights: Tensor,
+    angle: float,
+    distance: float,
+) -> Tensor:
+    """How many of a set of alternative hypotheses (e.g. poses that explain a view about
+    as well) hold each plane too: the weighted share of the alternatives with a plane
+    that coincides with it (:func:`same_plane`).
+
+    Use in a frame centred on the object, so that the offsets are distances from it.
+
+    Args:
+        planes: (B, A, 4) planes with unit normals.
+        alternatives: (B, R, K, 4) the K planes of each of R alternatives.
+        alternative_mask: (B, R, K) the real ones.
+        weights: (B, R) each alternative's weight (e.g. 1 for the poses that count, 0 for
+            the rest); a row of zeros gives shares of 0.
+        angle: degrees; distance: metres.
+
+    Returns:
+        (B, A) in [0, 1].
+    """
+    close = same_plane(planes[:, None], alternatives, angle, distance)  # (B, R, A, K)
+    held = (close & alternative_mask[:, :, None, :]).any(-1).to(planes.dtype)  # (B, R, A)
+    weights = weights.to(planes.dtype)
+    total = weights.sum(1, keepdim=True)
+    share = (held * weights[..., None]).sum(1) / total.clamp_min(torch.finfo(planes.dtype).tiny)
+    return torch.where(total > 0, share, torch.zeros_like(share))
+
+
 def select_planes(
     planes: Tensor,
     confidence: Tensor,
