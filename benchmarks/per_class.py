@@ -8,7 +8,8 @@ Runs ``python -m symlit.evaluate per_class=true seed=S`` once per method (the ve
 default, ``inference.verification.templates=null`` and ``method=registration``) and prints
 two markdown tables, one row per class: its GT planes and each method's P / R / PxR / AP at
 1 cm over all bins with the precision of its planes of confidence >= 0.5 (``confident``:
-how often a confident plane is right), then each method's PxR per occlusion bin.
+how often a confident plane is right), then each method's PxR per occlusion bin, then the
+rotation axes of the classes that have one (where the method detects axes).
 """
 
 from __future__ import annotations
@@ -72,6 +73,11 @@ def summary(row: dict) -> tuple:
     return (row["precision"], row["recall"], row["pxr"], row["ap"], row["confident_precision"])
 
 
+def axis_summary(row: dict) -> tuple:
+    """The axes over all bins: P, R, PxR, AP."""
+    return (row["precision"], row["recall"], row["pxr"], row["ap"])
+
+
 def occlusion_pxr(row: dict) -> list:
     """PxR per occlusion bin (None where the bin has no GT plane of the class)."""
     bins = [key for key in row["bins"] if key.startswith("occ_")]
@@ -97,6 +103,18 @@ def print_tables(tables: dict[str, dict]) -> None:
     for c in classes:
         cells = " | ".join(cell(tables[name].get(c), occlusion_pxr) for name in names)
         print(f"| {c} {first[c]['name']} | {cells} |")
+    axial = [c for c in classes if any("axes" in tables[name].get(c, {}) for name in names)]
+    if not axial:
+        return
+    print()
+    header = " | ".join(f"{name} axes P / R / PxR / AP" for name in names)
+    print(f"| class | GT axes | {header} |")
+    print("| --- | --- |" + " --- |" * len(names))
+    for c in axial:
+        rows = [tables[name].get(c, {}).get("axes") for name in names]
+        cells = " | ".join(cell(row, axis_summary) for row in rows)
+        count = next(row["num_gt"] for row in rows if row is not None)
+        print(f"| {c} {first[c]['name']} | {count} | {cells} |")
 
 
 if __name__ == "__main__":

@@ -119,7 +119,7 @@ class Scoring:
         self.models = models
         self.per_class = per_class
         self.confident = confident
-        self.classes: dict[int, tuple[SymmetryPR, PlaneErrors]] = {}
+        self.classes: dict[int, tuple[SymmetryPR, PlaneErrors, AxisPR]] = {}
 
     def _update(self, metrics: tuple[SymmetryPR, PlaneErrors], batch: Detections) -> None:
         pr, errors = metrics
@@ -149,16 +149,8 @@ class Scoring:
             self._update_shrec(batch)
         if "sde" in self.sections:
             self._update_sde(batch)
-        if "axes" in self.sections and batch.axes is not None:
-            targets = batch.targets
-            self.axes.update(
-                targets["axis"],
-                targets["axis_point"],
-                targets["has_axis"],
-                targets["points"],
-                targets["occlusion"],
-                axes=batch.axes,
-            )
+        if "axes" in self.sections:
+            _update_axes(self.axes, batch)
         if "axis_planes" in self.sections:
             targets = batch.targets
             self.axis_metric.update(
@@ -174,9 +166,14 @@ class Scoring:
             return
         for class_id in batch.class_id.unique().tolist():
             if class_id not in self.classes:
-                self.classes[class_id] = (self.metric.clone(), PlaneErrors.like(self.metric))
-                self.classes[class_id][0].reset()
-            self._update(self.classes[class_id], batch.select(batch.class_id == class_id))
+                pr, axes = self.metric.clone(), self.axes.clone()
+                pr.reset()
+                axes.reset()
+                self.classes[class_id] = (pr, PlaneErrors.like(self.metric), axes)
+            pr, errors, axes = self.classes[class_id]
+            chosen = batch.select(batch.class_id == class_id)
+            self._update((pr, errors), chosen)
+            _update_axes(axes, chosen)
 
     def _update_reflection(self, batch: Detections) -> None:
         targets = batch.targets
@@ -241,7 +238,7 @@ class Scoring:
             metrics["per_class"] = {}
             figures = ("precision", "recall", "pxr", "ap", "num_gt")
             for class_id in sorted(self.classes):
-                pr, errors = self.classes[class_id]
+                pr, errors, axes = self.classes[class_id]
                 table = pr.compute()
                 confident = precision_at(
                     table["curves"], pr.bin_keys.index("all"), 0, self.confident
@@ -256,7 +253,27 @@ class Scoring:
                         for key in pr.bin_keys
                     },
                 }
+                if axes.update_count and axes.num_gt.sum() > 0:
+                    found = axes.compute()["all"][first]
+                    metrics["per_class"][str(class_id)]["axes"] = {
+                        name: found[name] for name in figures
+                    }
         return metrics, result
+
+
+def _update_axes(metric: AxisPR, batch: Detections) -> None:
+    """Score a batch's detected axes (none where the method detects none)."""
+    if batch.axes is None:
+        return
+    targets = batch.targets
+    metric.update(
+        targets["axis"],
+        targets["axis_point"],
+        targets["has_axis"],
+        targets["points"],
+        targets["occlusion"],
+        axes=batch.axes,
+    )
 
 
 def score(detections: Iterable[Detections], scoring: Scoring) -> Iterator[dict[str, Any]]:

@@ -130,6 +130,11 @@ def test_scoring_a_predictions_file_of_the_gt_itself(ycb_root, tmp_path, capsys)
         assert row["confident_precision"] == (1.0 if found else None)
         assert row["bins"]["all"]["recall"] == row["recall"]
         assert set(row["bins"]) == set(PAPER_BIN_KEYS)
+        # The cans' GT axes, given back: found; the classes without one have no axis row.
+        if entry["axis"] is None:
+            assert "axes" not in row
+        elif found:
+            assert row["axes"]["recall"] == 1.0 and row["axes"]["num_gt"] == 1
     assert set(metrics) == WRITTEN_WITH_AXES
     assert metrics["skipped"] == []
     axes = metrics["axes"]["all"]["0.01"]
