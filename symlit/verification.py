@@ -62,6 +62,7 @@ from symlit.geometry import (
     symmetric_fit,
     uniform_rotations,
 )
+from symlit.geometry.alternatives import AlternativesConfig, with_alternatives
 from symlit.inference import RansacConfig, fuse_planes
 
 #: Where a candidate comes from (the ``sources`` codes of :func:`verify_planes`): the
@@ -88,8 +89,9 @@ class TemplateConfig:
         registration: the settings of :func:`fit_template`.
         agreement_angle, agreement_distance: a candidate agrees with a posed model plane
             within this angle (degrees) and offset at the object (metres).
-        consensus_margin: the alternative poses of the registration
-            (:class:`symlit.geometry.TemplateFit`) ranked within this of the best (the
+        alternatives: the poses tried beside the best one
+            (:func:`symlit.geometry.alternatives.with_alternatives`) ...
+        consensus_margin: ... and those of them ranked within this of the best (the
             ranking score of :func:`symlit.geometry.score_poses`) explain the view about as
             well: a posed plane's consensus is the share of them that pose it too.
         start_seed: seed of the one draw of the registration's start rotations (the
@@ -101,6 +103,7 @@ class TemplateConfig:
     registration: RegistrationConfig
     agreement_angle: float
     agreement_distance: float
+    alternatives: AlternativesConfig
     consensus_margin: float
     start_seed: int
 
@@ -112,6 +115,7 @@ class TemplateConfig:
         observed_points: int,
         agreement_angle: float,
         agreement_distance: float,
+        alternatives: Mapping[str, Any],
         consensus_margin: float,
         start_seed: int,
         **registration: Any,
@@ -124,6 +128,7 @@ class TemplateConfig:
             registration=RegistrationConfig(**registration),
             agreement_angle=agreement_angle,
             agreement_distance=agreement_distance,
+            alternatives=AlternativesConfig(**alternatives),
             consensus_margin=consensus_margin,
             start_seed=start_seed,
         )
@@ -581,6 +586,9 @@ def template_candidates(
     starts = uniform_rotations(config.registration.starts, fixed).to(points)
     templates = templates.to(points.device, points.dtype)
     fit = fit_template(observed, templates, starts, depth, intrinsics, config.registration)
+    fit = with_alternatives(
+        observed, templates, fit, depth, intrinsics, config.registration, config.alternatives
+    )
     normals, centres = pose_planes(  # (B, P, K, 3) each
         templates.plane_normals[:, None],
         templates.plane_points[:, None],
@@ -627,28 +635,29 @@ def pose_consensus(
     fit: TemplateFit,
     config: TemplateConfig,
 ) -> Tensor:
-    """(B, P * K) the consensus of each posed plane (:attr:`TemplateCandidates.consensus`).
+    """(B, P * K) the consensus of each posed plane (:attr:`TemplateCandidates.consensus`):
+    the share of the alternative poses ranked within ``consensus_margin`` of the best that
+    pose the plane too.
 
     Args:
         centroid: (B, 3) the observed points' centroid, camera frame, metres.
         normals, centres: (B, P, K, 3) the planes of the best poses, camera frame.
-        templates: one row per object; fit: its registration.
+        templates: one row per object; fit: its registration with its alternatives.
     """
-    refined_normals, refined_centres = pose_planes(
+    posed_normals, posed_centres = pose_planes(
         templates.plane_normals[:, None],
         templates.plane_points[:, None],
         fit.alternative_rotations,
         fit.alternative_translations,
     )
     at_object = centroid[:, None, None]
-    alternatives = plane_from_normal_point(refined_normals, refined_centres - at_object)
+    alternatives = plane_from_normal_point(posed_normals, posed_centres - at_object)
     ranking = fit.alternative_ranking  # the first is the best pose's
     near_best = ranking >= ranking[:, :1] - config.consensus_margin
-    refined = ranking.shape[1]
     return plane_consensus(
         plane_from_normal_point(normals, centres - at_object).flatten(1, 2),
         alternatives,
-        templates.plane_mask[:, None].expand(-1, refined, -1),
+        templates.plane_mask[:, None].expand(-1, ranking.shape[1], -1),
         near_best,
         config.agreement_angle,
         config.agreement_distance,

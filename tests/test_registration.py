@@ -29,7 +29,8 @@ from symlit.geometry import (
     uniform_rotations,
     weighted_kabsch,
 )
-from symlit.geometry.registration import _nearest_facing, turned_poses
+from symlit.geometry.alternatives import turned_poses
+from symlit.geometry.registration import _nearest_facing
 from symlit.metrics import match_planes
 from symlit.paths import CONFIG_DIR
 from symlit.predictors import registered_planes

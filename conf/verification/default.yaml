@@ -41,11 +41,12 @@ templates:                   # the class prior: the class's model registered to 
   shifts: 4                  # ... each start and each start moved 1 to 4 steps either way along the model's longest axis ...
   shift_step: 0.075          # ... of 0.075 x its longest side, keeping per start the move with the most coarse points ...
   shift_inlier_distance: 0.01  # ... this close (m) to the facing model; the better-ranked fit is kept
-  turns: 8                   # the best pose turned about each principal axis of its model in 45-degree steps, registered again: alternatives
+  alternatives:              # the poses a view may leave open (docs/method.md):
+    turns: 8                 # the best pose turned about each principal axis of its model in 45-degree steps, registered again
   agreement_angle: 10.0      # deg: a candidate within this angle ...
   agreement_distance: 0.01   # ... and offset (m, at the object) of a posed model plane agrees with it
-  consensus_margin: 0.05     # the refined poses ranked within this of the best explain the view as well: a posed plane's
-                             # consensus (the share of them posing it too) scales its agreement (a hidden mug handle: low)
+  consensus_margin: 0.05     # the refined and alternative poses ranked within this of the best explain the view as well: a posed
+                             # plane's consensus (the share of them posing it too) scales its confidence (a hidden mug handle: low)
   start_seed: 0              # the real frames' all-bin PxR moves by about 0.05 with it (docs/results.md)
   free_space_margin: ${..free_space_margin}   # m: the verification's, for ranking the poses
 # confidence = sigmoid(bias + sum w_k feature_k), fitted on the validation split of

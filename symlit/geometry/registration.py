@@ -14,7 +14,7 @@ every model point. Batched over objects ``B`` and start rotations ``H``; camera 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, fields
 
 import torch
 from torch import Tensor
@@ -273,8 +273,7 @@ class TemplateFit:
             space the depth image saw as empty.
         alternative_rotations, alternative_translations: (B, A, 3, 3) and (B, A, 3), the
             poses a view may leave open: every refined pose (``refined_starts``, best
-            first), then the best pose turned about each of its model's principal axes
-            (:func:`turned_poses`) and registered again.
+            first; :func:`symlit.geometry.alternatives.with_alternatives` adds more).
         alternative_ranking: (B, A) their ranking scores (:func:`score_poses`).
     """
 
@@ -319,12 +318,6 @@ class RegistrationConfig:
         shift_step: ... of this share of the model's longest side; of them, each start
             keeps the one with the most coarse points ...
         shift_inlier_distance: ... this close to the facing model, metres.
-        turns: the best pose is turned about each of its model's principal axes (through
-            the model's centroid) by every multiple of ``360 / turns`` degrees and each
-            turned pose registered again in ``coarse_iterations`` steps with all the
-            observed points: the alternatives a view
-            may leave open, such as a mug turned about its axis while its handle stays
-            hidden (0 or 1: none).
     """
 
     icp: str
@@ -344,7 +337,6 @@ class RegistrationConfig:
     shifts: int
     shift_step: float
     shift_inlier_distance: float
-    turns: int
 
     def __post_init__(self) -> None:
         if self.icp not in ICP_STEPS:
@@ -364,8 +356,6 @@ class RegistrationConfig:
                 "registration needs shifts >= 1, shift_step > 0 and shift_inlier_distance > 0, "
                 f"got {self.shifts}, {self.shift_step}, {self.shift_inlier_distance}"
             )
-        if self.turns < 0:
-            raise ValueError(f"registration turns must be >= 0, got {self.turns}")
 
 
 def _facing(templates: Templates, rotations: Tensor, translations: Tensor) -> Tensor:
@@ -427,7 +417,7 @@ def _match(
     return distance.view(shape), index.view(shape), local
 
 
-def _icp(
+def icp(
     observed: Tensor,
     templates: Templates,
     rotations: Tensor,
@@ -435,7 +425,14 @@ def _icp(
     steps: int,
     config: RegistrationConfig,
 ) -> tuple[Tensor, Tensor]:
-    """``steps`` of trimmed ICP, ``config.icp``'s kind (shapes of :func:`_nearest_facing`)."""
+    """``steps`` of trimmed ICP of each pose, ``config.icp``'s kind: each observed point
+    matched to the nearest camera-facing point of the posed model, matches beyond
+    ``trim`` x the median distance left out.
+
+    Shapes: observed (B, N, 3) camera frame, metres; ``templates`` one row per object
+    (with its grid); rotations (B, H, 3, 3), translations (B, H, 3). Returns the poses
+    after the steps, the same shapes.
+    """
     hypotheses = rotations.shape[1]
     model = templates.points[:, None].expand(-1, hypotheses, -1, -1)
     model_normals = templates.normals[:, None].expand(-1, hypotheses, -1, -1)
@@ -548,13 +545,12 @@ def fit_template(
     scene = (depth, intrinsics, config)
     coarse = _coarse(observed, templates, rotations, translations, *scene)
     fit = _refine(observed, templates, *coarse, *scene)
-    observed_all = observed
     if config.retry_below is None:
-        return _with_turns(observed, templates, fit, *scene)
+        return fit
     score = _best_score(fit, config)
     poor = (score < config.retry_below).nonzero()[:, 0]
     if len(poor) == 0:
-        return _with_turns(observed, templates, fit, *scene)
+        return fit
     # The retry: the first search's coarse poses of these objects (kept, not redone) and
     # those of the moved starts, refined together.
     rows, observed, starts = templates.rows(poor), observed[poor], rotations[poor]
@@ -571,64 +567,7 @@ def fit_template(
         value = getattr(fit, field.name).clone()
         value[poor[better]] = getattr(retry, field.name)[better]
         merged[field.name] = value
-    return _with_turns(observed_all, templates, TemplateFit(**merged), depth, intrinsics, config)
-
-
-def turned_poses(
-    rotations: Tensor, translations: Tensor, model_points: Tensor, turns: int
-) -> tuple[Tensor, Tensor]:
-    """Each pose turned about each principal axis of its posed model, through the posed
-    model's centroid, by every multiple of ``360 / turns`` degrees but 0.
-
-    Args:
-        rotations: (B, 3, 3) model-to-camera rotations; translations (B, 3), metres.
-        model_points: (B, T, 3) each object's model points, model frame.
-        turns: steps per full turn.
-
-    Returns:
-        (B, 3 * (turns - 1), 3, 3) rotations and (B, 3 * (turns - 1), 3) translations.
-    """
-    centroid = model_points.mean(1)  # (B, 3)
-    axes = principal_frame(model_points - centroid[:, None]).transpose(1, 2)  # (B, 3, 3) rows
-    angles = torch.arange(1, turns, dtype=rotations.dtype, device=rotations.device)
-    angles = angles * (2 * torch.pi / turns)
-    posed_axes = axes @ rotations.transpose(1, 2)  # (B, 3, 3): rows R a
-    turn = axis_angle_rotations(posed_axes[:, :, None] * angles[:, None])  # (B, 3, T - 1, 3, 3)
-    turn = turn.flatten(1, 2)  # (B, A, 3, 3)
-    pivot = (rotations @ centroid[..., None])[..., 0] + translations  # (B, 3)
-    turned_rotations = turn @ rotations[:, None]
-    offset = (translations - pivot)[:, None, :, None]
-    turned_translations = (turn @ offset)[..., 0] + pivot[:, None]
-    return turned_rotations, turned_translations
-
-
-def _with_turns(
-    observed: Tensor,
-    templates: Templates,
-    fit: TemplateFit,
-    depth: Tensor,
-    intrinsics: Tensor,
-    config: RegistrationConfig,
-) -> TemplateFit:
-    """``fit`` with its best pose's turned poses (:func:`turned_poses`), registered again
-    and ranked, added to its alternatives. They never replace the best poses: letting a
-    turned pose that ranks higher take the best pose's place lowers the real frames'
-    Table 1 (docs/results.md)."""
-    if config.turns < 2:
-        return fit
-    rotations, translations = turned_poses(
-        fit.rotations[:, 0], fit.translations[:, 0], templates.points, config.turns
-    )
-    rotations, translations = _icp(
-        observed, templates, rotations, translations, config.coarse_iterations, config
-    )
-    ranking = score_poses(observed, templates, rotations, translations, depth, intrinsics, config)
-    return replace(
-        fit,
-        alternative_rotations=torch.cat([fit.alternative_rotations, rotations], 1),
-        alternative_translations=torch.cat([fit.alternative_translations, translations], 1),
-        alternative_ranking=torch.cat([fit.alternative_ranking, ranking[2]], 1),
-    )
+    return TemplateFit(**merged)
 
 
 def _best_score(fit: TemplateFit, config: RegistrationConfig) -> Tensor:
@@ -649,7 +588,7 @@ def _coarse(
     points: the poses and their ranking score on those points, (B, H, 3, 3), (B, H, 3)
     and (B, H)."""
     coarse = observed[:, : config.coarse_points]
-    rotations, translations = _icp(
+    rotations, translations = icp(
         coarse, templates, rotations, translations, config.coarse_iterations, config
     )
     ranking = score_poses(coarse, templates, rotations, translations, depth, intrinsics, config)
@@ -670,7 +609,7 @@ def _refine(
     observed points and ranked again: the ``poses`` best, and every refined one."""
     kept = ranking.topk(config.refined_starts, dim=1).indices
     rotations, translations = _take(rotations, kept), _take(translations, kept)
-    rotations, translations = _icp(
+    rotations, translations = icp(
         observed, templates, rotations, translations, config.iterations, config
     )
     inliers, violation, ranking = score_poses(
