@@ -43,7 +43,12 @@ from symlit.errors import ConfigError
 from symlit.geometry import Templates
 from symlit.model.module import SymmetryModule
 from symlit.predictions import RowEntries, RowKey, entries_from_json, entries_of, has_axes
-from symlit.verification import InferenceConfig, TemplateConfig, template_candidates
+from symlit.verification import (
+    InferenceConfig,
+    TemplateCandidates,
+    TemplateConfig,
+    template_candidates,
+)
 
 
 class PlanePredictor(Protocol):
@@ -182,14 +187,20 @@ def registered_planes(
         config: the registration's settings; generator: draws the registered points.
     """
     found = template_candidates(points, templates, depth, intrinsics, config, generator)
-    best = slice(0, found.planes_per_pose)  # the best pose's planes
+    return best_pose_planes(points, found), found.axes
+
+
+def best_pose_planes(points: Tensor, found: TemplateCandidates) -> FusedPlanes:
+    """The best pose's planes of ``found`` (:func:`template_candidates` of ``points``,
+    (B, N, 3)), each through the foot of the object's centroid, confidence inliers x
+    (1 - violation) x consensus."""
+    best = slice(0, found.planes_per_pose)
     planes, mask = found.planes[:, best], found.mask[:, best]
     normals = planes[..., :3]
     centroid = points.mean(1, keepdim=True)
     offset = (normals * centroid).sum(-1, keepdim=True) + planes[..., 3:]
     score = found.inliers[:, best] * (1 - found.violation[:, best]) * found.consensus[:, best]
-    fused = FusedPlanes(normals, centroid - offset * normals, torch.where(mask, score, 0.0), mask)
-    return fused, found.axes
+    return FusedPlanes(normals, centroid - offset * normals, torch.where(mask, score, 0.0), mask)
 
 
 def registration_predictor(
