@@ -4,9 +4,11 @@ datasets without a reflective-plane annotation) agree with an annotation.
     python benchmarks/model_planes.py [--root ../shared/ycb] [--tolerance 2.0] [--angle 10]
 
 Per class of ``ROOT/classes.txt``: the annotated planes found again (a found normal within
-``--angle`` degrees), the planes found that the annotation lacks, and for classes with a
-rotation axis the found planes that contain it (planes of a surface of revolution, implied
-by its axis).
+``--angle`` degrees) and the largest offset between such an annotated plane and the model's
+own mirror plane (the annotation's plane may pass beside the model's symmetry: then a
+detector that finds the symmetry misses the annotation by that much), the planes found
+that the annotation lacks, and for classes with a rotation axis the found planes that
+contain it (planes of a surface of revolution, implied by its axis).
 """
 
 from __future__ import annotations
@@ -32,8 +34,14 @@ def main() -> None:
     totals = np.zeros(4, dtype=int)
     for name, symmetry in zip(names, annotation, strict=True):
         points = read_model_points(args.root / "models" / name / "points.xyz")
-        found = model_planes(points.astype(np.float64), args.tolerance).normals
+        found_planes = model_planes(points.astype(np.float64), args.tolerance)
+        found = found_planes.normals
         truth = np.asarray(symmetry.normals).reshape(-1, 3)
+        # An annotated plane's offset from the found plane nearest its normal, at the centres.
+        gap = np.asarray(found_planes.center) - np.asarray(symmetry.center)
+        offsets = [
+            abs(float(t @ gap)) for t in truth if len(found) and np.abs(found @ t).max() >= cosine
+        ]
         axis = symmetry.axis
         # Planes that contain the axis: their normals are perpendicular to it.
         sine = np.sin(np.radians(args.angle))
@@ -43,8 +51,9 @@ def main() -> None:
         extra = sum(len(truth) == 0 or np.abs(truth @ n).max() < cosine for n in others)
         totals += [len(truth), recovered, extra, len(through_axis)]
         print(
-            f"{name:24s} annotated {len(truth)}, found again {recovered}, extra {extra}, "
-            f"through its axis {len(through_axis)}"
+            f"{name:24s} annotated {len(truth)}, found again {recovered}"
+            + (f" (offset up to {1000 * max(offsets):.1f} mm)" if offsets else "")
+            + f", extra {extra}, through its axis {len(through_axis)}"
         )
     print(
         f"all: {totals[1]} of {totals[0]} annotated planes found again, {totals[2]} extra, "
