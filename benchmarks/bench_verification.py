@@ -9,7 +9,7 @@ real validation frames), then times :func:`symlit.verification.detect_network` o
 those outputs in batches of ``data.batch_size`` for ``inference=paper`` (RANSAC alone),
 ``inference=default`` (RANSAC + verification, with the class templates registered to each
 object) and the default without the templates, and the default's registration of the
-class templates alone (:func:`symlit.verification.template_candidates`). Prints
+class templates alone (:func:`symlit.class_prior.template_candidates`). Prints
 milliseconds per object (the best of ``--repeats`` passes), and the machine's speed before
 and after (:mod:`machine`: this VM's speed varies).
 """
@@ -26,8 +26,8 @@ from hydra import compose, initialize_config_dir
 from machine import machine_state
 
 from symlit.checkpoints import load_module
+from symlit.class_prior import template_candidates
 from symlit.paths import CONFIG_DIR
-from symlit.verification import template_candidates
 
 REAL_VAL = [
     "data=ycb",

@@ -9,7 +9,7 @@ On every instance of the evaluation split (by default the shared real validation
 ``--synthetic``: the test split of the configured renders) with a known pose and a class
 template, the template is registered to a random subset of the observed points as the
 verified default does it (``inference.verification.templates``: ``observed_points``
-points drawn by `symlit.verification.random_subset`, the start rotations of each start
+points drawn by `symlit.geometry.sampling.random_subset`, the start rotations of each start
 seed), once per start seed.
 Per occlusion bin (``conf/bins``): the objects whose every GT plane is matched by an
 annotated plane of the best pose (Table 1's rule: 1 cm, 20 degrees) and, of the others,
@@ -37,8 +37,8 @@ from symlit.geometry import (
     score_poses,
     uniform_rotations,
 )
+from symlit.geometry.sampling import random_subset
 from symlit.paths import CONFIG_DIR
-from symlit.verification import random_subset
 
 REAL_VAL = [
     "data=ycb",

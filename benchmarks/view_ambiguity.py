@@ -7,7 +7,7 @@ when it can and when it cannot.
 Registers each test instance's class model to its view (``method=registration``'s
 registration, with the alternative poses of ``inference.verification.templates``) and
 prints, per class, its planes of the best pose, the share of them whose consensus is below
-0.5 (the view cannot decide them: :func:`symlit.verification.pose_consensus`), and the
+0.5 (the view cannot decide them: :func:`symlit.class_prior.pose_consensus`), and the
 share of the decided and of the undecided planes that match a GT plane by Table 1's rule
 (20 degrees, the first ``d_th``). No network is involved.
 """
@@ -22,10 +22,10 @@ import torch
 from hydra import compose, initialize_config_dir
 from rich.progress import track
 
+from symlit.class_prior import template_candidates
 from symlit.metrics import match_planes
 from symlit.paths import CONFIG_DIR
 from symlit.predictors import best_pose_planes
-from symlit.verification import template_candidates
 
 
 def main() -> None:

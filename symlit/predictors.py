@@ -35,6 +35,7 @@ from symlit.baselines.geometric import (
     planes_of_cloud,
     prepare_cloud,
 )
+from symlit.class_prior import TemplateCandidates, TemplateConfig, template_candidates
 from symlit.data.objects import ObjectLibrary
 from symlit.data.samples import observed_points
 from symlit.data.ycb import Frame
@@ -43,12 +44,7 @@ from symlit.errors import ConfigError
 from symlit.geometry import Templates
 from symlit.model.module import SymmetryModule
 from symlit.predictions import RowEntries, RowKey, entries_from_json, entries_of, has_axes
-from symlit.verification import (
-    InferenceConfig,
-    TemplateCandidates,
-    TemplateConfig,
-    template_candidates,
-)
+from symlit.verification import InferenceConfig
 
 
 class PlanePredictor(Protocol):
@@ -135,7 +131,7 @@ class GeometricPredictor:
 
 class RegistrationPredictor:
     """The class model registered to each instance's observed points, no network: the best
-    pose's annotated planes and axis (:func:`symlit.verification.template_candidates`, the
+    pose's annotated planes and axis (:func:`symlit.class_prior.template_candidates`, the
     verified default's registration), the confidence of each its pose's inlier share times
     one minus its seen-through share times the plane's consensus (the share of the poses
     that explain the view about as well that pose it too). What the network adds is the
@@ -178,7 +174,7 @@ def registered_planes(
 ) -> tuple[FusedPlanes, FusedAxes | None]:
     """``method=registration`` on a batch: the best pose's annotated planes, each through
     the foot of the object's centroid, confidence inliers x (1 - violation) x consensus
-    (:class:`symlit.verification.TemplateCandidates`), and its axis.
+    (:class:`symlit.class_prior.TemplateCandidates`), and its axis.
 
     Args:
         points: (B, N, 3) observed points, camera frame, metres.

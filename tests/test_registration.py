@@ -11,6 +11,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from scipy.spatial.transform import Rotation
 
+from symlit.class_prior import template_candidates
 from symlit.data.objects import ObjectLibrary
 from symlit.detections import FusedPlanes
 from symlit.geometry import (
@@ -40,7 +41,6 @@ from symlit.verification import (
     TEMPLATE,
     TEMPLATE_LATER,
     detect_network,
-    template_candidates,
     verify_network_planes,
 )
 from tests.test_verification import CENTRE, SIZE, box_view, inference_config, tilted, verify

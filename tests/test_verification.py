@@ -12,6 +12,7 @@ from hydra.utils import instantiate
 from scipy.spatial.transform import Rotation
 
 from symlit.axis_fusion import AxisFusionConfig
+from symlit.class_prior import TemplateConfig
 from symlit.data.samples import depth_window
 from symlit.geometry import backproject, normal_angle_deg, plane_from_normal_point, project
 from symlit.inference import RansacConfig
@@ -23,7 +24,6 @@ from symlit.verification import (
     PROPOSAL,
     TEMPLATE_CONSENSUS,
     InferenceConfig,
-    TemplateConfig,
     VerificationConfig,
     calibrated_confidence,
     class_plane_limits,

@@ -22,7 +22,7 @@ min_pair_separation: 0.01    # m: ... at least this far apart
 cluster_angle: 6.0           # deg and m: the same plane when voting for modes
 cluster_distance: 0.006
 templates:                   # the class prior: the class's model registered to the view poses its planes (null: off)
-  _target_: symlit.verification.TemplateConfig.from_settings
+  _target_: symlit.class_prior.TemplateConfig.from_settings
   points: 300                # model points per class (drawn once; stored with the checkpoint)
   observed_points: 300       # observed points registered (a random subset)
   icp: point_to_plane        # the ICP's steps (point_to_point: weighted Kabsch, 5 and 25 steps; real frames 0.871 all-bin against 0.965)

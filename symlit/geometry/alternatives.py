@@ -30,7 +30,7 @@ from symlit.geometry.registration import (
 @dataclass(frozen=True)
 class AlternativesConfig:
     """Settings of :func:`with_alternatives` (the values live in
-    ``conf/verification/default.yaml``, ``templates``).
+    ``conf/verification/default.yaml``, ``templates.alternatives``).
 
     Attributes:
         turns: turns about each principal axis of the model by every multiple of
@@ -63,7 +63,7 @@ def turned_poses(
     angles = torch.arange(1, turns, dtype=rotations.dtype, device=rotations.device)
     angles = angles * (2 * torch.pi / turns)
     posed_axes = axes @ rotations.transpose(1, 2)  # (B, 3, 3): rows R a
-    turn = axis_angle_rotations(posed_axes[:, :, None] * angles[:, None])  # (B, 3, T - 1, 3, 3)
+    turn = axis_angle_rotations(posed_axes[:, :, None] * angles[:, None])  # (B, 3, turns - 1, 3, 3)
     turn = turn.flatten(1, 2)  # (B, A, 3, 3)
     pivot = (rotations @ centroid[..., None])[..., 0] + translations  # (B, 3)
     turned_rotations = turn @ rotations[:, None]
