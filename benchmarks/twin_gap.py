@@ -35,7 +35,8 @@ import cv2
 import numpy as np
 from seeds import BINS, evaluate, seed_list
 
-from symlit.data.ycb import normalise_frame_id, read_frame, read_frame_list
+from symlit.data.ycb import read_frame, read_frame_list
+from symlit.frame_ids import normalise_frame_id
 
 #: (name, colour from, depth from, labels from); "real" or "twin".
 VARIANTS = (

@@ -28,7 +28,7 @@ import torch
 from torch import Tensor
 
 from symlit.detections import FusedPlanes
-from symlit.losses import sign_invariant_l1
+from symlit.geometry import sign_invariant_l1
 
 
 @dataclass(frozen=True)

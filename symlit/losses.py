@@ -19,7 +19,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from symlit.geometry import plane_from_normal_point, signed_distance
+from symlit.geometry import plane_from_normal_point, sign_invariant_l1, signed_distance
 
 
 def plane_distances(
@@ -60,21 +60,6 @@ def onplane_targets(distances: Tensor, eps: float) -> tuple[Tensor, Tensor]:
         )
     nearest_distance, nearest = distances.min(dim=-1)
     return nearest_distance < eps, nearest
-
-
-def sign_invariant_l1(predicted: Tensor, target: Tensor) -> Tensor:
-    """``min(|a - b|_1, |a + b|_1)``: a normal and its negative are the same plane.
-
-    Args:
-        predicted: (*, 3) normals.
-        target: (*, 3) normals.
-
-    Returns:
-        (*,) L1 distances.
-    """
-    plus = (predicted - target).abs().sum(dim=-1)
-    minus = (predicted + target).abs().sum(dim=-1)
-    return torch.minimum(plus, minus)
 
 
 def onplane_loss(logits: Tensor, labels: Tensor, pos_weight: float | None) -> Tensor:

@@ -39,7 +39,6 @@ from symlit.data.rgbd import read_rgbd_frame
 from symlit.data.samples import observed_points, valid_pixel_mask
 from symlit.data.ycb import (
     Frame,
-    normalise_frame_id,
     read_classes,
     read_frame,
     read_frame_list,
@@ -47,6 +46,7 @@ from symlit.data.ycb import (
 )
 from symlit.detector import Detector
 from symlit.errors import exit_on_bad_input
+from symlit.frame_ids import normalise_frame_id
 from symlit.paths import CONFIG_PATH
 from symlit.predictions import prediction_rows
 from symlit.visualize import InstanceDrawing, draw_frame_planes, draw_instance_planes

@@ -20,8 +20,9 @@ from typing import Any
 
 import torch
 
-from symlit.data.ycb import DatasetError, normalise_frame_id
 from symlit.detections import Detections, FusedAxes, FusedPlanes
+from symlit.errors import DatasetError
+from symlit.frame_ids import normalise_frame_id
 
 #: The entry keys of each kind of detection: its vector, its point, its confidence.
 ENTRY_KEYS = {FusedPlanes: "normal", FusedAxes: "direction"}

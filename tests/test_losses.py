@@ -8,6 +8,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
+from symlit.geometry import sign_invariant_l1
 from symlit.losses import (
     axis_feet,
     axis_loss,
@@ -16,7 +17,6 @@ from symlit.losses import (
     onplane_targets,
     plane_distances,
     plane_set_loss,
-    sign_invariant_l1,
 )
 
 

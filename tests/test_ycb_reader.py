@@ -18,13 +18,13 @@ from symlit.data.inspect import inspect_frames
 from symlit.data.inspect import main as inspect_main
 from symlit.data.samples import SampleConfig, annotate_instance, build_sample, densefusion_bbox
 from symlit.data.ycb import (
-    normalise_frame_id,
     read_classes,
     read_frame_list,
     read_meta,
     read_model_points,
     read_symmetries,
 )
+from symlit.frame_ids import normalise_frame_id
 from symlit.geometry import plane_from_normal_point, reflect_points, transform_points
 from symlit.paths import CONFIG_DIR
 

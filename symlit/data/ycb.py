@@ -17,6 +17,7 @@ import numpy as np
 import scipy.io
 
 from symlit.errors import DatasetError
+from symlit.frame_ids import normalise_frame_id
 
 #: Most reflective planes an object carries in ``symmetries.txt`` (rows 2 to 4 of a block).
 MAX_PLANES = 3
@@ -179,20 +180,6 @@ def read_model_points(path: str | Path) -> np.ndarray:
             "(expected metres)"
         )
     return points
-
-
-def normalise_frame_id(entry: str) -> str:
-    """A frame id relative to the dataset root, without suffix.
-
-    Accepts both conventions: relative to the root (``data/0048/000001``,
-    ``data_syn/000123``) and relative to ``data/`` (``0048/000001``, the dataset's own
-    ``image_sets/`` convention).
-    """
-    entry = entry.strip().strip("/")
-    first = entry.split("/", 1)[0]
-    if first == "data" or first.startswith("data_"):
-        return entry
-    return f"data/{entry}"
 
 
 def resolve_list(root: Path, list_file: str | Path) -> Path:

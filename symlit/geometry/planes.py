@@ -296,3 +296,18 @@ def rotate_by_each(points: Tensor, rotations: Tensor) -> Tensor:
     # side_by_side[b, j, 3 h + i] = R[b, h, i, j]
     side_by_side = rotations.permute(0, 3, 1, 2).reshape(batch, 3, 3 * hypotheses)
     return (points @ side_by_side).view(batch, -1, hypotheses, 3).transpose(1, 2)
+
+
+def sign_invariant_l1(predicted: Tensor, target: Tensor) -> Tensor:
+    """``min(|a - b|_1, |a + b|_1)``: a normal and its negative are the same plane.
+
+    Args:
+        predicted: (*, 3) normals.
+        target: (*, 3) normals.
+
+    Returns:
+        (*,) L1 distances.
+    """
+    plus = (predicted - target).abs().sum(dim=-1)
+    minus = (predicted + target).abs().sum(dim=-1)
+    return torch.minimum(plus, minus)
