@@ -153,7 +153,7 @@ class RegistrationPredictor:
         for batch in track(loader, description="Registration", transient=True):
             if batch is None:
                 continue
-            planes, axes = registered_planes(
+            found = template_candidates(
                 batch["points"],
                 self.templates.rows(batch["class_id"]),
                 batch["depth_window"],
@@ -161,35 +161,13 @@ class RegistrationPredictor:
                 self.config,
                 generator,
             )
-            yield Detections.of_batch(batch, planes, axes)
-
-
-def registered_planes(
-    points: Tensor,
-    templates: Templates,
-    depth: Tensor,
-    intrinsics: Tensor,
-    config: TemplateConfig,
-    generator: torch.Generator | None = None,
-) -> tuple[FusedPlanes, FusedAxes | None]:
-    """``method=registration`` on a batch: the best pose's annotated planes, each through
-    the foot of the object's centroid, confidence inliers x (1 - violation) x consensus
-    (:class:`symlit.class_prior.TemplateCandidates`), and its axis.
-
-    Args:
-        points: (B, N, 3) observed points, camera frame, metres.
-        templates: one row per object; depth (B, S, S) depth windows, metres;
-            intrinsics (B, 3, 3).
-        config: the registration's settings; generator: draws the registered points.
-    """
-    found = template_candidates(points, templates, depth, intrinsics, config, generator)
-    return best_pose_planes(points, found), found.axes
+            yield Detections.of_batch(batch, best_pose_planes(batch["points"], found), found.axes)
 
 
 def best_pose_planes(points: Tensor, found: TemplateCandidates) -> FusedPlanes:
-    """The best pose's planes of ``found`` (:func:`template_candidates` of ``points``,
-    (B, N, 3)), each through the foot of the object's centroid, confidence inliers x
-    (1 - violation) x consensus."""
+    """``method=registration``'s planes: the best pose's planes of ``found``
+    (:func:`template_candidates` of ``points``, (B, N, 3)), each through the foot of the
+    object's centroid, confidence inliers x (1 - violation) x consensus."""
     best = slice(0, found.planes_per_pose)
     planes, mask = found.planes[:, best], found.mask[:, best]
     normals = planes[..., :3]

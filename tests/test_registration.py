@@ -34,7 +34,7 @@ from symlit.geometry.alternatives import turned_poses
 from symlit.geometry.registration import _nearest_facing
 from symlit.metrics import match_planes
 from symlit.paths import CONFIG_DIR
-from symlit.predictors import registered_planes
+from symlit.predictors import best_pose_planes
 from symlit.testing import mug_view
 from symlit.verification import (
     RANSAC,
@@ -745,10 +745,11 @@ def mug_planes(view) -> list:
         points, uninformative_outputs(1000, 0), *scene, config, torch.Generator().manual_seed(0),
         plane_limits=torch.tensor([1]), templates=view.template,
     )  # fmt: skip
-    registered, _ = registered_planes(
+    found = template_candidates(
         points, view.template, *scene, config.verification.templates,
         torch.Generator().manual_seed(0),
     )  # fmt: skip
+    registered = best_pose_planes(points, found)
     order = registered.confidence.argsort(dim=1, descending=True)
     index = order[..., None].expand(-1, -1, 3)
     registered = FusedPlanes(
