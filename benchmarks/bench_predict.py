@@ -41,10 +41,10 @@ from symlit.data.dataset import FrameInstanceDataset
 from symlit.data.samples import SampleConfig
 from symlit.data.ycb import read_frame, read_frame_list
 from symlit.detector import Detector
+from symlit.network_planes import InferenceConfig
 from symlit.paths import CONFIG_DIR
 from symlit.predict import predict
 from symlit.predictors import GeometricPredictor
-from symlit.verification import InferenceConfig
 
 
 def best_of(repeats: int, work: Callable[[], None]) -> float:

@@ -5,7 +5,7 @@
         real validation frames' data settings]
 
 Runs the network once on every instance of the evaluation split (by default the shared
-real validation frames), then times :func:`symlit.verification.detect_network` on
+real validation frames), then times :func:`symlit.network_planes.detect_network` on
 those outputs in batches of ``data.batch_size`` for ``inference=paper`` (RANSAC alone),
 ``inference=default`` (RANSAC + verification, with the class templates registered to each
 object) and the default without the templates, and the default's registration of the

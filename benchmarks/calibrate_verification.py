@@ -24,12 +24,9 @@ from rich.progress import track
 
 from symlit.checkpoints import load_module
 from symlit.metrics import match_planes
+from symlit.network_planes import verify_network_planes
 from symlit.paths import CONFIG_DIR
-from symlit.verification import (
-    CandidateFeatures,
-    calibrated_confidence,
-    verify_network_planes,
-)
+from symlit.verification import CandidateFeatures, calibrated_confidence
 
 
 def collect(cfg, ckpt: str, split: str, seed: int) -> tuple[torch.Tensor, torch.Tensor]:

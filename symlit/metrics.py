@@ -374,7 +374,7 @@ class SymmetryPR(_BinnedPR):
     """Precision-recall of reflective-plane detection per bin and distance threshold.
 
     ``update`` takes detected planes with confidences (:class:`FusedPlanes`, e.g. from
-    :func:`symlit.verification.detect_network`) together with the GT. ``compute``
+    :func:`symlit.network_planes.detect_network`) together with the GT. ``compute``
     returns, per bin key of :func:`table_keys` and ``d_th``, the precision and recall at the
     threshold maximising their product, that product, AP and the GT count, plus the curves.
 

@@ -43,8 +43,8 @@ from symlit.detections import Detections, FusedAxes, FusedPlanes
 from symlit.errors import ConfigError
 from symlit.geometry import Templates
 from symlit.model.module import SymmetryModule
+from symlit.network_planes import InferenceConfig
 from symlit.predictions import RowEntries, RowKey, entries_from_json, entries_of, has_axes
-from symlit.verification import InferenceConfig
 
 
 class PlanePredictor(Protocol):

@@ -33,16 +33,11 @@ from symlit.geometry import (
 from symlit.geometry.alternatives import turned_poses
 from symlit.geometry.registration import _nearest_facing
 from symlit.metrics import match_planes
+from symlit.network_planes import detect_network, verify_network_planes
 from symlit.paths import CONFIG_DIR
 from symlit.predictors import best_pose_planes
 from symlit.testing import mug_view
-from symlit.verification import (
-    RANSAC,
-    TEMPLATE,
-    TEMPLATE_LATER,
-    detect_network,
-    verify_network_planes,
-)
+from symlit.verification import RANSAC, TEMPLATE, TEMPLATE_LATER
 from tests.test_verification import CENTRE, SIZE, box_view, inference_config, tilted, verify
 
 

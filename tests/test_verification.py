@@ -17,17 +17,15 @@ from symlit.data.samples import depth_window
 from symlit.geometry import backproject, normal_angle_deg, plane_from_normal_point, project
 from symlit.inference import RansacConfig
 from symlit.metrics import match_planes
+from symlit.network_planes import InferenceConfig, class_plane_limits, detect_network
 from symlit.paths import CONFIG_DIR
 from symlit.testing import box_predictions
 from symlit.verification import (
     ORIGIN_SCORES,
     PROPOSAL,
     TEMPLATE_CONSENSUS,
-    InferenceConfig,
     VerificationConfig,
     calibrated_confidence,
-    class_plane_limits,
-    detect_network,
     verify_planes,
 )
 

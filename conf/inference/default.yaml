@@ -1,4 +1,4 @@
-# From the network's outputs to planes (symlit.verification.InferenceConfig): the RANSAC's
+# From the network's outputs to planes (symlit.network_planes.InferenceConfig): the RANSAC's
 # planes, the network's proposals and the cloud's principal planes, each refined on the
 # observed points and scored by the frame's evidence. inference=paper: the paper's fusion.
 defaults:
@@ -7,4 +7,4 @@ defaults:
   - /verification@verification: default
   - _self_
 
-_target_: symlit.verification.InferenceConfig
+_target_: symlit.network_planes.InferenceConfig

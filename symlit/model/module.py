@@ -27,12 +27,8 @@ from symlit.losses import (
 )
 from symlit.metrics import AxisPR, BinnedAUROC, SymmetryPR, occlusion_keys
 from symlit.model.network import SymmetryNet
-from symlit.verification import (
-    InferenceConfig,
-    VerificationConfig,
-    class_plane_limits,
-    detect_network,
-)
+from symlit.network_planes import InferenceConfig, class_plane_limits, detect_network
+from symlit.verification import VerificationConfig
 
 log = logging.getLogger(__name__)
 
@@ -434,7 +430,7 @@ class SymmetryModule(L.LightningModule):
         generator: torch.Generator,
     ) -> tuple[FusedPlanes, FusedAxes | None]:
         """The planes and axes of a batch from the network's ``outputs`` by ``inference``
-        (:func:`symlit.verification.detect_network`), with this module's class priors
+        (:func:`symlit.network_planes.detect_network`), with this module's class priors
         (plane counts and templates of the batch's classes)."""
         # The fusion measures millimetres: float32 even under mixed precision.
         with torch.autocast(self.device.type, enabled=False):
