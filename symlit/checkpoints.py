@@ -14,6 +14,7 @@ import torch
 from lightning.pytorch.plugins.io import TorchCheckpointIO
 
 from symlit.errors import DatasetError
+from symlit.geometry import Templates
 from symlit.model.module import CHECKPOINT_FORMAT, SymmetryModule
 
 #: The ``ckpt_path`` that names the model shipped in the package (docs/model_card.md).
@@ -176,16 +177,23 @@ def read_resumable(path: str | Path) -> tuple[Path, dict[str, Any]]:
         return previous, checkpoint
 
 
-def export_checkpoint(source: str | Path, out: str | Path, **provenance: Any) -> dict[str, Any]:
+def export_checkpoint(
+    source: str | Path, out: str | Path, templates: Templates | None = None, **provenance: Any
+) -> dict[str, Any]:
     """Write the parts of a training checkpoint that detection needs (no optimizer or loop
     state) to ``out``, with ``provenance`` (command, commit, ...) and the source's SHA-256;
-    written to a temporary file and renamed, so ``out`` is never half written.
+    written to a temporary file and renamed, so ``out`` is never half written. ``templates``
+    (one row per class id) replace the checkpoint's class templates.
 
     Returns:
         the exported dict.
     """
     checkpoint = read_checkpoint(source)
     exported = {key: checkpoint[key] for key in EXPORTED_KEYS if key in checkpoint}
+    if templates is not None:
+        exported["class_templates"] = {
+            name: value.cpu() for name, value in templates.state().items()
+        }
     exported["symlit_format"] = CHECKPOINT_FORMAT
     digest = hashlib.sha256(checkpoint_path(source).read_bytes()).hexdigest()
     exported["provenance"] = {**provenance, "source_sha256": digest}

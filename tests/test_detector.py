@@ -13,12 +13,13 @@ import cv2
 import numpy as np
 import pytest
 import torch
-from hydra import initialize_config_dir
+from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 
 from symlit import Detector
 from symlit.checkpoints import EXPORTED_KEYS, export_checkpoint, load_module, shipped_checkpoint
 from symlit.data.ycb import DatasetError, read_camera
+from symlit.export import main as export_main
 from symlit.paths import CONFIG_DIR
 
 from .conftest import REPO_ROOT
@@ -167,6 +168,25 @@ def test_an_exported_checkpoint_keeps_the_weights_and_priors_only(tmp_path):
     shipped, _ = load_module("default")
     for name, value in shipped.state_dict().items():
         assert torch.equal(module.state_dict()[name], value)
+
+
+def test_the_shipped_templates_have_the_configured_model_points_and_export_redraws_them(
+    ycb_root, tmp_path
+):
+    """The shipped model's class templates are those that ``--templates`` draws from the
+    class library with ``conf/verification``'s count: plain-frame detection, which has no
+    library to adopt, registers the same templates as ``symlit.evaluate``."""
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        configured = compose("predict").inference.verification.templates.points
+    shipped, _ = load_module("default")
+    assert shipped.class_templates.points.shape[1] == configured
+    out = tmp_path / "redrawn.ckpt"
+    export_main([str(shipped_checkpoint()), str(out), "--templates", str(ycb_root)])
+    redrawn = torch.load(out, map_location="cpu", weights_only=True)
+    assert redrawn["provenance"]["class_templates"] == f"{configured} model points per class"
+    torch.testing.assert_close(redrawn["class_templates"]["points"], shipped.class_templates.points)
+    with pytest.raises(SystemExit):
+        export_main([str(shipped_checkpoint()), str(out), "--templates", str(tmp_path)])
 
 
 def test_a_detector_built_inside_a_hydra_application_leaves_its_state(sample):

@@ -23,7 +23,7 @@ cluster_angle: 6.0           # deg and m: the same plane when voting for modes
 cluster_distance: 0.006
 templates:                   # the class prior: the class's model registered to the view poses its planes (null: off)
   _target_: symlit.class_prior.TemplateConfig.from_settings
-  points: 300                # model points per class (drawn once; stored with the checkpoint)
+  points: 1000               # model points per class (drawn once; stored with the checkpoint; 300: real_val 0.965, renders 0.771 all-bin)
   observed_points: 300       # observed points registered (a random subset)
   icp: point_to_plane        # the ICP's steps (point_to_point: weighted Kabsch, 5 and 25 steps; real frames 0.871 all-bin against 0.965)
   starts: 64                 # start rotations, drawn uniformly once (seed start_seed) ...
