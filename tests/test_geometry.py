@@ -162,6 +162,16 @@ def test_normal_angle_is_sign_invariant():
     torch.testing.assert_close(normal_angle_deg(a, b), torch.tensor([0.0, 90.0, 45.0, 0.0]))
 
 
+def test_small_normal_angles_keep_float32_precision():
+    """0.01 to 0.5 degrees in float32, exact to 1e-5 degrees (an arc cosine of the cosine
+    resolves them only to about 1e-3), and a normal's length does not matter."""
+    degrees = torch.tensor([0.01, 0.05, 0.137, 0.5])
+    radians = torch.deg2rad(degrees)
+    turned = torch.stack([torch.cos(radians), torch.sin(radians), torch.zeros(4)], -1)
+    measured = normal_angle_deg(torch.tensor([[2.0, 0.0, 0.0]]), -0.3 * turned)
+    torch.testing.assert_close(measured, degrees, atol=1e-5, rtol=0)
+
+
 def test_pose_planes_maps_plane_points_with_the_pose():
     generator = torch.Generator().manual_seed(1)
     rotation = random_rotation(generator)

@@ -596,7 +596,8 @@ def test_a_module_adopts_the_class_priors_of_the_data_it_is_scored_on(ycb_root):
     assert module.adopt_classes(objects, verification)  # none held: a checkpoint before them
     assert module.class_names == objects.names
     assert module.planes_per_class == objects.planes_per_class()
-    assert module.class_templates.points.shape == (objects.num_classes + 1, 300, 3)
+    count = verification.templates.points
+    assert module.class_templates.points.shape == (objects.num_classes + 1, count, 3)
     assert not module.adopt_classes(objects, verification)  # the data's own: kept
     sparser = replace(verification, templates=replace(verification.templates, points=200))
     assert module.adopt_classes(objects, sparser)  # another number of model points

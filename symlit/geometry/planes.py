@@ -176,7 +176,7 @@ def smallest_eigenvectors(matrices: Tensor) -> Tensor:
         return vectors
 
 
-def normal_angle_deg(normals_a: Tensor, normals_b: Tensor, eps: float = 1e-12) -> Tensor:
+def normal_angle_deg(normals_a: Tensor, normals_b: Tensor) -> Tensor:
     """Angle between plane normals up to sign, degrees in [0, 90].
 
     A normal and its negative describe the same plane, so ``angle(n, -n) = 0``.
@@ -186,13 +186,17 @@ def normal_angle_deg(normals_a: Tensor, normals_b: Tensor, eps: float = 1e-12) -
         normals_b: (*, 3) normals, broadcastable to ``normals_a``.
 
     Returns:
-        (*,) ``acos(|a . b| / (|a| |b|))`` in degrees.
+        (*,) ``acos(|a . b| / (|a| |b|))`` in degrees, computed as
+        ``atan2(|a x b|, |a . b|)``: the arc cosine of a float32 cosine near 1 resolves small
+        angles only to about 0.001 degree (one unit in the last place at 0.1 degree), the
+        arc tangent to float32's own precision.
     """
     _check_last_dim("normals_a", normals_a, 3)
     _check_last_dim("normals_b", normals_b, 3)
+    normals_a, normals_b = torch.broadcast_tensors(normals_a, normals_b)
+    sine = torch.linalg.cross(normals_a, normals_b, dim=-1).norm(dim=-1)
     cosine = (normals_a * normals_b).sum(dim=-1).abs()
-    cosine = cosine / (normals_a.norm(dim=-1) * normals_b.norm(dim=-1)).clamp_min(eps)
-    return torch.rad2deg(torch.arccos(cosine.clamp(max=1.0)))
+    return torch.rad2deg(torch.atan2(sine, cosine))
 
 
 def plane_match_errors(
