@@ -139,7 +139,11 @@ def template_candidates(
     # One fixed set of start rotations: the registration does not depend on the draws.
     fixed = torch.Generator().manual_seed(config.start_seed)
     starts = uniform_rotations(config.registration.starts, fixed).to(points)
-    templates = templates.to(points.device, points.dtype)
+    registration = config.registration
+    # The grid once, for the fit and the alternatives (kept where the rows carry it).
+    templates = templates.to(points.device, points.dtype).with_grid(
+        registration.grid_cells, registration.grid_neighbours
+    )
     fit = fit_template(observed, templates, starts, depth, intrinsics, config.registration)
     fit = with_alternatives(
         observed, templates, fit, depth, intrinsics, config.registration, config.alternatives

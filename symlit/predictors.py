@@ -189,7 +189,10 @@ def registration_predictor(
             "inference.verification.templates: it may not be null"
         )
     config = verification.templates
-    templates = objects.templates(config.points, verification.neighbours)
+    # Built once for every class, as the module's: the batches only pick rows.
+    templates = objects.templates(config.points, verification.neighbours).with_grid(
+        config.registration.grid_cells, config.registration.grid_neighbours
+    )
     return RegistrationPredictor(templates, config, seed)
 
 
