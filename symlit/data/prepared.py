@@ -32,13 +32,12 @@ from torch.utils.data import DataLoader, Dataset
 from symlit.data.integrity import check_file, parse_record, record_file
 from symlit.data.objects import ObjectLibrary
 from symlit.data.samples import InstanceAnnotation, PreparedInstance, SampleConfig, prepare_instance
-from symlit.data.ycb import MAX_PLANES, DatasetError, frame_path, read_frame
+from symlit.data.ycb import FRAME_FILES, MAX_PLANES, DatasetError, frame_path, read_frame
 
 log = logging.getLogger(__name__)
 
 #: Bump when the arrays' layout or their meaning changes.
 PREPARED_VERSION = 4
-_FRAME_FILES = ("color.png", "depth.png", "label.png", "meta.mat")
 
 
 def _stamp(path: Path) -> int:
@@ -67,7 +66,7 @@ def prepared_key(
         path = objects.models_dir / name / "points.xyz"
         digest.update(f"|{path.resolve()}:{_stamp(path)}".encode())
     for frame_id in dict.fromkeys(frame for frame, _ in instances):
-        stamps = [_stamp(frame_path(root, frame_id, suffix)) for suffix in _FRAME_FILES]
+        stamps = [_stamp(frame_path(root, frame_id, suffix)) for suffix in FRAME_FILES]
         digest.update(f"|{frame_id}:{stamps}".encode())
     digest.update(f"|{[instance for _, instance in instances]}".encode())
     return digest.hexdigest()[:16]

@@ -354,6 +354,10 @@ def read_image(path: Path, flags: int, what: str) -> np.ndarray:
     return image
 
 
+#: The files of a frame (:func:`frame_path` suffixes).
+FRAME_FILES = ("color.png", "depth.png", "label.png", "meta.mat")
+
+
 def frame_path(root: str | Path, frame_id: str, suffix: str) -> Path:
     """Path of one of a frame's files, e.g. ``suffix='depth.png'``."""
     return Path(root) / f"{frame_id}-{suffix}"

@@ -16,7 +16,7 @@ from filelock import FileLock, Timeout
 from symlit.data.datamodule import SymmetryDataModule, plain_values
 from symlit.data.dataset import SymmetryDataset
 from symlit.data.integrity import failed_files, read_manifest, restore_time, write_manifest
-from symlit.data.ycb import DatasetError, frame_path, read_frame_list
+from symlit.data.ycb import FRAME_FILES, DatasetError, frame_path, read_frame_list
 from symlit.synth.generate import GENERATOR_VERSION, MESH_RENDERER_VERSION, generate_dataset
 from symlit.synth.scene import SceneConfig
 
@@ -86,7 +86,7 @@ def check_rendered(root: Path) -> None:
     missing = []
     for listing in sorted((root / "image_sets").glob("*.txt")):
         for frame_id in read_frame_list(listing):
-            for suffix in ("color.png", "depth.png", "label.png", "meta.mat"):
+            for suffix in FRAME_FILES:
                 if not frame_path(root, frame_id, suffix).is_file():
                     missing.append(frame_path(root, frame_id, suffix))
     if missing:
@@ -289,16 +289,18 @@ class SyntheticDataModule(SymmetryDataModule):
 
     def _build_dataset(self, split: str) -> SymmetryDataset:
         dataset = super()._build_dataset(split)
-        unreadable = sorted({frame for frame, instance, _ in dataset.skipped if instance is None})
+        unreadable: dict[str, str] = {}  # each frame's first reason
+        for frame, instance, why in dataset.skipped:
+            if instance is None:
+                unreadable.setdefault(frame, why)
         if not unreadable:
             return dataset
         # A frame the reader could not decode is redrawn from its seed, then read again.
-        damaged = {}
-        for frame in unreadable:
-            why = next(w for f, i, w in dataset.skipped if f == frame and i is None)
-            for suffix in ("color.png", "depth.png", "label.png", "meta.mat"):
-                name = frame_path(self.root, frame, suffix).relative_to(self.root)
-                damaged[str(name)] = why
+        damaged = {
+            str(frame_path(self.root, frame, suffix).relative_to(self.root)): unreadable[frame]
+            for frame in sorted(unreadable)
+            for suffix in FRAME_FILES
+        }
         self.redraw(damaged)
         return super()._build_dataset(split)
 
