@@ -52,6 +52,14 @@ log = logging.getLogger(__name__)
 METHODS = ("network", "geometric", "registration")
 
 
+def require_method(method: str) -> None:
+    """Raise a ``ValueError`` naming ``method`` unless it is one of :data:`METHODS`."""
+    if method not in METHODS:
+        raise ValueError(
+            f"method={method!r} is not available (expected one of {', '.join(METHODS)})"
+        )
+
+
 @dataclass(frozen=True)
 class Plane:
     """A reflective symmetry plane: (3,) unit ``normal`` and a (3,) ``point`` on it,
@@ -143,11 +151,7 @@ class Detector:
     """
 
     def __init__(self, cfg: DictConfig) -> None:
-        if cfg.method not in METHODS:
-            raise ValueError(
-                f"method={cfg.method!r} is not available (expected network, geometric or "
-                "registration)"
-            )
+        require_method(cfg.method)
         if cfg.method == "network" and not cfg.ckpt_path:
             raise ValueError(
                 f"method=network needs ckpt_path=CKPT ({SHIPPED}: the shipped model; "

@@ -35,7 +35,7 @@ from symlit.data.datamodule import SymmetryDataModule
 from symlit.data.dataset import SymmetryDataset, skipped_report
 from symlit.data.samples import observed_points
 from symlit.detections import Detections
-from symlit.detector import METHODS
+from symlit.detector import require_method
 from symlit.errors import exit_on_bad_input, instantiate, is_integer, is_number, require
 from symlit.metrics import AxisPR, SymmetryPR, occlusion_labels, precision_at
 from symlit.paths import CONFIG_PATH
@@ -452,11 +452,7 @@ def print_classes(per_class: dict[str, Any], d_th: str, console) -> None:
 def evaluate(cfg: DictConfig) -> dict[str, Any]:
     """Run the evaluation described by ``cfg`` and write its outputs; returns the metrics."""
     if not cfg.predictions:
-        if cfg.method not in METHODS:
-            raise ValueError(
-                f"method={cfg.method!r} is not available (expected network, geometric or "
-                "registration)"
-            )
+        require_method(cfg.method)
         if cfg.method == "network" and not cfg.ckpt_path:
             raise ValueError("method=network needs ckpt_path=CKPT (or predictions=FILE)")
     accelerator(cfg.device)  # checked before any work
