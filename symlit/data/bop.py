@@ -365,14 +365,35 @@ def convert_bop(
     symmetries: Path | None = None,
     ycb_models: Path | None = None,
 ) -> list[str]:
-    """Write the split of a BOP dataset as a YCB-layout root under ``out`` (images linked);
-    returns its frame ids (``out/image_sets/<split>.txt``).
+    """Write the split of a BOP dataset as a YCB-layout root under ``out`` (images linked):
+    its models and annotation (:func:`convert_bop_models`), then its frames
+    (:func:`convert_bop_split`); returns its frame ids (``out/image_sets/<split>.txt``).
 
     Args:
         root: the BOP dataset (``models/``, ``<split>/``).
         split: e.g. ``test``, ``train_pbr``, ``train_real``.
         out: the YCB-layout root to write.
         targets: a targets file naming the frames (default: every annotated image).
+        classes, symmetries, ycb_models: see :func:`convert_bop_models`.
+    """
+    objects = convert_bop_models(root, out, classes, symmetries, ycb_models)
+    return convert_bop_split(root, split, out, objects, targets)
+
+
+def convert_bop_models(
+    root: Path,
+    out: Path,
+    classes: Path | None = None,
+    symmetries: Path | None = None,
+    ycb_models: Path | None = None,
+) -> int:
+    """Write a BOP dataset's objects into the YCB-layout root ``out``: ``classes.txt``,
+    ``symmetries.txt`` and ``models/<class>/points.xyz``; returns the number of objects.
+    The same for every split: written once per conversion.
+
+    Args:
+        root: the BOP dataset (``models/``).
+        out: the YCB-layout root to write.
         classes: class names, line k for ``obj_id`` k (default ``obj_000001``, ...).
         symmetries: ``symmetries.txt`` of the objects, in the frame of ``ycb_models``
             (``<class>/points.xyz``, metres) or, without them, in the BOP models' frame
@@ -416,6 +437,23 @@ def convert_bop(
         moved.append(symmetry)
     out.mkdir(parents=True, exist_ok=True)
     write_annotation(out, names, moved, models)
+    return len(obj_ids)
+
+
+def convert_bop_split(
+    root: Path, split: str, out: Path, objects: int, targets: str | None = None
+) -> list[str]:
+    """Write the frames of a BOP split into the YCB-layout root ``out`` (images linked,
+    label images and ``meta.mat`` written) and its list ``image_sets/<split>.txt``;
+    returns its frame ids.
+
+    Args:
+        root: the BOP dataset (``<split>/``).
+        split: e.g. ``test``, ``train_pbr``, ``train_real``.
+        out: the YCB-layout root (its objects written by :func:`convert_bop_models`).
+        objects: the dataset's number of objects (``obj_id`` 1..objects).
+        targets: a targets file naming the frames (default: every annotated image).
+    """
     scene_files: dict[int, dict] = {}
     frames = []
     for scene, image in bop_frames(root, split, targets):  # every entry checked first
@@ -429,9 +467,8 @@ def convert_bop(
                     ("scene_gt_info", "per image: [{visib_fract, ...}]"),
                 )
             }
-        frames.append(
-            (folder, image, _frame_fields(folder, image, scene_files[scene], len(obj_ids)))
-        )
+        frames.append((folder, image, _frame_fields(folder, image, scene_files[scene], objects)))
+    out.mkdir(parents=True, exist_ok=True)
     frame_ids = []
     for folder, image, fields in frames:
         # data_<split>/<scene>/<image> (root-relative, like YCB-Video's data_syn/): the

@@ -13,7 +13,7 @@ from typing import Any
 
 from filelock import FileLock
 
-from symlit.data.bop import convert_bop
+from symlit.data.bop import convert_bop_models, convert_bop_split
 from symlit.data.datamodule import SymmetryDataModule, plain_values
 from symlit.errors import DatasetError
 
@@ -33,17 +33,18 @@ def _stamp(path: Path | None) -> Any:
 
 class BopDataModule(SymmetryDataModule):
     """The splits of ``<root>/<dataset>`` (BOP scene-wise format) for training, validation
-    and test: on first use (``prepare_data``) each split is converted into
-    ``<cache_dir>/bop/<key>/`` (:func:`symlit.data.bop.convert_bop`: images linked, label
-    images and ``meta.mat`` written), keyed by the dataset's JSON files and the settings;
-    then read by the YCB-Video reader.
+    and test: on first use (``prepare_data``) the dataset is converted into
+    ``<cache_dir>/bop/<key>/``, keyed by the dataset's JSON files and the settings: its
+    objects once (:func:`symlit.data.bop.convert_bop_models`), then each split
+    (:func:`symlit.data.bop.convert_bop_split`: images linked, label images and
+    ``meta.mat`` written); then read by the YCB-Video reader.
 
     Args:
         root: the folder of BOP datasets; ``dataset``: one of them (e.g. ``ycbv``).
         train_split, val_split, test_split: split folders (e.g. ``train_real``, ``test``),
             or None.
         targets: a targets file of the test split (e.g. ``test_targets_bop19.json``).
-        classes, symmetries, ycb_models: see :func:`symlit.data.bop.convert_bop`.
+        classes, symmetries, ycb_models: see :func:`symlit.data.bop.convert_bop_models`.
         cache_dir: cache root (``bop/`` inside); required.
         **reader: the :class:`SymmetryDataModule` reader and loader settings.
     """
@@ -123,12 +124,13 @@ class BopDataModule(SymmetryDataModule):
                 return
             partial = self.root.with_name(f"{self.root.name}.partial-{os.getpid()}")
             shutil.rmtree(partial, ignore_errors=True)
+            objects = convert_bop_models(self.source, partial, **self.paths)
             for stage, split in self.splits.items():
                 if split is None:
                     continue
                 targets = self.targets if stage == "test" else None
                 log.info("converting %s/%s into %s", self.source, split, self.root)
-                convert_bop(self.source, split, partial, targets, **self.paths)
+                convert_bop_split(self.source, split, partial, objects, targets)
             (partial / _COMPLETE).write_text("")
             shutil.rmtree(self.root, ignore_errors=True)
             partial.rename(self.root)
