@@ -38,6 +38,16 @@ class _Slots:
         columns = zip(*(part._tensors() for part in parts), strict=True)
         return cls(*(torch.cat([pad(t) for t in column]) for column in columns))
 
+    def real(self, index: int) -> list[tuple[Tensor, Tensor, float]]:
+        """Object ``index``'s real slots, in slot order: (3,) vector (normal or direction),
+        (3,) point and confidence of each."""
+        vectors, points, confidence, mask = self._tensors()
+        return [
+            (vectors[index, k], points[index, k], float(confidence[index, k]))
+            for k in range(mask.shape[1])
+            if mask[index, k]
+        ]
+
     def select(self, rows: Tensor) -> Self:
         """The objects at ``rows`` ((B,) bool or indices)."""
         return type(self)(*(t[rows] for t in self._tensors()))

@@ -100,16 +100,10 @@ class FrameResult:
 
 
 def _entries(found: FusedPlanes | FusedAxes, index: int) -> list[Any]:
-    vectors = found.normals if isinstance(found, FusedPlanes) else found.directions
     kind = Plane if isinstance(found, FusedPlanes) else Axis
     return [
-        kind(
-            vectors[index, k].double().numpy(),
-            found.points[index, k].double().numpy(),
-            float(found.confidence[index, k]),
-        )
-        for k in range(found.mask.shape[1])
-        if found.mask[index, k]
+        kind(vector.double().numpy(), point.double().numpy(), confidence)
+        for vector, point, confidence in found.real(index)
     ]
 
 

@@ -30,15 +30,13 @@ ENTRY_KEYS = {FusedPlanes: "normal", FusedAxes: "direction"}
 
 def entries_to_json(found: FusedPlanes | FusedAxes, index: int) -> list[dict[str, Any]]:
     """The real planes (or axes) of one object, best first, as predictions-file entries."""
-    vectors = found.normals if isinstance(found, FusedPlanes) else found.directions
     return [
         {
-            ENTRY_KEYS[type(found)]: [round(float(v), 6) for v in vectors[index, k]],
-            "point": [round(float(v), 6) for v in found.points[index, k]],
-            "confidence": round(float(found.confidence[index, k]), 6),
+            ENTRY_KEYS[type(found)]: [round(float(v), 6) for v in vector],
+            "point": [round(float(v), 6) for v in point],
+            "confidence": round(confidence, 6),
         }
-        for k in range(found.mask.shape[1])
-        if found.mask[index, k]
+        for vector, point, confidence in found.real(index)
     ]
 
 
