@@ -23,6 +23,7 @@ from symlit.geometry import (
     mirror_pair_planes,
     plane_modes,
     principal_planes,
+    reflect_points,
     select_planes,
     symmetric_fit,
 )
@@ -62,11 +63,9 @@ def model_planes(
     radii = np.linspace(0.02, max(2 * float(spacing[0]), 0.002), 8).tolist()
     refined = symmetric_fit(local, normals, candidates, sources, radii, 30.0, 0.01)[0]
     tree = cKDTree(local[0].numpy())
-    distances = []  # how far each reflected point lands from the model
-    for plane in refined.numpy():
-        normal, offset = plane[:3], plane[3]
-        mirrored = local[0].numpy() - 2 * (local[0].numpy() @ normal + offset)[:, None] * normal
-        distances.append(tree.query(mirrored)[0])
+    # How far each reflected point lands from the model, per plane.
+    mirrored = reflect_points(local[0].expand(len(refined), -1, -1), refined)
+    distances = [tree.query(reflected)[0] for reflected in mirrored.numpy()]
     typical = torch.tensor([float(np.median(d)) for d in distances])
     worst = torch.tensor([float(np.quantile(d, 0.9)) for d in distances])
     unit = float(spacing[0])
