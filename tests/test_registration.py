@@ -745,15 +745,8 @@ def mug_planes(view) -> list:
         points, view.template, *scene, config.verification.templates,
         torch.Generator().manual_seed(0),
     )  # fmt: skip
-    registered = best_pose_planes(points, found)
-    order = registered.confidence.argsort(dim=1, descending=True)
-    index = order[..., None].expand(-1, -1, 3)
-    registered = FusedPlanes(
-        registered.normals.gather(1, index),
-        registered.points.gather(1, index),
-        registered.confidence.gather(1, order),
-        registered.mask.gather(1, order),
-    )
+    registered = best_pose_planes(points, found)  # the mug's one annotated plane
+    assert registered.mask.shape[1] == 1
     return [verified, registered]
 
 
