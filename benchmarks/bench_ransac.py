@@ -68,7 +68,7 @@ def reference_fusion(points, confidence, normals, config: RansacConfig, rng) -> 
         centre = result.x[3:]
         distance = np.abs((points - centre) @ normal)
         covered = votes & (distance < config.inlier_distance)
-        deviation = _l1(normals[covered], normal).mean() if covered.any() else 0.0
+        deviation = _l1(normals[votes], normal).mean() / 3 if votes.any() else 0.0
         score = covered.sum() / max(votes.sum(), 1) - config.deviation_penalty * deviation
         if votes.sum() >= config.min_votes:
             planes.append((normal, centre, float(np.clip(score, 0, 1))))

@@ -12,8 +12,10 @@ the plane through itself with its predicted normal; per object and per round:
    point-plane distances of the inliers plus the disagreement with their predicted
    normals (smallest eigenvector of ``A - lambda M``, a few re-weighting rounds, see
    :func:`refine_planes`), score it by the share of ``Vote(C)`` it covers minus
-   ``deviation_penalty`` times their mean normal deviation, clipped at 0; then remove the
-   points whose normals lie within ``removal_distance`` of the plane's.
+   ``deviation_penalty`` times the mean absolute difference of their normals' components
+   from the plane's (the sign-free L1 distance / 3, averaged over ``Vote(C)``, as in the
+   authors' code), clipped at 0; then remove the points whose normals lie within
+   ``removal_distance`` of the plane's.
 
 Rounds repeat while at least ``min_points`` points remain, up to ``max_planes`` planes; a
 plane with fewer than ``min_votes`` votes is dropped (a fit to a handful of points covers
@@ -188,8 +190,8 @@ def fuse_planes(
         distance = ((points - plane_point[:, None]) * plane_normal[:, None]).sum(-1).abs()
         covered = votes & (distance < config.inlier_distance)
         vote_count = votes.sum(1).clamp_min(1)
-        deviation = sign_invariant_l1(normals, plane_normal[:, None])
-        mean_deviation = (deviation * covered).sum(1) / covered.sum(1).clamp_min(1)
+        deviation = sign_invariant_l1(normals, plane_normal[:, None]) / 3
+        mean_deviation = (deviation * votes).sum(1) / vote_count
         score = covered.sum(1) / vote_count - config.deviation_penalty * mean_deviation
         # A plane fitted to a handful of votes covers them trivially: it is no detection.
         found = running & (votes.sum(1) >= config.min_votes)

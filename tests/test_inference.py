@@ -113,3 +113,24 @@ def test_fusion_is_seeded():
     )
     torch.testing.assert_close(first.normals, again.normals)
     torch.testing.assert_close(first.confidence, again.confidence)
+
+
+def test_confidence_is_the_covered_share_minus_the_authors_deviation_penalty():
+    # 300 votes on the plane z = 0 and 100 on a parallel sheet 2 cm away, every normal
+    # tilted 0.1 rad from z (100 points of low P, far off, only lower the threshold): the
+    # plane covers 3/4 of Vote(C), and the authors' penalty is 4.5 times the mean absolute
+    # component difference (the L1 distance / 3) over Vote(C).
+    config = ransac_config()
+    generator = torch.Generator().manual_seed(0)
+    spread = torch.rand(500, 2, generator=generator) * 0.06
+    heights = torch.cat([torch.zeros(300), torch.full((100,), 0.02), torch.full((100,), 0.5)])
+    points = torch.cat([spread, heights[:, None]], dim=1)[None]
+    confidence = torch.cat([torch.full((400,), 0.9), torch.full((100,), 0.1)])[None]
+    tilt = torch.tensor(0.1)
+    normals = torch.stack([tilt.sin(), torch.tensor(0.0), tilt.cos()]).expand(1, 500, 3)
+    planes = fuse_planes(points, confidence, normals.contiguous(), config, generator=generator)
+    assert planes.mask[0].tolist() == [True, False, False]
+    l1 = float(tilt.sin() + 1 - tilt.cos())
+    expected = 300 / 400 - config.deviation_penalty * l1 / 3
+    assert float(planes.confidence[0, 0]) == pytest.approx(expected, abs=0.01)
+    assert float(planes.points[0, 0, 2]) == pytest.approx(0.0, abs=1e-4)

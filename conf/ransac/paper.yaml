@@ -7,7 +7,7 @@ inlier_distance: 0.002       # m: support and coverage
 loose_distance: 0.003        # m: tie-break support
 vote_distance: 0.6           # dist1: L1 between normals (sign-free) to vote for a proposal
 removal_distance: 1.3        # dist2: L1 to the found plane's normal to be removed
-deviation_penalty: 4.5       # confidence = covered share of Vote(C) - 4.5 x mean L1 deviation
+deviation_penalty: 4.5       # confidence = covered share of Vote(C) - 4.5 x mean |component difference| of its normals (L1 / 3)
 min_points: 20               # stop below this many candidate points
 min_votes: 10                # drop a plane with fewer votes (symlit's addition)
 max_planes: 3
