@@ -114,6 +114,31 @@ def refine_planes(
     return plane_normal, plane_point
 
 
+def candidate_points(
+    confidence: Tensor, config: RansacConfig, valid: Tensor | None = None
+) -> Tensor:
+    """Step 1's candidates: ``P > max(floor, mix * max P + (1 - mix) * mean P)`` per object.
+
+    Args:
+        confidence: (B, N) on-plane probabilities.
+        config: thresholds.
+        valid: optional (B, N) bool, real points (the others are never candidates).
+
+    Returns:
+        (B, N) bool.
+    """
+    if valid is None:
+        valid = torch.ones_like(confidence, dtype=torch.bool)
+    masked = torch.where(valid, confidence, torch.zeros_like(confidence))
+    mean = masked.sum(1) / valid.sum(1).clamp_min(1)
+    largest = torch.where(valid, confidence, torch.full_like(confidence, -1.0)).amax(1)
+    threshold = torch.clamp(
+        config.confidence_mix * largest + (1 - config.confidence_mix) * mean,
+        min=config.confidence_floor,
+    )
+    return valid & (confidence > threshold[:, None])
+
+
 def fuse_planes(
     points: Tensor,
     confidence: Tensor,
@@ -137,17 +162,7 @@ def fuse_planes(
     """
     batch, num_points, _ = points.shape
     device, dtype = points.device, points.dtype
-    if valid is None:
-        valid = torch.ones(batch, num_points, dtype=torch.bool, device=device)
-    masked = torch.where(valid, confidence, torch.zeros_like(confidence))
-    count = valid.sum(1).clamp_min(1)
-    mean = masked.sum(1) / count
-    largest = torch.where(valid, confidence, torch.full_like(confidence, -1.0)).amax(1)
-    threshold = torch.clamp(
-        config.confidence_mix * largest + (1 - config.confidence_mix) * mean,
-        min=config.confidence_floor,
-    )
-    active = valid & (confidence > threshold[:, None])
+    active = candidate_points(confidence, config, valid)
     rows = torch.arange(batch, device=device)
     # Only confident points vote: keep the columns that some object still needs.
     keep = int(active.sum(1).max()) if batch else 0
