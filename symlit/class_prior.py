@@ -24,6 +24,7 @@ from symlit.geometry import (
     RegistrationConfig,
     TemplateFit,
     Templates,
+    distinct_plane_sets,
     fit_template,
     plane_consensus,
     plane_from_normal_point,
@@ -213,10 +214,19 @@ def pose_consensus(
     alternatives = plane_from_normal_point(posed_normals, posed_centres - at_object)
     ranking = fit.alternative_ranking  # the first is the best pose's
     near_best = ranking >= ranking[:, :1] - config.consensus_margin
+    mask = templates.plane_mask[:, None].expand(-1, ranking.shape[1], -1)
+    # Poses that hold the same planes are one explanation of the view: it votes once, by
+    # the best pose where that is one of them.
+    first = torch.zeros_like(ranking, dtype=torch.bool)
+    first[:, 0] = True
+    priority = torch.where(first, torch.full_like(ranking, torch.inf), ranking)
+    near_best = near_best & distinct_plane_sets(
+        alternatives, mask, priority, config.agreement_angle, config.agreement_distance
+    )
     return plane_consensus(
         plane_from_normal_point(normals, centres - at_object).flatten(1, 2),
         alternatives,
-        templates.plane_mask[:, None].expand(-1, ranking.shape[1], -1),
+        mask,
         near_best,
         config.agreement_angle,
         config.agreement_distance,

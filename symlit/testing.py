@@ -93,7 +93,7 @@ def corrupt(path: Path, how: str, seed: int = 0) -> None:
 
 @dataclass(frozen=True)
 class ShapeView:
-    """One object z-buffered by a pinhole camera (:func:`mug_view`).
+    """One object z-buffered by a pinhole camera (:func:`shape_view`).
 
     Attributes:
         points: (N, 3) the object's back-projected pixels, camera frame, metres.
@@ -110,7 +110,7 @@ class ShapeView:
     template: Templates
 
 
-#: The camera of :func:`mug_view`: 640 x 480 pixels, 500 px focal length.
+#: The camera of :func:`shape_view`: 640 x 480 pixels, 500 px focal length.
 VIEW_INTRINSICS = np.array([[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]])
 
 
@@ -138,16 +138,45 @@ def mug_view(
     ``elevation_deg`` above; ``handle_deg`` turns its handle about its axis from straight
     behind the body (0: hidden) towards the camera's right (90: seen from the side, 180:
     in front). Its symmetry plane is the one through the handle."""
+    turn = math.radians(handle_deg)
+    handle = np.array([math.sin(turn), 0.0, math.cos(turn)])  # model x, camera frame
+    up = np.array([0.0, -1.0, 0.0])  # model z
+    rotation = np.stack([handle, np.cross(up, handle), up], axis=1)
+    return shape_view("mug", rotation, elevation_deg, distance, template_points, 0.0)
+
+
+def can_view(plane_offset: float, elevation_deg: float = 30.0, distance: float = 0.6) -> ShapeView:
+    """The procedural soup can (``synth.shapes``) lying across the view, its axis along the
+    camera's x, seen from ``elevation_deg`` above, with its annotated mid-plane
+    ``plane_offset`` metres along its axis from the can's middle (as an annotation through
+    a point model's centroid may put it: YCB-Video's tomato soup can's lies 8.4 mm off).
+    Turned end over end, the can explains the view as well and poses that plane
+    ``2 * plane_offset`` away."""
+    axis = np.array([1.0, 0.0, 0.0])  # model z, camera frame
+    up = np.array([0.0, -1.0, 0.0])  # model x
+    rotation = np.stack([up, np.cross(axis, up), axis], axis=1)
+    return shape_view("can_soup", rotation, elevation_deg, distance, 1000, plane_offset)
+
+
+def shape_view(
+    name: str,
+    rotation: np.ndarray,
+    elevation_deg: float,
+    distance: float,
+    template_points: int,
+    plane_offset: float,
+) -> ShapeView:
+    """A procedural shape (``synth.shapes``) posed by ``rotation`` (model to camera), tilted
+    ``elevation_deg`` towards the camera, ``distance`` metres in front of it and a wall at
+    1 m; its template (``template_points`` of its surfels) and first symmetry plane, moved
+    ``plane_offset`` metres along its normal."""
     from symlit.data.samples import depth_window
     from symlit.geometry import Templates, backproject
     from symlit.synth.shapes import procedural_library
 
-    mug = next(shape for shape in procedural_library() if shape.name == "mug")
-    surfels = mug.sample(0.0015)
-    turn, tilt = math.radians(handle_deg), math.radians(elevation_deg)
-    handle = np.array([math.sin(turn), 0.0, math.cos(turn)])  # model x, camera frame
-    up = np.array([0.0, -1.0, 0.0])  # model z
-    rotation = np.stack([handle, np.cross(up, handle), up], axis=1)
+    shape = next(shape for shape in procedural_library() if shape.name == name)
+    surfels = shape.sample(0.0015)
+    tilt = math.radians(elevation_deg)
     cos, sin = math.cos(tilt), math.sin(tilt)
     rotation = np.array([[1.0, 0.0, 0.0], [0.0, cos, -sin], [0.0, sin, cos]]) @ rotation
     centre = np.array([0.0, 0.0, distance])
@@ -158,15 +187,16 @@ def mug_view(
         as_tensor(cols), as_tensor(rows), as_tensor(depth[rows, cols]), as_tensor(VIEW_INTRINSICS)
     )
     window, camera = depth_window(depth, mask, VIEW_INTRINSICS, 64, 2.5)
-    normal = mug.symmetry.normals[0]
+    normal = shape.symmetry.normals[0]
     kept = np.random.default_rng(0).permutation(len(surfels.points))[:template_points]
     template = Templates(
         points=as_tensor(surfels.points[kept])[None],
         normals=as_tensor(surfels.normals[kept])[None],
         plane_normals=as_tensor(normal)[None, None],
-        plane_points=torch.zeros(1, 1, 3),
+        plane_points=as_tensor(plane_offset * normal)[None, None],
         plane_mask=torch.ones(1, 1, dtype=torch.bool),
     )
     camera_normal = as_tensor(rotation @ normal)
-    plane = torch.cat([camera_normal, -(camera_normal @ as_tensor(centre))[None]])
+    plane_point = as_tensor(rotation @ (plane_offset * normal) + centre)
+    plane = torch.cat([camera_normal, -(camera_normal @ plane_point)[None]])
     return ShapeView(points, as_tensor(window), as_tensor(camera), plane, template)

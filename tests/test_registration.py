@@ -18,6 +18,7 @@ from symlit.geometry import (
     RegistrationConfig,
     Templates,
     axis_angle_rotations,
+    distinct_plane_sets,
     fit_template,
     model_grid,
     normal_angle_deg,
@@ -36,7 +37,7 @@ from symlit.metrics import match_planes
 from symlit.network_planes import detect_network, verify_network_planes
 from symlit.paths import CONFIG_DIR
 from symlit.predictors import best_pose_planes
-from symlit.testing import mug_view
+from symlit.testing import can_view, mug_view
 from symlit.verification import RANSAC, TEMPLATE, TEMPLATE_LATER
 from tests.test_verification import CENTRE, SIZE, box_view, inference_config, tilted, verify
 
@@ -681,6 +682,38 @@ def test_plane_consensus_is_the_weighted_share_of_alternatives_holding_the_plane
     )
 
 
+def test_distinct_plane_sets_keep_one_alternative_per_set_of_planes_greedily():
+    x0 = torch.tensor([1.0, 0.0, 0.0, 0.0])  # x = 0
+    x6 = torch.tensor([1.0, 0.0, 0.0, -0.006])  # x = 6 mm: the same as x = 0 within 1 cm
+    x12 = torch.tensor([1.0, 0.0, 0.0, -0.012])  # x = 12 mm: the same as x = 6 mm only
+    y0 = torch.tensor([0.0, 1.0, 0.0, 0.0])
+    # Sets: {x0, y0}, {y0, x0} (the same, other order), {x0} (a subset: not the same),
+    # {-x0, y0} (the same up to sign), {x12, y0}.
+    alternatives = torch.stack(
+        [
+            torch.stack([x0, y0]),
+            torch.stack([y0, x0]),
+            torch.stack([x0, y0]),
+            torch.stack([-x0, y0]),
+            torch.stack([x12, y0]),
+        ]
+    )[None]
+    real = torch.tensor([[[True, True], [True, True], [True, False], [True, True], [True, True]]])
+    priority = torch.tensor([[5.0, 4.0, 3.0, 2.0, 1.0]])
+    kept = distinct_plane_sets(alternatives, real, priority, 10, 0.01)
+    assert kept.tolist() == [[True, False, True, False, True]]
+    # The first by priority represents its set, whatever its index.
+    kept = distinct_plane_sets(alternatives, real, priority.flip(1), 10, 0.01)
+    assert kept.tolist() == [[False, False, True, True, True]]
+    # Greedy: x6 is the same as x0 and as x12, which are not the same; once x0 keeps its
+    # place, x6 is dropped and x12 is kept.
+    chain = torch.stack([x0, x6, x12])[None, :, None]
+    kept = distinct_plane_sets(
+        chain, torch.ones(1, 3, 1, dtype=torch.bool), priority[:, :3], 10, 0.01
+    )
+    assert kept.tolist() == [[True, False, True]]
+
+
 def test_turned_poses_turn_about_the_models_principal_axes_through_its_posed_centroid():
     # Box points mirrored about its three planes: its principal axes are exactly x, y, z.
     half = box_template(400).points
@@ -728,6 +761,23 @@ def test_a_mug_whose_handle_is_in_view_gives_its_true_plane_confidently(elevatio
     for planes in mug_planes(view):
         assert mug_plane_right(planes, view)[0]
         assert float(planes.confidence[0, 0]) > 0.5
+
+
+@pytest.mark.parametrize("elevation", [20.0, 30.0, 45.0])
+def test_a_can_turned_end_over_end_leaves_an_off_middle_mid_plane_undecided(elevation):
+    """A can's annotated mid-plane 12 mm beside its middle: the can turned end over end
+    fits the view as well and poses the plane 24 mm away, so the view cannot decide it
+    (consensus at most 0.5, however many poses of either end the registration found); on
+    the middle, both ends pose the same plane (consensus 1)."""
+    config = inference_config("default").verification.templates
+    for offset, lowest, highest in [(0.012, 0.0, 0.5), (0.0, 0.99, 1.0)]:
+        view = can_view(offset, elevation)
+        chosen = torch.randperm(len(view.points), generator=torch.Generator().manual_seed(0))
+        found = template_candidates(
+            view.points[chosen[:1000]][None], view.template, view.depth_window[None],
+            view.intrinsics[None], config, torch.Generator().manual_seed(0),
+        )  # fmt: skip
+        assert lowest <= float(found.consensus[0, 0]) <= highest + 1e-6, (offset, elevation)
 
 
 def mug_planes(view) -> list:

@@ -41,6 +41,7 @@ from symlit.geometry.registration import (
 )
 from symlit.geometry.symmetry import (
     MirrorEvidence,
+    distinct_plane_sets,
     estimate_normals,
     free_space_violations,
     mirror_correspondences,
@@ -74,6 +75,7 @@ __all__ = [
     "axis_match_errors",
     "backproject",
     "convex_hull_perimeter",
+    "distinct_plane_sets",
     "estimate_normals",
     "extent_along",
     "fit_template",
