@@ -6,8 +6,9 @@ when it can and when it cannot.
 
 Registers each test instance's class model to its view (``method=registration``'s
 registration, with the alternative poses of ``inference.verification.templates``) and
-prints, per class, its planes of the best pose, the share of them whose consensus is below
-0.5 (the view cannot decide them: :func:`symlit.class_prior.pose_consensus`), and the
+prints, per class, its planes of the best pose, the share of them whose consensus is at
+most 0.5 (no majority of the view's explanations poses them: the view cannot decide them;
+:func:`symlit.class_prior.pose_consensus`), and the
 share of the decided and of the undecided planes that match a GT plane by Table 1's rule
 (20 degrees, the first ``d_th``). No network is involved.
 """
@@ -66,11 +67,11 @@ def main() -> None:
         usable = planes.mask & batch["plane_mask"].any(1, keepdim=True)
         for row, plane in usable.nonzero().tolist():
             tally = counts[int(batch["class_id"][row])]
-            undecided = 2 * int(float(consensus[row, plane]) < 0.5)
+            undecided = 2 * int(float(consensus[row, plane]) <= 0.5)
             tally[undecided] += 1
             tally[undecided + 1] += int(matched[row, plane, 0])
     names = objects.names
-    print("| class | planes | undecided (consensus < 0.5) | right, decided | right, undecided |")
+    print("| class | planes | undecided (consensus <= 0.5) | right, decided | right, undecided |")
     print("| --- | --- | --- | --- | --- |")
     for class_id in sorted(counts):
         decided, right, undecided, right_undecided = counts[class_id]
