@@ -15,7 +15,7 @@ from symlit.axis_fusion import AxisFusionConfig
 from symlit.class_prior import TemplateConfig
 from symlit.data.samples import depth_window
 from symlit.geometry import backproject, normal_angle_deg, plane_from_normal_point, project
-from symlit.inference import RansacConfig
+from symlit.inference import RansacConfig, fuse_planes
 from symlit.metrics import match_planes
 from symlit.network_planes import InferenceConfig, class_plane_limits, detect_network
 from symlit.paths import CONFIG_DIR
@@ -207,29 +207,20 @@ def detect_on_boxes(batch: int, num_points: int, seed: int, inference: str, limi
 
 
 def test_paper_preset_is_the_ransac_fusion_unchanged():
-    """inference=paper gives the RANSAC's planes and confidences as symlit gave them before
-    verification existed (values recorded from that code on this fixed input)."""
+    """inference=paper gives the three-step RANSAC's planes and confidences as they are: no
+    verification, no class prior (the same draws as fuse_planes called alone)."""
     planes, _ = detect_on_boxes(2, 600, 3, "paper")
-    expected_normals = torch.tensor(
-        [
-            [[0.91574, 0.27433, 0.29353], [-0.33820, 0.04234, 0.94012]],
-            [[0.78707, -0.59770, 0.15258], [-0.47625, -0.46491, 0.74636]],
-        ]
-    )
-    expected_points = torch.tensor(
-        [
-            [[0.04534, -0.01426, 0.80800], [0.04644, -0.01847, 0.79865]],
-            [[0.05444, -0.01395, 0.80168], [0.03759, -0.01651, 0.79451]],
-        ]
-    )
-    assert planes.mask.tolist() == [[True, True, False], [True, True, False]]
-    assert torch.allclose(planes.normals[:, :2], expected_normals, atol=2e-5)
-    assert torch.allclose(planes.points[:, :2], expected_points, atol=2e-5)
-    assert torch.allclose(
-        planes.confidence,
-        torch.tensor([[0.46483, 0.42211, 0.0], [0.60980, 0.57654, 0.0]]),
-        atol=2e-5,
-    )
+    points, confidence, normals, _, _ = box_predictions(2, 600, 5.0, 3)
+    config = inference_config("paper")
+    alone = fuse_planes(
+        points, torch.sigmoid(torch.logit(confidence)), normals, config.ransac,
+        generator=torch.Generator().manual_seed(0),
+    )  # fmt: skip
+    assert planes.mask.tolist() == alone.mask.tolist()
+    assert bool(planes.mask[:, :2].all())
+    torch.testing.assert_close(planes.normals, alone.normals)
+    torch.testing.assert_close(planes.points, alone.points)
+    torch.testing.assert_close(planes.confidence, alone.confidence)
 
 
 def test_default_inference_keeps_perpendicular_confident_planes():
