@@ -42,6 +42,7 @@ log = logging.getLogger(__name__)
 #: today's values.
 LEGACY_MODEL_DEFAULTS: dict[str, Any] = {
     "pos_weight": None,
+    "focal_gamma": 0.0,
     "scheduler": None,
     "image_log_points": 1000,
     "pr_batches": None,

@@ -62,21 +62,32 @@ def onplane_targets(distances: Tensor, eps: float) -> tuple[Tensor, Tensor]:
     return nearest_distance < eps, nearest
 
 
-def onplane_loss(logits: Tensor, labels: Tensor, pos_weight: float | None) -> Tensor:
-    """Binary cross-entropy of on-plane logits (mean over points).
+def onplane_loss(
+    logits: Tensor, labels: Tensor, pos_weight: float | None, focal_gamma: float
+) -> Tensor:
+    """Binary cross-entropy of on-plane logits (mean over points), optionally focal.
 
     Args:
         logits: (B, N) on-plane logits.
         labels: (B, N) bool.
         pos_weight: weight of positive points; None balances the batch (negatives /
             positives, at least 1).
+        focal_gamma: each point's term is scaled by ``(1 - p_t) ** focal_gamma``, ``p_t``
+            its probability of its own label (Lin et al.'s focal loss): the points it gets
+            confidently wrong (a box's face with high ``P``) weigh more than those it gets
+            right. 0: the plain cross-entropy.
     """
     target = labels.to(logits.dtype)
     if pos_weight is None:
         positives = target.sum()
         pos_weight = float(((target.numel() - positives) / positives.clamp_min(1)).clamp_min(1))
     weight = torch.tensor(pos_weight, dtype=logits.dtype, device=logits.device)
-    return F.binary_cross_entropy_with_logits(logits, target, pos_weight=weight)
+    if focal_gamma == 0:
+        return F.binary_cross_entropy_with_logits(logits, target, pos_weight=weight)
+    terms = F.binary_cross_entropy_with_logits(logits, target, pos_weight=weight, reduction="none")
+    probability = torch.sigmoid(logits)
+    own = torch.where(labels, probability, 1 - probability)
+    return (terms * (1 - own).pow(focal_gamma)).mean()
 
 
 def normal_loss(

@@ -48,16 +48,26 @@ def test_onplane_loss_equals_the_hand_value():
     # BCE per point: -log(1/2) for the three logits 0, -log(1 - 3/4) for log 3.
     # Positives weighted by pos_weight = 2: mean of 2 ln2, ln2, ln4, 2 ln2.
     expected = (2 * math.log(2) + math.log(2) + math.log(4) + 2 * math.log(2)) / 4
-    assert math.isclose(float(onplane_loss(logits, labels, 2.0)), expected, rel_tol=1e-6)
+    assert math.isclose(float(onplane_loss(logits, labels, 2.0, 0.0)), expected, rel_tol=1e-6)
     # Balanced weight: negatives / positives = 2 / 2 = 1.
     balanced = (math.log(2) * 3 + math.log(4)) / 4
-    assert math.isclose(float(onplane_loss(logits, labels, None)), balanced, rel_tol=1e-6)
+    assert math.isclose(float(onplane_loss(logits, labels, None, 0.0)), balanced, rel_tol=1e-6)
+
+
+def test_focal_onplane_loss_scales_each_point_by_how_wrong_it_is():
+    labels = torch.tensor([[True, False, False, True]])
+    logits = torch.tensor([[0.0, 0.0, math.log(3.0), 0.0]])
+    # p = 1/2, 1/2, 3/4, 1/2; p_t = 1/2, 1/2, 1/4, 1/2; (1 - p_t)^2 = 1/4, 1/4, 9/16, 1/4.
+    expected = (
+        2 * math.log(2) / 4 + math.log(2) / 4 + math.log(4) * 9 / 16 + 2 * math.log(2) / 4
+    ) / 4
+    assert math.isclose(float(onplane_loss(logits, labels, 2.0, 2.0)), expected, rel_tol=1e-6)
 
 
 def test_onplane_loss_falls_to_zero_as_predictions_approach_labels():
     labels = torch.rand(2, 500, generator=torch.Generator().manual_seed(0)) < 0.1
     signs = labels.float() * 2 - 1
-    losses = [float(onplane_loss(signs * scale, labels, None)) for scale in (0, 1, 4, 16)]
+    losses = [float(onplane_loss(signs * scale, labels, None, 0.0)) for scale in (0, 1, 4, 16)]
     assert losses == sorted(losses, reverse=True)
     assert losses[-1] < 1e-5
 

@@ -6,6 +6,7 @@ eps2: 0.003                  # m: normal-loss distance
 confidence_threshold: 0.6    # P_th: the normal loss trains points with P(p) > P_th
 normal_weight: 10.0          # lambda
 pos_weight: null             # BCE weight of on-plane points; null balances each batch
+focal_gamma: 0.0             # the on-plane loss scaled by (1 - p_t)^gamma (focal; symlit's; 0: the paper's cross-entropy)
 proposal_weight: 0.2         # weight of the plane proposals' set loss L_pl (symlit's; needs net.plane_proposals)
 proposal_offset_scale: 0.01  # m: plane offset error that costs as much as an L1 normal error of 1
 compile_network: false       # torch.compile the network (inductor) when fitting starts: 0.9x eager on the 2-core AVX2 CPU after 111 s of compiling

@@ -73,6 +73,7 @@ class SymmetryModule(L.LightningModule):
             (:func:`symlit.losses.plane_set_loss`; networks with plane proposals only).
         proposal_offset_scale: its offset scale, metres.
         pos_weight: BCE weight of on-plane points; None balances each batch.
+        focal_gamma: the focal exponent of the on-plane loss (0: plain cross-entropy).
         image_log_points: points of the cloud drawn to TensorBoard each validation.
         pr_metric: plane-level evaluation run at every validation (the Table-1 figures of
             the planes detected with ``inference``), or None.
@@ -100,6 +101,7 @@ class SymmetryModule(L.LightningModule):
         proposal_weight: float,
         proposal_offset_scale: float,
         pos_weight: float | None,
+        focal_gamma: float,
         scheduler: Callable[..., Any] | None,
         image_log_points: int,
         pr_batches: int | None,
@@ -134,6 +136,12 @@ class SymmetryModule(L.LightningModule):
             ("axis_weight", axis_weight),
         ):
             require(is_number(value) and value >= 0, f"model.{key}", value, "a weight >= 0")
+        require(
+            is_number(focal_gamma) and focal_gamma >= 0,
+            "model.focal_gamma",
+            focal_gamma,
+            "an exponent >= 0",
+        )
         # Plain values only: checkpoints stay loadable with torch.load(weights_only=True).
         self.save_hyperparameters(
             ignore=["net", "optimizer", "scheduler", "pr_metric", "inference"]
@@ -151,6 +159,7 @@ class SymmetryModule(L.LightningModule):
         self.confidence_threshold = confidence_threshold
         self.normal_weight = normal_weight
         self.pos_weight = pos_weight
+        self.focal_gamma = focal_gamma
         self.proposal_weight = proposal_weight
         self.proposal_offset_scale = proposal_offset_scale
         self.axes = axes
@@ -208,7 +217,7 @@ class SymmetryModule(L.LightningModule):
         )
         labels, nearest = onplane_targets(distances, self.eps1)
         confidence = torch.sigmoid(outputs["onplane_logits"])
-        loss_op = onplane_loss(outputs["onplane_logits"], labels, self.pos_weight)
+        loss_op = onplane_loss(outputs["onplane_logits"], labels, self.pos_weight, self.focal_gamma)
         loss_nv, gate = normal_loss(
             outputs["normals"],
             confidence,
