@@ -25,24 +25,15 @@ import numpy as np
 import torch
 from hydra import compose, initialize_config_dir
 from rich.progress import track
+from torchmetrics.functional.classification import binary_auroc
 
 from symlit.checkpoints import load_module
-from symlit.geometry import normal_angle_deg
+from symlit.geometry import plane_match_errors
 from symlit.inference import candidate_points, fuse_planes
+from symlit.losses import onplane_targets, plane_distances
 from symlit.paths import CONFIG_DIR
 
 FACE_DISTANCE = 0.005  # m: a plane this close to the cloud's end along its normal lies at a face
-
-
-def auroc(positive: np.ndarray, negative: np.ndarray) -> float:
-    """P(a positive scores above a negative), ties counted half."""
-    if not len(positive) or not len(negative):
-        return float("nan")
-    ranks = np.argsort(np.argsort(np.concatenate([positive, negative]), kind="stable")) + 1
-    return float(
-        (ranks[: len(positive)].sum() - len(positive) * (len(positive) + 1) / 2)
-        / (len(positive) * len(negative))
-    )
 
 
 def main() -> None:
@@ -74,34 +65,37 @@ def main() -> None:
         normals = outputs["normals"].float()
         candidates = candidate_points(confidence, ransac)
         fused = fuse_planes(points, confidence, normals, ransac, generator=generator)
-        for b in range(len(points)):
-            gt = batch["plane_mask"][b]
-            if not gt.any():
-                continue
+        gt = batch["plane_mask"]
+        gt_normals, gt_points = batch["plane_normals"], batch["plane_points"]
+        distances = plane_distances(points, gt_normals, gt_points, gt)
+        on_plane, _ = onplane_targets(distances, ransac.inlier_distance)
+        angles, offsets = plane_match_errors(fused.normals, fused.points, gt_normals, gt_points)
+        angles = torch.where(gt[:, None], angles, torch.full_like(angles, torch.inf))
+        closest = angles.argmin(-1, keepdim=True)  # (B, P, 1): the GT plane of closest normal
+        angle, offset = angles.gather(-1, closest)[..., 0], offsets.gather(-1, closest)[..., 0]
+        along = points @ fused.normals.transpose(1, 2)  # (B, N, P)
+        height = (fused.points * fused.normals).sum(-1)  # (B, P)
+        end = torch.minimum(along.amax(1) - height, height - along.amin(1))
+        for b in torch.nonzero(gt.any(1)).flatten().tolist():
             name = names[int(batch["class_id"][b]) - 1]
-            gt_normals, gt_points = batch["plane_normals"][b][gt], batch["plane_points"][b][gt]
-            distance = ((points[b][:, None] - gt_points[None]) * gt_normals[None]).sum(-1)
-            on_plane = (distance.abs().min(1).values < ransac.inlier_distance).numpy()
-            chosen, p = candidates[b].numpy(), confidence[b].numpy()
+            chosen, labels = candidates[b], on_plane[b]
             votes[name].append(
                 (
                     int(chosen.sum()),
-                    float(on_plane[chosen].mean()) if chosen.any() else float("nan"),
-                    float(on_plane.mean()),
-                    auroc(p[on_plane], p[~on_plane]),
+                    float(labels[chosen].float().mean()) if chosen.any() else float("nan"),
+                    float(labels.float().mean()),
+                    float(binary_auroc(confidence[b], labels.long()))
+                    if labels.any() and not labels.all()
+                    else float("nan"),
                 )
             )
             for k in torch.nonzero(fused.mask[b]).flatten().tolist():
-                normal, point = fused.normals[b, k], fused.points[b, k]
-                angles = normal_angle_deg(gt_normals, normal.expand_as(gt_normals))
-                closest = int(angles.argmin())
-                offset = float(((point - gt_points[closest]) * gt_normals[closest]).sum().abs())
-                along = points[b] @ normal
-                end = float(
-                    torch.minimum(along.max() - point @ normal, point @ normal - along.min())
-                )
                 planes[name].append(
-                    (float(angles[closest]) <= angle_limit, offset > d_th, end < FACE_DISTANCE)
+                    (
+                        float(angle[b, k]) <= angle_limit,
+                        float(offset[b, k]) > d_th,
+                        float(end[b, k]) < FACE_DISTANCE,
+                    )
                 )
     print(
         f"{'class':24} {'objects':>7} {'cand.':>6} {'cand. on':>8} {'all on':>6} {'AUROC':>6}"
