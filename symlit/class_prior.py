@@ -217,9 +217,8 @@ def pose_consensus(
     mask = templates.plane_mask[:, None].expand(-1, ranking.shape[1], -1)
     # Poses that hold the same planes are one explanation of the view: it votes once, by
     # the best pose where that is one of them.
-    first = torch.zeros_like(ranking, dtype=torch.bool)
-    first[:, 0] = True
-    priority = torch.where(first, torch.full_like(ranking, torch.inf), ranking)
+    priority = ranking.clone()
+    priority[:, 0] = torch.inf
     near_best = near_best & distinct_plane_sets(
         alternatives, mask, priority, config.agreement_angle, config.agreement_distance
     )

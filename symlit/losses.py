@@ -82,12 +82,11 @@ def onplane_loss(
         positives = target.sum()
         pos_weight = float(((target.numel() - positives) / positives.clamp_min(1)).clamp_min(1))
     weight = torch.tensor(pos_weight, dtype=logits.dtype, device=logits.device)
-    if focal_gamma == 0:
-        return F.binary_cross_entropy_with_logits(logits, target, pos_weight=weight)
     terms = F.binary_cross_entropy_with_logits(logits, target, pos_weight=weight, reduction="none")
-    probability = torch.sigmoid(logits)
-    own = torch.where(labels, probability, 1 - probability)
-    return (terms * (1 - own).pow(focal_gamma)).mean()
+    if focal_gamma > 0:
+        probability = torch.sigmoid(logits)
+        terms = terms * (1 - torch.where(labels, probability, 1 - probability)).pow(focal_gamma)
+    return terms.mean()
 
 
 def normal_loss(
