@@ -86,8 +86,11 @@ def main() -> None:
         configs[name] = hydra.utils.instantiate(cfg.inference)
     module, sample_settings = load_module(args.ckpt, torch.device("cpu"))
     datamodule = hydra.utils.instantiate(cfg.data, **sample_settings)
+    verification = configs["default"].verification
+    module.adopt_classes(datamodule.library(), verification)
+    # The samples of symlit.evaluate's verified default, for every variant.
+    datamodule.keep_whole_labels(module.whole_label_classes(verification))
     datamodule.setup("test")
-    module.adopt_classes(datamodule.objects, configs["default"].verification)
     batches = []
     with torch.no_grad():
         for batch in datamodule.test_dataloader():

@@ -72,6 +72,8 @@ def main() -> None:
         sample_settings = load_module(args.ckpt, torch.device("cpu"))[1]
     datamodule = hydra.utils.instantiate(cfg.data, **sample_settings)
     datamodule.prepare_data()
+    if config.whole_labels:  # registered to the whole labels, as the verified default does
+        datamodule.keep_whole_labels(frozenset(range(1, datamodule.library().num_classes + 1)))
     datamodule.setup("test")
     registration = config.registration
     library = datamodule.objects.templates(config.points, inference.verification.neighbours)

@@ -179,12 +179,18 @@ def read_resumable(path: str | Path) -> tuple[Path, dict[str, Any]]:
 
 
 def export_checkpoint(
-    source: str | Path, out: str | Path, templates: Templates | None = None, **provenance: Any
+    source: str | Path,
+    out: str | Path,
+    templates: Templates | None = None,
+    input_settings: dict[str, Any] | None = None,
+    **provenance: Any,
 ) -> dict[str, Any]:
     """Write the parts of a training checkpoint that detection needs (no optimizer or loop
     state) to ``out``, with ``provenance`` (command, commit, ...) and the source's SHA-256;
     written to a temporary file and renamed, so ``out`` is never half written. ``templates``
-    (one row per class id) replace the checkpoint's class templates.
+    (one row per class id) replace the checkpoint's class templates; ``input_settings``
+    (e.g. ``{"depth_gap": 0.01}``, a sample setting it was trained with but did not store)
+    are added to its ``input_config``.
 
     Returns:
         the exported dict.
@@ -195,6 +201,8 @@ def export_checkpoint(
         exported["class_templates"] = {
             name: value.cpu() for name, value in templates.state().items()
         }
+    if input_settings:
+        exported["input_config"] = {**(exported.get("input_config") or {}), **input_settings}
     exported["symlit_format"] = CHECKPOINT_FORMAT
     digest = hashlib.sha256(checkpoint_path(source).read_bytes()).hexdigest()
     exported["provenance"] = {**provenance, "source_sha256": digest}

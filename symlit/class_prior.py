@@ -53,6 +53,8 @@ class TemplateConfig:
             well: a posed plane's consensus is the share of them that pose it too.
         start_seed: seed of the one draw of the registration's start rotations (the
             same for every object and evaluation seed).
+        whole_labels: the registered classes' samples keep every labelled pixel, whatever
+            ``data.depth_gap`` the network was trained with.
     """
 
     points: int
@@ -63,6 +65,7 @@ class TemplateConfig:
     alternatives: AlternativesConfig
     consensus_margin: float
     start_seed: int
+    whole_labels: bool
 
     @classmethod
     def from_settings(
@@ -75,6 +78,7 @@ class TemplateConfig:
         alternatives: Mapping[str, Any],
         consensus_margin: float,
         start_seed: int,
+        whole_labels: bool,
         **registration: Any,
     ) -> TemplateConfig:
         """From the flat ``verification.templates`` node: the keys of this class, the rest
@@ -88,6 +92,7 @@ class TemplateConfig:
             alternatives=AlternativesConfig(**alternatives),
             consensus_margin=consensus_margin,
             start_seed=start_seed,
+            whole_labels=whole_labels,
         )
 
 

@@ -15,6 +15,7 @@ forward), metres.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -178,6 +179,10 @@ class Detector:
             library = class_library(cfg)
             if library is not None:  # as symlit.evaluate does, e.g. for an older checkpoint
                 self.module.adopt_classes(library, inference.verification)
+            self.sample_config = dataclasses.replace(
+                self.sample_config,
+                whole_label_classes=self.module.whole_label_classes(inference.verification),
+            )
             trainer = prediction_trainer(cfg.device, cfg.precision, cfg.progress)
             self._network = NetworkPredictor(self.module, inference, trainer, cfg.seed)
         elif cfg.method == "registration":

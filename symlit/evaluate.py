@@ -485,6 +485,12 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
         overrides["holdout_classes"] = module.holdout_classes
     datamodule: SymmetryDataModule = instantiate(cfg.data, **overrides)
     datamodule.prepare_data()
+    inference = None
+    if network:
+        inference = instantiate(cfg.inference)
+        # The objects scored are the data's classes: their models and annotation.
+        module.adopt_classes(datamodule.library(), inference.verification)
+        datamodule.keep_whole_labels(module.whole_label_classes(inference.verification))
     split = "validate" if cfg.split == "validate" else "test"
     datamodule.setup(split)
     dataset = datamodule.datasets[split]
@@ -502,10 +508,7 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
         )
         predictor = FilePredictor(table, source)
     elif network:
-        inference = instantiate(cfg.inference)
         trainer = prediction_trainer(cfg.device, cfg.precision)
-        # The objects scored are the split's classes: their models and annotation.
-        module.adopt_classes(dataset.objects, inference.verification)
         predictor = NetworkPredictor(module, inference, trainer, cfg.seed)
     elif cfg.method == "registration":
         predictor = registration_predictor(instantiate(cfg.inference), dataset.objects, cfg.seed)

@@ -411,3 +411,34 @@ def test_depth_gap_drops_label_pixels_off_the_objects_depth():
     assert np.array_equal(kept, mask & (depth >= 0.99) & (depth <= 1.03))
     assert kept.sum() == 18 * 20
     assert np.array_equal(depth_bulk(mask, depth, 0.5), mask)
+
+
+def test_registered_classes_keep_their_whole_labels_under_a_depth_gap(ycb_root):
+    """The real sample frame's labels bleed: a 1 cm gap drops pixels of its instances but
+    none of those whose class is in whole_label_classes (the classes the inference
+    registers a model of), which keep exactly the gap-free sample's pixels."""
+    from symlit.data.objects import ObjectLibrary
+    from symlit.data.samples import SampleConfig, prepare_instance
+    from symlit.data.ycb import read_frame
+
+    objects = ObjectLibrary(
+        ycb_root / "classes.txt", ycb_root / "symmetries.txt", ycb_root / "models", 0.004
+    )
+    frame = read_frame(ycb_root, "data/sample/000002", objects.num_classes)
+    classes = [int(value) for value in frame.meta.class_ids]
+    whole = SampleConfig(1000, 50, 0.01, 64, 2.5, 64)
+    cut = SampleConfig(1000, 50, 0.01, 64, 2.5, 64, depth_gap=0.01)
+    kept = SampleConfig(
+        1000, 50, 0.01, 64, 2.5, 64, depth_gap=0.01, whole_label_classes=frozenset(classes[:2])
+    )
+    dropped = []
+    for instance, class_id in enumerate(classes):
+        model = objects[class_id]
+        pixels = {
+            name: len(prepare_instance(frame, instance, model, config).rows)
+            for name, config in (("whole", whole), ("cut", cut), ("kept", kept))
+        }
+        dropped.append(pixels["whole"] - pixels["cut"])
+        expected = pixels["whole"] if class_id in classes[:2] else pixels["cut"]
+        assert pixels["kept"] == expected, (instance, pixels)
+    assert all(count >= 0 for count in dropped) and sum(dropped[:2]) > 0, dropped

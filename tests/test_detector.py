@@ -55,7 +55,7 @@ def test_the_shipped_model_opens_with_weights_only_and_knows_the_ycb_classes():
     module, settings = load_module("default")
     assert module.net.num_classes == 21 and len(module.class_names) == 21
     assert module.class_names[0] == "002_master_chef_can" and module.class_templates is not None
-    assert settings == {"num_points": 1000, "crop_size": 64}
+    assert settings == {"num_points": 1000, "crop_size": 64, "depth_gap": 0.01}  # experiment=ycb
 
 
 def test_the_api_and_the_command_give_the_same_planes_on_the_sample_frame(
@@ -165,9 +165,15 @@ def test_an_exported_checkpoint_keeps_the_weights_and_priors_only(tmp_path):
         and len(exported["provenance"]["source_sha256"]) == 64
     )
     module, _ = load_module(out)
-    shipped, _ = load_module("default")
+    shipped, settings = load_module("default")
     for name, value in shipped.state_dict().items():
         assert torch.equal(module.state_dict()[name], value)
+    # A sample setting the source was trained with but did not store, given at export.
+    gap = tmp_path / "gap.ckpt"
+    export_main([str(out), str(gap), "--depth-gap", "0.02"])
+    assert load_module(gap)[1] == {**settings, "depth_gap": 0.02}
+    with pytest.raises(SystemExit):
+        export_main([str(out), str(gap), "--depth-gap", "0"])
 
 
 def test_the_shipped_templates_have_the_configured_model_points_and_export_redraws_them(

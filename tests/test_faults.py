@@ -263,10 +263,24 @@ def test_the_fault_table_lists_every_case_tested():
 
 def test_a_model_trained_with_a_depth_gap_carries_it_to_evaluation(clean, tmp_path):
     """data.depth_gap is a setting of the samples: the checkpoint stores it beside
-    num_points, and evaluate and predict cut their samples with it."""
+    num_points, and evaluate and predict cut their samples with it, except those of the
+    classes whose model the verified default registers (whole labels register better);
+    without the class models every class is cut."""
     cache, _ = clean
     train_here(tmp_path / "run", f"data.cache_dir={cache}", *QUICK, "data.depth_gap=0.02")
-    checkpoint = torch.load(tmp_path / "run" / "checkpoints" / "last.ckpt", weights_only=True)
+    path = tmp_path / "run" / "checkpoints" / "last.ckpt"
+    checkpoint = torch.load(path, weights_only=True)
     assert checkpoint["input_config"]["depth_gap"] == 0.02
-    detector = Detector.from_checkpoint(tmp_path / "run" / "checkpoints" / "last.ckpt")
+    detector = Detector.from_checkpoint(path)
     assert detector.sample_config.depth_gap == 0.02
+    classes = len(checkpoint["class_names"])
+    assert classes >= 2 and checkpoint["class_templates"] is not None
+    assert detector.sample_config.whole_label_classes == frozenset(range(1, classes + 1))
+    for overrides in (
+        ["inference.verification.templates=null"],
+        ["inference.verification.templates.whole_labels=false"],
+        ["inference=paper"],
+    ):
+        alone = Detector.from_checkpoint(path, overrides=overrides)
+        assert alone.sample_config.depth_gap == 0.02
+        assert alone.sample_config.whole_label_classes == frozenset(), overrides

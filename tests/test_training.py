@@ -417,14 +417,15 @@ def test_a_run_killed_inside_an_epoch_resumes_to_the_same_metrics(
 
 def test_ycb_experiment_renders_the_shared_textured_meshes(tiny_cache):
     """experiment=ycb: the shared models' points and planes, their textured meshes, the
-    textured scenes' sensor and labels from annotated poses; best.ckpt by the network's
-    own validation quality."""
+    textured scenes' sensor and labels from annotated poses, cut at their depth gaps;
+    best.ckpt by the network's own validation quality."""
     cfg = compose_train(f"data.cache_dir={tiny_cache}", "experiment=ycb")
     assert (Path(cfg.data.models_root) / "002_master_chef_can" / "points.xyz").is_file()
     assert (Path(cfg.data.meshes_root) / "002_master_chef_can" / "textured.obj").is_file()
     assert Path(cfg.data.symmetries).is_file()
     assert cfg.data.scene.depth_quantum == 0.001 and cfg.data.scene.label_translation > 0
     assert cfg.callbacks.model_checkpoint.monitor == "val/quality"
+    assert cfg.data.depth_gap == 0.01  # trained on the labels' bulk
 
 
 def test_stage_one_experiment_never_switches(tiny_cache, tmp_path):

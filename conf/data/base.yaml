@@ -9,7 +9,8 @@ depth_window: 64             # pixels: depth around each instance, for verifying
 depth_window_scale: 2.5      # the window spans 2.5 x the instance's box side
 crop_size: 64                # int: crops resized to this square (fast on a CPU); null: DenseFusion's crops, padded per batch
 depth_gap: null              # m: drop an instance's pixels cut off from its bulk by a larger depth jump (labels bleeding onto
-                             # the background); 0.01 lifts the network alone on real frames, lowers the paper's fusion (docs/results.md)
+                             # the background; experiment=ycb: 0.01); stored in the checkpoint, and evaluate and predict cut the same
+                             # way except for the classes whose model they register (verification.templates.whole_labels)
 batch_size: 16
 num_workers: 2
 seed: ${oc.select:seed,0}    # the run's seed when there is one

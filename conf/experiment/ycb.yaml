@@ -8,7 +8,8 @@
 #   python -m symlit.evaluate ckpt_path=RUN/checkpoints/best.ckpt data=ycb \
 #       data.root=../shared/ycb data.test_list=image_sets/real_val.txt
 # One head shared by the classes did better on the real frames than the paper's per-class
-# heads (docs/results.md).
+# heads (docs/results.md). The samples keep the pixels within 1 cm of their bulk's depth
+# (data.depth_gap), except those of the classes whose model the verified default registers.
 defaults:
   - override /scene@data.scene: textured
 task_name: ycb
@@ -16,6 +17,8 @@ data:
   models_root: ${oc.env:SYMLIT_YCB_ROOT,../shared/ycb}/models
   symmetries: ${oc.env:SYMLIT_YCB_ROOT,../shared/ycb}/symmetries.txt
   meshes_root: ${oc.env:SYMLIT_YCB_ROOT,../shared/ycb}/meshes
+  depth_gap: 0.01            # m: trained on the labels' bulk, cut as real frames are where no class model registers (their
+                             # labels bleed onto the background): on real_val the network alone 0.489 against 0.384 on whole labels
 model:
   net:
     per_class_heads: false   # class-agnostic heads (the class prior stays in the verification)

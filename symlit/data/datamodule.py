@@ -180,19 +180,39 @@ class SymmetryDataModule(L.LightningDataModule):
             self.datasets[split] = dataset
         return self.datasets[split]
 
-    def _build_dataset(self, split: str) -> SymmetryDataset:
-        list_file = self.lists[split]
-        if list_file is None:
-            raise ValueError(f"no frame list configured for the {split!r} split")
+    def library(self) -> ObjectLibrary:
+        """The class models and annotation of the data (read once; after
+        :meth:`prepare_data`, which renders or converts the data of subclasses)."""
         if self.objects is None:
             self.objects = ObjectLibrary(
                 self.classes, self.symmetries, self.models_root, self.circumference_band
             )
+        return self.objects
+
+    def keep_whole_labels(self, classes: frozenset[int]) -> None:
+        """Let the instances of ``classes`` keep every labelled pixel whatever
+        ``depth_gap`` (the classes whose model the inference registers); before the
+        splits are built."""
+        if self.datasets:
+            raise RuntimeError("keep_whole_labels comes before setup: the splits are built")
+        self.sample_config = dataclasses.replace(self.sample_config, whole_label_classes=classes)
+        if classes and self.sample_config.depth_gap is not None:
+            log.info(
+                "%d registered classes keep their whole labels; the others are cut at depth "
+                "gaps over %g m",
+                len(classes),
+                self.sample_config.depth_gap,
+            )
+
+    def _build_dataset(self, split: str) -> SymmetryDataset:
+        list_file = self.lists[split]
+        if list_file is None:
+            raise ValueError(f"no frame list configured for the {split!r} split")
         frames = read_frame_list(resolve_list(self.root, list_file))
         return SymmetryDataset(
             self.root,
             frames,
-            self.objects,
+            self.library(),
             self.sample_config,
             classes=self._split_classes(split),
             augmentation=self.augmentation if split == "fit" else None,
@@ -222,8 +242,7 @@ class SymmetryDataModule(L.LightningDataModule):
 
     def held_out(self) -> set[int]:
         """The ids of ``holdout_classes`` (names resolved through ``classes.txt``)."""
-        assert self.objects is not None
-        names, ids = self.objects.names, set()
+        names, ids = self.library().names, set()
         for entry in self.holdout_classes:
             if is_integer(entry) and 1 <= entry <= len(names):
                 ids.add(int(entry))
@@ -241,7 +260,7 @@ class SymmetryDataModule(L.LightningDataModule):
         held = self.held_out()
         if not held:
             return None
-        everything = set(range(1, len(self.objects.names) + 1))
+        everything = set(range(1, len(self.library().names) + 1))
         if split in ("fit", "validate"):
             return everything - held
         return {"all": None, "seen": everything - held, "holdout": held}[self.test_classes]

@@ -58,6 +58,8 @@ def prepared_key(
     }
     if config.depth_gap is not None:  # stores made without it keep their keys
         fields["depth_gap"] = config.depth_gap
+        if config.whole_label_classes:
+            fields["whole_label_classes"] = sorted(config.whole_label_classes)
     digest.update(f"{PREPARED_VERSION}|{root.resolve()}|{sorted(fields.items())}".encode())
     digest.update(f"|{objects.circumference_band}".encode())
     for path in (objects.classes_file, objects.symmetries_file):

@@ -55,6 +55,9 @@ class SampleConfig:
         depth_gap: None keeps every labelled pixel with depth; a distance (metres) drops the
             pixels cut off from the instance's bulk by a depth jump larger than it (labels
             that bleed onto the background or an occluder: :func:`depth_bulk`).
+        whole_label_classes: class ids whose instances keep every labelled pixel whatever
+            ``depth_gap``: the classes whose model the inference registers to the view,
+            which registers best to the whole label (docs/results.md).
     """
 
     num_points: int
@@ -64,6 +67,7 @@ class SampleConfig:
     depth_window_scale: float
     crop_size: int | None = None
     depth_gap: float | None = None
+    whole_label_classes: frozenset[int] = frozenset()
 
     def __post_init__(self) -> None:
         for key in ("num_points", "min_valid_pixels", "depth_window"):
@@ -403,7 +407,7 @@ def prepare_instance(
         )
     pixels = instance_mask(frame, instance)
     valid = pixels & (frame.depth > 0)
-    if config.depth_gap is not None:
+    if config.depth_gap is not None and annotation.class_id not in config.whole_label_classes:
         valid = depth_bulk(valid, frame.depth, config.depth_gap)
     row_min, row_max, col_min, col_max = densefusion_bbox(pixels)
     crop_rows, crop_cols = np.nonzero(valid[row_min:row_max, col_min:col_max])

@@ -470,6 +470,15 @@ class SymmetryModule(L.LightningModule):
         known = (class_ids >= 0) & (class_ids < len(self.class_templates.points))
         return self.class_templates.rows(torch.where(known, class_ids, 0))
 
+    def whole_label_classes(self, verification: VerificationConfig | None) -> frozenset[int]:
+        """The class ids whose samples keep every labelled pixel under ``verification``:
+        those whose template it registers (:attr:`class_templates` rows 1..), where its
+        templates ask for whole labels; none otherwise."""
+        templates = None if verification is None else verification.templates
+        if self.class_templates is None or templates is None or not templates.whole_labels:
+            return frozenset()
+        return frozenset(range(1, len(self.class_templates.points)))
+
     def use_classes(self, objects: Any, verification: VerificationConfig | None) -> None:
         """Take the class priors from a class library
         (:class:`symlit.data.objects.ObjectLibrary`): its names, plane counts and, where
