@@ -8,9 +8,9 @@ and loop state, and records the provenance given and the source's SHA-256; the r
 opens with ``torch.load(..., weights_only=True)``. ``--templates ROOT`` draws the class
 templates again from the class library under ROOT (``classes.txt``, ``symmetries.txt``,
 ``models/``) with the number of model points of ``conf/verification/default.yaml``, for a
-checkpoint trained when that number was another, and records it. ``--depth-gap M`` stores
-the ``data.depth_gap`` a checkpoint was trained with where it did not store it (those written
-before 6eeb068). ``symlit/pretrained/ycb.ckpt`` was made so (docs/model_card.md).
+checkpoint trained when that number was another, and records it; ``symlit/pretrained/ycb.ckpt``
+was made so (docs/model_card.md). ``--depth-gap M`` stores the ``data.depth_gap`` a
+checkpoint was trained with where it did not store it (those written before 6eeb068).
 """
 
 from __future__ import annotations

@@ -18,7 +18,7 @@ data:
   symmetries: ${oc.env:SYMLIT_YCB_ROOT,../shared/ycb}/symmetries.txt
   meshes_root: ${oc.env:SYMLIT_YCB_ROOT,../shared/ycb}/meshes
   depth_gap: 0.01            # m: trained on the labels' bulk, cut as real frames are where no class model registers (their
-                             # labels bleed onto the background): on real_val the network alone 0.489 against 0.384 on whole labels
+                             # labels bleed onto the background); real_val, network alone: 0.565, trained on whole labels 0.384
 model:
   net:
     per_class_heads: false   # class-agnostic heads (the class prior stays in the verification)
