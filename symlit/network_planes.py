@@ -108,6 +108,7 @@ def verify_network_planes(
     generator: torch.Generator | None = None,
     plane_limits: Tensor | None = None,
     templates: Templates | None = None,
+    registration_generator: torch.Generator | None = None,
 ) -> tuple[FusedPlanes, FusedPlanes, CandidateFeatures]:
     """RANSAC fusion of the network's votes, then verification of every candidate
     (:func:`verify_planes`; ``config.verification`` must be set).
@@ -122,14 +123,25 @@ def verify_network_planes(
         plane_limits: optional (B,) the most planes per object (:func:`class_plane_limits`).
         templates: optional, each object's class model (one row per object); its planes
             are candidates where ``config.verification.templates`` is set.
+        registration_generator: seeds the templates' registration apart from the fusion,
+            so that its poses do not depend on the network's outputs (those of
+            ``method=registration`` with the same seed); None: ``generator``.
 
     Returns:
         what :func:`verify_planes` returns: the kept planes, every scored candidate and the
         candidates' features.
     """
-    return _verify(points, outputs, depth, intrinsics, config, generator, plane_limits, templates)[
-        :3
-    ]
+    return _verify(
+        points,
+        outputs,
+        depth,
+        intrinsics,
+        config,
+        generator,
+        plane_limits,
+        templates,
+        registration_generator,
+    )[:3]
 
 
 def _verify(
@@ -141,6 +153,7 @@ def _verify(
     generator: torch.Generator | None,
     plane_limits: Tensor | None,
     templates: Templates | None,
+    registration_generator: torch.Generator | None,
 ) -> tuple[FusedPlanes, FusedPlanes, CandidateFeatures, TemplateCandidates | None]:
     """:func:`verify_network_planes`, and what the templates' registration gave (None
     without templates)."""
@@ -153,8 +166,9 @@ def _verify(
         proposals = [tensor.to(points.dtype) for tensor in proposals]
     template = None
     if verification.templates is not None and templates is not None:
+        registering = generator if registration_generator is None else registration_generator
         template = template_candidates(
-            points, templates, depth, intrinsics, verification.templates, generator
+            points, templates, depth, intrinsics, verification.templates, registering
         )
     planes, mask, sources, scores = candidate_planes(
         points, fused, *proposals, verification.principal_planes, template
@@ -202,6 +216,7 @@ def detect_network(
     generator: torch.Generator | None = None,
     plane_limits: Tensor | None = None,
     templates: Templates | None = None,
+    registration_generator: torch.Generator | None = None,
 ) -> tuple[FusedPlanes, FusedAxes | None]:
     """The network's planes and axes (the arguments are :func:`verify_network_planes`').
 
@@ -215,7 +230,15 @@ def detect_network(
     if config.verification is None:
         return _fuse_outputs(points, outputs, config, generator)[0], head
     detected, _, _, template = _verify(
-        points, outputs, depth, intrinsics, config, generator, plane_limits, templates
+        points,
+        outputs,
+        depth,
+        intrinsics,
+        config,
+        generator,
+        plane_limits,
+        templates,
+        registration_generator,
     )
     if template is None or template.axes is None:
         return detected, head

@@ -488,6 +488,37 @@ def test_network_axes_come_from_the_class_template_where_the_class_is_known():
     assert axes_of(unknown) is None  # templates that do not know the axes
 
 
+def test_the_verified_defaults_registration_does_not_depend_on_the_network():
+    """Given a stream of its own, the class model's registration poses the axis that
+    template_candidates alone (method=registration) poses with that seed, whatever the
+    network outputs: votes that say nothing, other random normals, or every point on a
+    plane (the fusion then draws other numbers)."""
+    points, window, camera, _ = box_view(0, samples=150)
+    config = inference_config("default")
+    template = box_template(1000, with_axis=True)
+    alone = template_candidates(
+        points[None], template, window[None], camera[None], config.verification.templates,
+        torch.Generator().manual_seed(7),
+    ).axes  # fmt: skip
+    confident = {
+        **uninformative_outputs(len(points), 2),
+        "onplane_logits": torch.full((1, len(points)), 5.0),
+    }
+    for outputs in (
+        uninformative_outputs(len(points), 0),
+        uninformative_outputs(len(points), 1),
+        confident,
+    ):
+        axes = detect_network(
+            points[None], outputs, window[None], camera[None], config,
+            torch.Generator().manual_seed(0), templates=template,
+            registration_generator=torch.Generator().manual_seed(7),
+        )[1]  # fmt: skip
+        torch.testing.assert_close(axes.points, alone.points)
+        torch.testing.assert_close(axes.directions, alone.directions)
+        torch.testing.assert_close(axes.confidence, alone.confidence)
+
+
 def test_the_class_library_builds_one_template_row_per_class(ycb_root):
     objects = ObjectLibrary(
         ycb_root / "classes.txt", ycb_root / "symmetries.txt", ycb_root / "models", 0.004

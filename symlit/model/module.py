@@ -206,6 +206,7 @@ class SymmetryModule(L.LightningModule):
         #: Seeds the fusion's draws over a ``trainer.predict`` run (batches in order).
         self.prediction_seed = 0
         self._prediction_generator: torch.Generator | None = None
+        self._registration_generator: torch.Generator | None = None
 
     def forward(self, batch: dict[str, Any]) -> dict[str, Tensor]:
         return self.net(batch["points"], batch["rgb"], batch["choose"], batch["class_id"])
@@ -421,6 +422,10 @@ class SymmetryModule(L.LightningModule):
             raise ValueError("SymmetryModule.predict_step needs an inference config")
         self._prediction_generator = torch.Generator(device=self.device)
         self._prediction_generator.manual_seed(self.prediction_seed)
+        # The class model's registration draws from a stream of its own: its poses are
+        # those of method=registration with the same seed, whatever the network outputs.
+        self._registration_generator = torch.Generator(device=self.device)
+        self._registration_generator.manual_seed(self.prediction_seed)
 
     def predict_step(self, batch: dict[str, Any] | None, batch_idx: int) -> Detections | None:
         """The planes of a batch of instances (``self.inference``), or None for a batch
@@ -428,7 +433,13 @@ class SymmetryModule(L.LightningModule):
         if batch is None:
             return None
         outputs = self(batch)
-        planes, axes = self.detect(batch, outputs, self.inference, self._prediction_generator)
+        planes, axes = self.detect(
+            batch,
+            outputs,
+            self.inference,
+            self._prediction_generator,
+            self._registration_generator,
+        )
         return Detections.of_batch(batch, planes, axes)
 
     def detect(
@@ -437,6 +448,7 @@ class SymmetryModule(L.LightningModule):
         outputs: dict[str, Tensor],
         inference: InferenceConfig,
         generator: torch.Generator,
+        registration_generator: torch.Generator | None = None,
     ) -> tuple[FusedPlanes, FusedAxes | None]:
         """The planes and axes of a batch from the network's ``outputs`` by ``inference``
         (:func:`symlit.network_planes.detect_network`), with this module's class priors
@@ -452,6 +464,7 @@ class SymmetryModule(L.LightningModule):
                 generator,
                 plane_limits=class_plane_limits(self.planes_per_class, batch["class_id"]),
                 templates=self.templates_of(batch["class_id"], inference.verification),
+                registration_generator=registration_generator,
             )
 
     def templates_of(
