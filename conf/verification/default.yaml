@@ -49,7 +49,7 @@ templates:                   # the class prior: the class's model registered to 
                              # plane's consensus (the share of them posing it too) scales its confidence (a hidden mug handle: low)
   start_seed: 0              # the real frames' all-bin PxR moves by about 0.05 with it (docs/results.md)
   whole_labels: true         # the registered classes' samples keep every labelled pixel whatever data.depth_gap the network
-                             # was trained with (real_val 0.997 all-bin against 0.972 with the 1 cm gap, docs/results.md)
+                             # was trained with (the shipped model on real_val: 1.000 all-bin against 0.987 cut, docs/results.md)
   free_space_margin: ${..free_space_margin}   # m: the verification's, for ranking the poses
 # confidence = sigmoid(bias + sum w_k feature_k), fitted on the validation split of
 # experiment=ycb's renders for its checkpoint:
