@@ -43,6 +43,10 @@ log = logging.getLogger(__name__)
 LEGACY_MODEL_DEFAULTS: dict[str, Any] = {
     "pos_weight": None,
     "focal_gamma": 0.0,
+    "slab_weight": 0.0,
+    "slab_bandwidth": 0.002,
+    "slab_separation": 0.01,
+    "slab_vote_distance": 0.6,
     "scheduler": None,
     "image_log_points": 1000,
     "pr_batches": None,

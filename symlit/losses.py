@@ -7,6 +7,9 @@
   (``P > P_th``), the L1 distance between the predicted normal and that plane's normal
   (the nearest plane when several), compared with whichever sign is closer.
 - ``L = L_op + lambda * L_nv``.
+- symlit's auxiliary ``L_sl`` (both stages): the fusion's step 1 as a loss, no slab
+  parallel to a GT plane holding more on-plane confidence than the plane, see
+  :func:`slab_loss`.
 - symlit's auxiliary ``L_pl`` (networks with plane proposals, both stages): a set loss
   between the regressed planes and the GT planes, see :func:`plane_set_loss`.
 - symlit's ``L_ax`` (networks with the axis head, both stages): whether the object has a
@@ -116,6 +119,65 @@ def normal_loss(
         return normals.sum() * 0.0, gate
     target = torch.gather(plane_normals, 1, nearest[..., None].expand(-1, -1, 3))
     return sign_invariant_l1(normals[gate], target[gate]).mean(), gate
+
+
+def slab_loss(
+    confidence: Tensor,
+    normals: Tensor,
+    points: Tensor,
+    plane_normals: Tensor,
+    plane_points: Tensor,
+    plane_mask: Tensor,
+    bandwidth: float,
+    separation: float,
+    vote_distance: float,
+) -> Tensor:
+    """symlit's ``L_sl``: the fusion's step 1 as a loss, so that no slab parallel to a GT
+    plane draws more on-plane confidence than the plane itself.
+
+    Step 1 keeps the proposal whose plane holds the most confident points that vote for
+    its normal. Each slice of the object parallel to a GT plane is such a proposal; a box's
+    face parallel to its mirror plane holds many points, so a little confidence spread
+    over it outvotes the plane. For GT plane ``k`` and offset ``t`` along its normal the
+    support is ``S_k(t) = sum_p P(p) w_pk exp(-((s_pk - t) / bandwidth)^2 / 2)``, ``s_pk``
+    the point's signed distance to the plane and ``w_pk = exp(-(l1_pk / vote_distance)^2)``
+    the agreement of its predicted normal (not differentiated) with the plane's, ``l1_pk``
+    their sign-free L1 distance. The loss of a plane is
+    ``softplus(log(1 + max_{|t| > separation} S_k(t)) - log(1 + S_k(0)))`` over offsets
+    ``t`` at most a ``bandwidth`` apart from one end of the cloud to the other; planes with
+    no offset that far inside the cloud add nothing.
+
+    Args:
+        confidence: (B, N) on-plane probabilities ``P(p)``.
+        normals: (B, N, 3) predicted unit normals.
+        points: (B, N, 3) metres.
+        plane_normals: (B, K, 3) GT unit normals; plane_points: (B, K, 3) metres.
+        plane_mask: (B, K) bool, real GT planes.
+        bandwidth: metres, the width of a slab (about the fusion's inlier distance).
+        separation: metres, offsets farther than this from the plane are wrong planes.
+        vote_distance: sign-free L1 scale of the normals' agreement.
+
+    Returns:
+        () mean over the planes that have a wrong offset inside their cloud (0 when none).
+    """
+    signed = ((points[:, :, None] - plane_points[:, None]) * plane_normals[:, None]).sum(-1)
+    low, high = signed.min(dim=1).values, signed.max(dim=1).values  # (B, K)
+    extent = (high - low).masked_fill(~plane_mask, 0.0)
+    count = int((extent.max() / bandwidth).ceil().item()) + 2  # offsets at most a bandwidth apart
+    steps = torch.linspace(0.0, 1.0, count, dtype=signed.dtype, device=signed.device)
+    offsets = low[..., None] + extent[..., None] * steps  # (B, K, T), from end to end
+    agreement = sign_invariant_l1(normals.detach()[:, :, None], plane_normals[:, None])  # (B, N, K)
+    weights = confidence[..., None] * torch.exp(-((agreement / vote_distance) ** 2))  # (B, N, K)
+    kernel = torch.exp(-0.5 * ((signed[..., None] - offsets[:, None]) / bandwidth) ** 2)
+    support = (weights[..., None] * kernel).sum(dim=1)  # (B, K, T)
+    at_plane = (weights * torch.exp(-0.5 * (signed / bandwidth) ** 2)).sum(dim=1)  # (B, K)
+    wrong = offsets.abs() > separation
+    rival = torch.where(wrong, support, torch.zeros_like(support)).max(dim=-1).values
+    valid = plane_mask & wrong.any(dim=-1)
+    if not valid.any():
+        return confidence.sum() * 0.0
+    terms = F.softplus(torch.log1p(rival) - torch.log1p(at_plane))
+    return terms[valid].mean()
 
 
 def plane_pair_errors(

@@ -17,6 +17,7 @@ from symlit.losses import (
     onplane_targets,
     plane_distances,
     plane_set_loss,
+    slab_loss,
 )
 
 
@@ -197,3 +198,86 @@ def test_axis_loss_is_zero_presence_aside_on_exact_predictions_and_has_gradients
     loss["loss"].backward()
     assert float(wrong_directions.grad[0].abs().sum()) > 0  # the can's points are trained
     assert float(wrong_directions.grad[1].abs().sum()) == 0  # the box's are not
+
+
+def x_plane() -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """One GT plane, x = 0: its normals, points and mask, batch of one."""
+    return (
+        torch.tensor([[[1.0, 0.0, 0.0]]]),
+        torch.zeros(1, 1, 3),
+        torch.ones(1, 1, dtype=torch.bool),
+    )
+
+
+def slab_case(face_confidence: float, plane_confidence: float):
+    """A box 6 cm deep along x, its mirror plane x = 0: a face of 300 points at x = -3 cm
+    and a strip of 300 across the top; every normal predicted as the plane's."""
+    generator = torch.Generator().manual_seed(0)
+    face = torch.stack(
+        [
+            torch.full((300,), -0.03),
+            torch.rand(300, generator=generator) * 0.05,
+            torch.rand(300, generator=generator) * 0.05,
+        ],
+        dim=-1,
+    )
+    top = torch.stack(
+        [
+            torch.linspace(-0.03, 0.03, 300),
+            torch.rand(300, generator=generator) * 0.05,
+            torch.full((300,), 0.05),
+        ],
+        dim=-1,
+    )
+    points = torch.cat([face, top])[None]
+    on_plane = points[0, :, 0].abs() < 0.002
+    confidence = torch.full((600,), 0.05)
+    confidence[:300] = face_confidence
+    confidence[on_plane] = plane_confidence
+    normals = torch.tensor([1.0, 0.0, 0.0]).expand(1, 600, 3)
+    plane = x_plane()
+    return points, confidence[None].requires_grad_(True), normals, plane, on_plane
+
+
+def test_slab_loss_equals_the_hand_value():
+    # Two points: P = 0.9 on the plane x = 0, P = 0.5 at x = 2 cm (ten bandwidths away, so
+    # neither reaches the other's slab); the rival slab is the second point's.
+    points = torch.tensor([[[0.0, 0.0, 0.0], [0.02, 0.0, 0.0]]])
+    confidence = torch.tensor([[0.9, 0.5]])
+    normals = torch.tensor([[[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]]])  # either sign votes
+    loss = slab_loss(confidence, normals, points, *x_plane(), 0.002, 0.01, 0.6)
+    expected = F.softplus(torch.tensor(math.log(1.5) - math.log(1.9)))
+    assert float(loss) == pytest.approx(float(expected), rel=1e-5)
+
+
+def test_slab_loss_penalises_confidence_on_a_face_parallel_to_the_plane():
+    points, leaking, normals, plane, on_plane = slab_case(face_confidence=0.3, plane_confidence=0.6)
+    _, sharp, _, _, _ = slab_case(face_confidence=0.05, plane_confidence=0.6)
+    leak_loss = slab_loss(leaking, normals, points, *plane, 0.002, 0.01, 0.6)
+    sharp_loss = slab_loss(sharp, normals, points, *plane, 0.002, 0.01, 0.6)
+    assert float(leak_loss) > float(sharp_loss) + 0.5
+    leak_loss.backward()
+    # Descent lowers the face's confidence and raises the plane's points'.
+    assert (leaking.grad[0, :300] > 0).all()
+    assert (leaking.grad[0, on_plane] < 0).all()
+
+
+def test_slab_loss_counts_only_the_points_that_vote_for_the_planes_normal():
+    points, leaking, normals, plane, _ = slab_case(face_confidence=0.3, plane_confidence=0.6)
+    _, sharp, _, _, _ = slab_case(face_confidence=0.05, plane_confidence=0.6)
+    turned = normals.clone()
+    turned[0, :300] = torch.tensor([0.0, 1.0, 0.0])  # the face votes for another plane
+    leak_loss = slab_loss(leaking, turned, points, *plane, 0.002, 0.01, 0.6)
+    sharp_loss = slab_loss(sharp, turned, points, *plane, 0.002, 0.01, 0.6)
+    assert float(leak_loss) == pytest.approx(float(sharp_loss), abs=1e-3)
+
+
+def test_slab_loss_of_a_cloud_thinner_than_the_separation_is_zero_and_differentiable():
+    points = torch.rand(1, 50, 3) * torch.tensor([0.008, 0.05, 0.05]) - torch.tensor([0.004, 0, 0])
+    confidence = torch.rand(1, 50, requires_grad=True)
+    normals = torch.tensor([1.0, 0.0, 0.0]).expand(1, 50, 3)
+    plane = x_plane()
+    loss = slab_loss(confidence, normals, points, *plane, 0.002, 0.01, 0.6)
+    assert float(loss) == 0.0
+    loss.backward()
+    assert torch.equal(confidence.grad, torch.zeros_like(confidence))

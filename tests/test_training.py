@@ -281,6 +281,39 @@ def test_a_few_real_training_steps_lower_the_loss(tiny_cache):
     assert float(after_stage_two["loss_nv"]) < 0.8 * float(after_stage_one["loss_nv"])
 
 
+def test_training_with_the_slab_loss_lowers_it(tiny_cache):
+    """With ``model.slab_weight`` the slabs parallel to the GT planes lose confidence to the
+    planes: ``L_sl`` falls on the frames trained on, and the run logs it."""
+    cfg = compose_train(
+        f"data.cache_dir={tiny_cache}", "model.optimizer.lr=1e-3", "model.slab_weight=1.0"
+    )
+    assert cfg.model.slab_bandwidth == cfg.inference.ransac.inlier_distance
+    L.seed_everything(0)
+    datamodule = hydra.utils.instantiate(cfg.data)
+    datamodule.prepare_data()
+    datamodule.setup("fit")
+    batch = next(iter(datamodule.val_dataloader()))
+    model = hydra.utils.instantiate(cfg.model)
+    model.stage = 2
+    model.eval()
+    with torch.no_grad():
+        before = float(model._step(batch)["loss_sl"])
+    trainer = L.Trainer(
+        max_steps=40,
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        limit_val_batches=0,
+    )
+    trainer.fit(model, train_dataloaders=datamodule.val_dataloader())
+    model.eval()
+    with torch.no_grad():
+        after = float(model._step(batch)["loss_sl"])
+    assert before > 0 and after < 0.8 * before
+    assert "train/loss_sl" in trainer.callback_metrics
+
+
 def run_train(
     cwd: Path, *overrides: str, flags: tuple[str, ...] = ()
 ) -> subprocess.CompletedProcess:

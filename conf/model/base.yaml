@@ -7,6 +7,10 @@ confidence_threshold: 0.6    # P_th: the normal loss trains points with P(p) > P
 normal_weight: 10.0          # lambda
 pos_weight: null             # BCE weight of on-plane points; null balances each batch
 focal_gamma: 0.0             # the on-plane loss scaled by (1 - p_t)^gamma (focal; symlit's; 0: the paper's cross-entropy)
+slab_weight: 0.0             # weight of L_sl, the fusion's step 1 as a loss (symlit's; 0: the paper's losses)
+slab_bandwidth: ${inference.ransac.inlier_distance}  # m: L_sl's slab width, the fusion's support distance
+slab_separation: 0.01        # m: L_sl's slabs farther than this from a GT plane are rival planes (Table 1's d_th)
+slab_vote_distance: ${inference.ransac.vote_distance}  # L_sl's normals' agreement scale, the fusion's dist1
 proposal_weight: 0.2         # weight of the plane proposals' set loss L_pl (symlit's; needs net.plane_proposals)
 proposal_offset_scale: 0.01  # m: plane offset error that costs as much as an L1 normal error of 1
 compile_network: false       # torch.compile the network (inductor) when fitting starts: 0.9x eager on the 2-core AVX2 CPU after 111 s of compiling

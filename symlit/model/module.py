@@ -24,6 +24,7 @@ from symlit.losses import (
     onplane_targets,
     plane_distances,
     plane_set_loss,
+    slab_loss,
 )
 from symlit.metrics import AxisPR, BinnedAUROC, SymmetryPR, occlusion_keys
 from symlit.model.network import SymmetryNet
@@ -74,6 +75,10 @@ class SymmetryModule(L.LightningModule):
         proposal_offset_scale: its offset scale, metres.
         pos_weight: BCE weight of on-plane points; None balances each batch.
         focal_gamma: the focal exponent of the on-plane loss (0: plain cross-entropy).
+        slab_weight: weight of ``L_sl`` (:func:`symlit.losses.slab_loss`; 0: none).
+        slab_bandwidth: its slab width, metres.
+        slab_separation: its distance from a GT plane beyond which a slab is a rival, metres.
+        slab_vote_distance: its normals' agreement scale (sign-free L1).
         image_log_points: points of the cloud drawn to TensorBoard each validation.
         pr_metric: plane-level evaluation run at every validation (the Table-1 figures of
             the planes detected with ``inference``), or None.
@@ -102,6 +107,10 @@ class SymmetryModule(L.LightningModule):
         proposal_offset_scale: float,
         pos_weight: float | None,
         focal_gamma: float,
+        slab_weight: float,
+        slab_bandwidth: float,
+        slab_separation: float,
+        slab_vote_distance: float,
         scheduler: Callable[..., Any] | None,
         image_log_points: int,
         pr_batches: int | None,
@@ -122,6 +131,9 @@ class SymmetryModule(L.LightningModule):
             ("eps2", eps2),
             ("proposal_offset_scale", proposal_offset_scale),
             ("axis_offset_scale", axis_offset_scale),
+            ("slab_bandwidth", slab_bandwidth),
+            ("slab_separation", slab_separation),
+            ("slab_vote_distance", slab_vote_distance),
         ):
             require(is_number(value) and value > 0, f"model.{key}", value, "metres > 0")
         require(
@@ -134,6 +146,7 @@ class SymmetryModule(L.LightningModule):
             ("normal_weight", normal_weight),
             ("proposal_weight", proposal_weight),
             ("axis_weight", axis_weight),
+            ("slab_weight", slab_weight),
         ):
             require(is_number(value) and value >= 0, f"model.{key}", value, "a weight >= 0")
         require(
@@ -160,6 +173,10 @@ class SymmetryModule(L.LightningModule):
         self.normal_weight = normal_weight
         self.pos_weight = pos_weight
         self.focal_gamma = focal_gamma
+        self.slab_weight = slab_weight
+        self.slab_bandwidth = slab_bandwidth
+        self.slab_separation = slab_separation
+        self.slab_vote_distance = slab_vote_distance
         self.proposal_weight = proposal_weight
         self.proposal_offset_scale = proposal_offset_scale
         self.axes = axes
@@ -228,6 +245,21 @@ class SymmetryModule(L.LightningModule):
             self.confidence_threshold,
         )
         loss = loss_op + (self.normal_weight * loss_nv if self.stage >= 2 else 0.0)
+        if self.slab_weight > 0:
+            loss_sl = slab_loss(
+                confidence,
+                outputs["normals"],
+                batch["points"],
+                batch["plane_normals"],
+                batch["plane_points"],
+                batch["plane_mask"],
+                self.slab_bandwidth,
+                self.slab_separation,
+                self.slab_vote_distance,
+            )
+            loss = loss + self.slab_weight * loss_sl
+        else:
+            loss_sl = loss.new_zeros(())
         if "proposal_normals" in outputs:
             loss_pl = plane_set_loss(
                 outputs["proposal_normals"],
@@ -260,6 +292,7 @@ class SymmetryModule(L.LightningModule):
             "loss_op": loss_op,
             "loss_nv": loss_nv,
             "loss_pl": loss_pl,
+            "loss_sl": loss_sl,
             "loss_ax": loss_ax,
             "gate": gate,
             "labels": labels,
@@ -280,6 +313,7 @@ class SymmetryModule(L.LightningModule):
                 "train/loss_op": result["loss_op"],
                 "train/loss_nv": result["loss_nv"],
                 "train/loss_pl": result["loss_pl"],
+                **({"train/loss_sl": result["loss_sl"]} if self.slab_weight > 0 else {}),
                 **({"train/loss_ax": result["loss_ax"]} if self.axes else {}),
                 "stage": float(self.stage),
                 "train/gate_open": result["gate"].float().mean(),
@@ -304,6 +338,7 @@ class SymmetryModule(L.LightningModule):
                 "val/loss_op": result["loss_op"],
                 "val/loss_nv": result["loss_nv"],
                 "val/loss_pl": result["loss_pl"],
+                **({"val/loss_sl": result["loss_sl"]} if self.slab_weight > 0 else {}),
                 **({"val/loss_ax": result["loss_ax"]} if self.axes else {}),
             },
             batch_size=size,
