@@ -219,6 +219,18 @@ def run_schedule(optimizer: torch.optim.Optimizer, total_steps: int, **options) 
     return rates
 
 
+def steps_trainer(steps: int) -> L.Trainer:
+    """A quiet trainer of ``steps`` optimiser steps: no logger, checkpoints or validation."""
+    return L.Trainer(
+        max_steps=steps,
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        limit_val_batches=0,
+    )
+
+
 def test_a_configured_schedule_steps_every_training_step(tiny_cache):
     cfg = compose_train(
         f"data.cache_dir={tiny_cache}",
@@ -228,28 +240,27 @@ def test_a_configured_schedule_steps_every_training_step(tiny_cache):
     )
     datamodule = hydra.utils.instantiate(cfg.data)
     model = hydra.utils.instantiate(cfg.model)
-    trainer = L.Trainer(
-        max_steps=4,
-        logger=False,
-        enable_checkpointing=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        limit_val_batches=0,
-    )
+    trainer = steps_trainer(4)
     trainer.fit(model, datamodule=datamodule)
     # total_steps comes from the trainer (4): after them the rate is at its floor.
     assert trainer.optimizers[0].param_groups[0]["lr"] == pytest.approx(0.5e-3)
 
 
-def test_a_few_real_training_steps_lower_the_loss(tiny_cache):
-    """Stage one lowers L_op; stage two then lowers L_nv on the points its gate lets in."""
-    cfg = compose_train(f"data.cache_dir={tiny_cache}", "model.optimizer.lr=1e-3")
+def seeded_run(cfg) -> tuple[L.LightningDataModule, dict, L.LightningModule]:
+    """The datamodule, set up for fitting, its first validation batch and a fresh module of
+    ``cfg``, seeded with 0."""
     L.seed_everything(0)
     datamodule = hydra.utils.instantiate(cfg.data)
     datamodule.prepare_data()
     datamodule.setup("fit")
     batch = next(iter(datamodule.val_dataloader()))
-    model = hydra.utils.instantiate(cfg.model)
+    return datamodule, batch, hydra.utils.instantiate(cfg.model)
+
+
+def test_a_few_real_training_steps_lower_the_loss(tiny_cache):
+    """Stage one lowers L_op; stage two then lowers L_nv on the points its gate lets in."""
+    cfg = compose_train(f"data.cache_dir={tiny_cache}", "model.optimizer.lr=1e-3")
+    datamodule, batch, model = seeded_run(cfg)
 
     def losses_on_batch() -> dict[str, torch.Tensor]:
         model.eval()
@@ -259,14 +270,7 @@ def test_a_few_real_training_steps_lower_the_loss(tiny_cache):
         return result
 
     def fit(steps: int) -> None:
-        trainer = L.Trainer(
-            max_steps=steps,
-            logger=False,
-            enable_checkpointing=False,
-            enable_progress_bar=False,
-            enable_model_summary=False,
-            limit_val_batches=0,
-        )
+        trainer = steps_trainer(steps)
         # Train on the validation frames themselves: the losses there must fall.
         trainer.fit(model, train_dataloaders=datamodule.val_dataloader())
 
@@ -288,24 +292,12 @@ def test_training_with_the_slab_loss_lowers_it(tiny_cache):
         f"data.cache_dir={tiny_cache}", "model.optimizer.lr=1e-3", "model.slab_weight=1.0"
     )
     assert cfg.model.slab_bandwidth == cfg.inference.ransac.inlier_distance
-    L.seed_everything(0)
-    datamodule = hydra.utils.instantiate(cfg.data)
-    datamodule.prepare_data()
-    datamodule.setup("fit")
-    batch = next(iter(datamodule.val_dataloader()))
-    model = hydra.utils.instantiate(cfg.model)
+    datamodule, batch, model = seeded_run(cfg)
     model.stage = 2
     model.eval()
     with torch.no_grad():
         before = float(model._step(batch)["loss_sl"])
-    trainer = L.Trainer(
-        max_steps=40,
-        logger=False,
-        enable_checkpointing=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        limit_val_batches=0,
-    )
+    trainer = steps_trainer(40)
     trainer.fit(model, train_dataloaders=datamodule.val_dataloader())
     model.eval()
     with torch.no_grad():
