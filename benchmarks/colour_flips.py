@@ -88,6 +88,7 @@ def main() -> None:
     meshes = render_meshes_of(classes)
     frame_ids = read_frame_list(resolve_list(args.root, args.frames))
     rows: dict[str, list[tuple[float, float, bool]]] = defaultdict(list)
+    skipped: dict[str, int] = defaultdict(int)
     for number, frame_id in enumerate(track(frame_ids, description="Rendering")):
         frame = read_frame(args.root, frame_id, num_classes=len(classes))
         meta = frame.meta
@@ -102,10 +103,11 @@ def main() -> None:
                 ]
             )
             flipped = render_posed(classes, meshes, frame, poses, scene, light)
-            for c in meta.class_ids:
-                c = int(c)
+            ids, counts = np.unique(meta.class_ids.astype(int), return_counts=True)
+            for c, count in zip(ids.tolist(), counts.tolist(), strict=True):
                 pixels = (frame.label == c) & (annotated.label == c) & (flipped.label == c)
-                if pixels.sum() < MIN_PIXELS:
+                if count > 1 or pixels.sum() < MIN_PIXELS:  # a label that cannot tell them apart
+                    skipped[classes[c - 1].name] += count
                     continue
                 near = np.abs(annotated.depth[pixels].astype(float) - flipped.depth[pixels])
                 same = np.median(near) / meta.depth_factor < SAME_SHAPE
@@ -120,6 +122,12 @@ def main() -> None:
         print(
             f"{name:24s} {len(values):5d}  {np.median(values[:, 0]):9.2f}  "
             f"{np.median(values[:, 1]):6.2f}  {int(alike.sum()):11d}  {decided:.2f}"
+        )
+    if skipped:
+        print(
+            f"skipped (instance, turn) pairs, fewer than {MIN_PIXELS} pixels seen in all three "
+            "or a class twice in a frame: "
+            + ", ".join(f"{name} {count}" for name, count in sorted(skipped.items()))
         )
 
 
