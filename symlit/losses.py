@@ -160,7 +160,8 @@ def slab_loss(
     Returns:
         () mean over the planes that have a wrong offset inside their cloud (0 when none).
     """
-    signed = ((points[:, :, None] - plane_points[:, None]) * plane_normals[:, None]).sum(-1)
+    planes = plane_from_normal_point(plane_normals, plane_points)  # (B, K, 4)
+    signed = signed_distance(points[:, None], planes).transpose(1, 2)  # (B, N, K)
     low, high = signed.min(dim=1).values, signed.max(dim=1).values  # (B, K)
     extent = (high - low).masked_fill(~plane_mask, 0.0)
     count = int((extent.max() / bandwidth).ceil().item()) + 2  # offsets at most a bandwidth apart
