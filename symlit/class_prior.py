@@ -29,9 +29,14 @@ from symlit.geometry import (
     plane_consensus,
     plane_from_normal_point,
     pose_planes,
+    same_plane_sets,
     uniform_rotations,
 )
-from symlit.geometry.alternatives import AlternativesConfig, with_alternatives
+from symlit.geometry.alternatives import (
+    AlternativesConfig,
+    decided_by_colour,
+    with_alternatives,
+)
 from symlit.geometry.sampling import random_subset
 
 
@@ -51,6 +56,12 @@ class TemplateConfig:
         consensus_margin: ... and those of them ranked within this of the best (the
             ranking score of :func:`symlit.geometry.score_poses`) explain the view about as
             well: a posed plane's consensus is the share of them that pose it too.
+        colour_margin: of the poses that explain the view about as well, those whose
+            model colours correlate with the view's this much less than the best do
+            not count (:func:`symlit.geometry.alternatives.decided_by_colour`; None: the
+            colour is not used, nor where the templates or the points have none) ...
+        colour_contrast: ... nor where the model's or the view's grey levels spread less
+            than this (standard deviation in [0, 1] grey).
         start_seed: seed of the one draw of the registration's start rotations (the
             same for every object and evaluation seed).
         whole_labels: the registered classes' samples keep every labelled pixel, whatever
@@ -64,6 +75,8 @@ class TemplateConfig:
     agreement_distance: float
     alternatives: AlternativesConfig
     consensus_margin: float
+    colour_margin: float | None
+    colour_contrast: float
     start_seed: int
     whole_labels: bool
 
@@ -77,6 +90,8 @@ class TemplateConfig:
         agreement_distance: float,
         alternatives: Mapping[str, Any],
         consensus_margin: float,
+        colour_margin: float | None,
+        colour_contrast: float,
         start_seed: int,
         whole_labels: bool,
         **registration: Any,
@@ -91,6 +106,8 @@ class TemplateConfig:
             agreement_distance=agreement_distance,
             alternatives=AlternativesConfig(**alternatives),
             consensus_margin=consensus_margin,
+            colour_margin=colour_margin,
+            colour_contrast=colour_contrast,
             start_seed=start_seed,
             whole_labels=whole_labels,
         )
@@ -130,9 +147,12 @@ def template_candidates(
     intrinsics: Tensor,
     config: TemplateConfig,
     generator: torch.Generator | None = None,
+    colours: Tensor | None = None,
 ) -> TemplateCandidates:
     """The annotated planes and axis of each object's model, posed by its best
-    registrations.
+    registrations (among the poses the shape leaves open, those the colour rules out do
+    not count where ``config.colour_margin`` is set and the templates and ``colours``
+    are there).
 
     Args:
         points: (B, N, 3) observed points, camera frame, metres.
@@ -140,8 +160,10 @@ def template_candidates(
         depth: (B, S, S) depth windows, metres; intrinsics (B, 3, 3).
         config: settings.
         generator: draws the registered subset of the points.
+        colours: (B, N) the points' grey levels in [0, 1]
+            (:func:`symlit.data.collate.point_grey`), or None.
     """
-    observed, _ = random_subset(points, config.observed_points, generator)
+    observed, subset = random_subset(points, config.observed_points, generator)
     # One fixed set of start rotations: the registration does not depend on the draws.
     fixed = torch.Generator().manual_seed(config.start_seed)
     starts = uniform_rotations(config.registration.starts, fixed).to(points)
@@ -154,6 +176,23 @@ def template_candidates(
     fit = with_alternatives(
         observed, templates, fit, depth, intrinsics, config.registration, config.alternatives
     )
+    if config.colour_margin is not None and colours is not None and templates.colours is not None:
+        alternatives, alternative_mask = posed_alternatives(points.mean(1), templates, fit)
+        fit = decided_by_colour(
+            observed,
+            colours.gather(1, subset).to(points.dtype),
+            templates,
+            fit,
+            same_plane_sets(
+                alternatives, alternative_mask, config.agreement_angle, config.agreement_distance
+            ),
+            depth,
+            intrinsics,
+            registration,
+            config.consensus_margin,
+            config.colour_margin,
+            config.colour_contrast,
+        )
     normals, centres = pose_planes(  # (B, P, K, 3) each
         templates.plane_normals[:, None],
         templates.plane_points[:, None],
@@ -192,6 +231,21 @@ def template_candidates(
     )
 
 
+def posed_alternatives(
+    centroid: Tensor, templates: Templates, fit: TemplateFit
+) -> tuple[Tensor, Tensor]:
+    """The annotated planes posed by each alternative pose of ``fit``, in a frame centred
+    on ``centroid`` (B, 3), camera axes: (B, A, K, 4) and their (B, A, K) mask."""
+    normals, centres = pose_planes(
+        templates.plane_normals[:, None],
+        templates.plane_points[:, None],
+        fit.alternative_rotations,
+        fit.alternative_translations,
+    )
+    planes = plane_from_normal_point(normals, centres - centroid[:, None, None])
+    return planes, templates.plane_mask[:, None].expand(-1, planes.shape[1], -1)
+
+
 def pose_consensus(
     centroid: Tensor,
     normals: Tensor,
@@ -209,17 +263,10 @@ def pose_consensus(
         normals, centres: (B, P, K, 3) the planes of the best poses, camera frame.
         templates: one row per object; fit: its registration with its alternatives.
     """
-    posed_normals, posed_centres = pose_planes(
-        templates.plane_normals[:, None],
-        templates.plane_points[:, None],
-        fit.alternative_rotations,
-        fit.alternative_translations,
-    )
+    alternatives, mask = posed_alternatives(centroid, templates, fit)
     at_object = centroid[:, None, None]
-    alternatives = plane_from_normal_point(posed_normals, posed_centres - at_object)
     ranking = fit.alternative_ranking  # the first is the best pose's
     near_best = ranking >= ranking[:, :1] - config.consensus_margin
-    mask = templates.plane_mask[:, None].expand(-1, ranking.shape[1], -1)
     # Poses that hold the same planes are one explanation of the view: it votes once, by
     # the best pose where that is one of them.
     priority = ranking.clone()

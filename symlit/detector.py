@@ -125,7 +125,8 @@ def predict_config(overrides: Sequence[str] = ()) -> DictConfig:
 
 def class_library(cfg: DictConfig) -> ObjectLibrary | None:
     """The class models and annotation under ``data.root`` (``data.classes``,
-    ``data.symmetries``, ``data.models_root``) where it has all three, else None."""
+    ``data.symmetries``, ``data.models_root``; the meshes of ``data.meshes_root`` where
+    there are some) where it has all three, else None."""
     if cfg.data.root is None:
         return None
     files = [Path(cfg.data[key]).expanduser() for key in ("classes", "symmetries", "models_root")]
@@ -133,7 +134,7 @@ def class_library(cfg: DictConfig) -> ObjectLibrary | None:
     if missing:
         log.info("no class library (missing %s): the checkpoint's class priors", ", ".join(missing))
         return None
-    return ObjectLibrary(*files, cfg.data.circumference_band)
+    return ObjectLibrary(*files, cfg.data.circumference_band, cfg.data.meshes_root)
 
 
 class Detector:

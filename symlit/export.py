@@ -63,7 +63,9 @@ def main(argv: list[str] | None = None) -> None:
     templates = None
     if args.templates is not None:
         templates = exit_on_bad_input(lambda: library_templates(args.templates))
-        provenance["class_templates"] = f"{templates.points.shape[1]} model points per class"
+        provenance["class_templates"] = f"{templates.points.shape[1]} model points per class" + (
+            "" if templates.colours is None else ", with the meshes' grey levels"
+        )
     settings = None
     if args.depth_gap is not None:
         settings = {"depth_gap": args.depth_gap}

@@ -109,6 +109,7 @@ def verify_network_planes(
     plane_limits: Tensor | None = None,
     templates: Templates | None = None,
     registration_generator: torch.Generator | None = None,
+    colours: Tensor | None = None,
 ) -> tuple[FusedPlanes, FusedPlanes, CandidateFeatures]:
     """RANSAC fusion of the network's votes, then verification of every candidate
     (:func:`verify_planes`; ``config.verification`` must be set).
@@ -126,6 +127,8 @@ def verify_network_planes(
         registration_generator: seeds the templates' registration apart from the fusion,
             so that its poses do not depend on the network's outputs (those of
             ``method=registration`` with the same seed); None: ``generator``.
+        colours: optional (B, N) the points' grey levels in [0, 1], for the templates'
+            registration (:func:`symlit.class_prior.template_candidates`).
 
     Returns:
         what :func:`verify_planes` returns: the kept planes, every scored candidate and the
@@ -141,6 +144,7 @@ def verify_network_planes(
         plane_limits,
         templates,
         registration_generator,
+        colours,
     )[:3]
 
 
@@ -154,6 +158,7 @@ def _verify(
     plane_limits: Tensor | None,
     templates: Templates | None,
     registration_generator: torch.Generator | None,
+    colours: Tensor | None,
 ) -> tuple[FusedPlanes, FusedPlanes, CandidateFeatures, TemplateCandidates | None]:
     """:func:`verify_network_planes`, and what the templates' registration gave (None
     without templates)."""
@@ -168,7 +173,7 @@ def _verify(
     if verification.templates is not None and templates is not None:
         registering = generator if registration_generator is None else registration_generator
         template = template_candidates(
-            points, templates, depth, intrinsics, verification.templates, registering
+            points, templates, depth, intrinsics, verification.templates, registering, colours
         )
     planes, mask, sources, scores = candidate_planes(
         points, fused, *proposals, verification.principal_planes, template
@@ -217,6 +222,7 @@ def detect_network(
     plane_limits: Tensor | None = None,
     templates: Templates | None = None,
     registration_generator: torch.Generator | None = None,
+    colours: Tensor | None = None,
 ) -> tuple[FusedPlanes, FusedAxes | None]:
     """The network's planes and axes (the arguments are :func:`verify_network_planes`').
 
@@ -239,6 +245,7 @@ def detect_network(
         plane_limits,
         templates,
         registration_generator,
+        colours,
     )
     if template is None or template.axes is None:
         return detected, head

@@ -36,6 +36,7 @@ from symlit.baselines.geometric import (
     prepare_cloud,
 )
 from symlit.class_prior import TemplateCandidates, TemplateConfig, template_candidates
+from symlit.data.collate import point_grey
 from symlit.data.objects import ObjectLibrary
 from symlit.data.samples import observed_points
 from symlit.data.ycb import Frame
@@ -160,6 +161,7 @@ class RegistrationPredictor:
                 batch["window_intrinsics"],
                 self.config,
                 generator,
+                point_grey(batch["rgb"], batch["choose"]),
             )
             yield Detections.of_batch(batch, best_pose_planes(batch["points"], found), found.axes)
 

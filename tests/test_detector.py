@@ -180,8 +180,9 @@ def test_the_shipped_templates_have_the_configured_model_points_and_export_redra
     ycb_root, tmp_path
 ):
     """The shipped model's class templates are those that ``--templates`` draws from the
-    class library with ``conf/verification``'s count: plain-frame detection, which has no
-    library to adopt, registers the same templates as ``symlit.evaluate``."""
+    class library with ``conf/verification``'s count, with the meshes' grey levels:
+    plain-frame detection, which has no library to adopt, registers the same templates as
+    ``symlit.evaluate``."""
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         configured = compose("predict").inference.verification.templates.points
     shipped, _ = load_module("default")
@@ -189,8 +190,13 @@ def test_the_shipped_templates_have_the_configured_model_points_and_export_redra
     out = tmp_path / "redrawn.ckpt"
     export_main([str(shipped_checkpoint()), str(out), "--templates", str(ycb_root)])
     redrawn = torch.load(out, map_location="cpu", weights_only=True)
-    assert redrawn["provenance"]["class_templates"] == f"{configured} model points per class"
-    torch.testing.assert_close(redrawn["class_templates"]["points"], shipped.class_templates.points)
+    assert redrawn["provenance"]["class_templates"] == (
+        f"{configured} model points per class, with the meshes' grey levels"
+    )
+    for name in ("points", "colours"):
+        torch.testing.assert_close(
+            redrawn["class_templates"][name], getattr(shipped.class_templates, name)
+        )
     with pytest.raises(SystemExit):
         export_main([str(shipped_checkpoint()), str(out), "--templates", str(tmp_path)])
 

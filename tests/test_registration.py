@@ -545,6 +545,26 @@ def test_the_class_library_builds_one_template_row_per_class(ycb_root):
     model = objects[2].points
     assert float(diagonals[2]) == pytest.approx(float((model.amax(0) - model.amin(0)).norm()))
     assert bool((diagonals[1:] > 0.05).all()) and bool((diagonals[1:] < 0.6).all())  # YCB sizes
+    assert templates.colours is None  # no meshes given
+
+
+def test_library_templates_carry_the_grey_levels_of_the_classes_meshes(ycb_root, tmp_path):
+    """Where the library has a class's textured mesh, its template points carry the
+    mesh's grey levels around them; the classes without one, and row 0, a plain 0.5."""
+    (tmp_path / "005_tomato_soup_can").symlink_to(ycb_root / "meshes" / "005_tomato_soup_can")
+    files = [ycb_root / name for name in ("classes.txt", "symmetries.txt", "models")]
+    objects = ObjectLibrary(*files, 0.004, meshes_dir=tmp_path)
+    templates = objects.templates(300, 12)
+    can = objects.names.index("005_tomato_soup_can") + 1
+    colours = templates.colours
+    assert colours.shape == (objects.num_classes + 1, 300)
+    assert bool((colours >= 0).all()) and bool((colours <= 1).all())
+    assert float(colours[can].std()) > 0.1  # the printed label
+    others = torch.cat([colours[:can], colours[can + 1 :]])
+    assert bool((others == 0.5).all())
+    picked = templates.rows(torch.tensor([can, 0]))
+    assert torch.equal(picked.colours[0], colours[can])
+    assert torch.equal(Templates(**templates.state()).colours, colours)  # stored with them
 
 
 def matched_gt_planes(detected, planes) -> int:

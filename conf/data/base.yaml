@@ -1,6 +1,8 @@
 # Reader settings shared by every dataset config (included through `defaults`; not a
 # dataset by itself). Values fixed by the evaluation protocol (DESIGN.md sections 1, 4).
 _target_: symlit.data.SymmetryDataModule
+meshes_root: null            # <class>/textured.obj of the classes: the class templates' colours (verification.templates.colour_margin);
+                             # data=synth renders the real models (models_root) as these textured meshes
 num_points: 1000             # N points per sample (the paper's)
 min_valid_pixels: 50         # instances with fewer labelled pixels with depth are skipped
 visibility_tolerance: 0.01   # m: a posed model point is visible if the depth agrees this well

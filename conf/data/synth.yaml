@@ -13,7 +13,6 @@ generator_seed: 0
 models_root: null            # null: the procedural library
 symmetries: null
 classes: null
-meshes_root: null             # <class>/textured.obj: render the real models as textured meshes (needs models_root)
 render_workers: 2
 png_compression: 0           # colour and depth PNGs stored: 2.4 GB, decoded 3.7x faster than at level 1 (1.2 GB)
 scene:

@@ -47,6 +47,10 @@ templates:                   # the class prior: the class's model registered to 
   agreement_distance: 0.01   # ... and offset (m, at the object) of a posed model plane agrees with it
   consensus_margin: 0.05     # the refined and alternative poses ranked within this of the best explain the view as well: a posed
                              # plane's consensus (the share of them posing it too) scales its confidence (a hidden mug handle: low)
+  colour_margin: 0.1         # of those poses, the ones whose planes no pose holds with model colours (the meshes', data.meshes_root,
+                             # stored with the checkpoint) correlating with the view's within this of the best do not count; where
+                             # that is the best pose, the best-ranked pose left takes its place (null: the shape alone) ...
+  colour_contrast: 0.08      # ... unless the model's or the view's grey levels there spread less than this (a plain surface)
   start_seed: 0              # the real frames' all-bin PxR moves by about 0.05 with it (docs/results.md)
   whole_labels: true         # the registered classes' samples keep every labelled pixel whatever data.depth_gap the network
                              # was trained with (the shipped model on real_val: 1.000 all-bin against 0.987 cut, docs/results.md)

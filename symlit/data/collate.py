@@ -18,7 +18,8 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor
 
-from symlit.data.samples import Sample
+from symlit.data.meshes import LUMA
+from symlit.data.samples import IMAGENET_MEAN, IMAGENET_STD, Sample
 
 log = logging.getLogger(__name__)
 
@@ -70,3 +71,22 @@ def collate_samples(samples: Sequence[Sample | None]) -> dict[str, Tensor | list
     batch["frame"] = [s["frame"] for s in kept]
     batch["instance"] = [s["instance"] for s in kept]
     return batch
+
+
+def point_grey(rgb: Tensor, choose: Tensor) -> Tensor:
+    """Each point's grey level (in [0, 1], ITU-R BT.601 luma) at its pixel of a batch's
+    normalised colour crops.
+
+    Args:
+        rgb: (B, 3, H, W) crops normalised by the ImageNet statistics (``batch["rgb"]``).
+        choose: (B, N) each point's pixel in the flattened crop.
+
+    Returns:
+        (B, N) grey levels.
+    """
+    pixels = rgb.flatten(2).gather(2, choose[:, None].expand(-1, 3, -1))  # (B, 3, N)
+    mean = torch.as_tensor(IMAGENET_MEAN, dtype=rgb.dtype, device=rgb.device)[:, None]
+    std = torch.as_tensor(IMAGENET_STD, dtype=rgb.dtype, device=rgb.device)[:, None]
+    colour = (pixels * std + mean).clamp(0, 1)
+    luma = torch.as_tensor(LUMA, dtype=rgb.dtype, device=rgb.device)
+    return (colour * luma[:, None]).sum(1)

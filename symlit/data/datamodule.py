@@ -57,6 +57,8 @@ class SymmetryDataModule(L.LightningDataModule):
             that split.
         classes, symmetries, models_root: ``classes.txt``, ``symmetries.txt`` and the
             ``models/`` folder.
+        meshes_root: the classes' textured meshes (``<class>/textured.obj``), whose
+            colours the class templates carry, or None (a class without one: no colour).
         num_points: points per sample.
         min_valid_pixels: instances with fewer valid pixels are skipped.
         visibility_tolerance: depth tolerance of a visible model point, metres.
@@ -90,6 +92,7 @@ class SymmetryDataModule(L.LightningDataModule):
         classes: str | Path,
         symmetries: str | Path,
         models_root: str | Path,
+        meshes_root: str | Path | None,
         num_points: int,
         min_valid_pixels: int,
         visibility_tolerance: float,
@@ -122,6 +125,7 @@ class SymmetryDataModule(L.LightningDataModule):
         self.classes = Path(classes).expanduser()
         self.symmetries = Path(symmetries).expanduser()
         self.models_root = Path(models_root).expanduser()
+        self.meshes_root = None if meshes_root is None else Path(meshes_root).expanduser()
         self.circumference_band = circumference_band
         self.sample_config = SampleConfig(
             num_points=num_points,
@@ -185,7 +189,11 @@ class SymmetryDataModule(L.LightningDataModule):
         :meth:`prepare_data`, which renders or converts the data of subclasses)."""
         if self.objects is None:
             self.objects = ObjectLibrary(
-                self.classes, self.symmetries, self.models_root, self.circumference_band
+                self.classes,
+                self.symmetries,
+                self.models_root,
+                self.circumference_band,
+                self.meshes_root,
             )
         return self.objects
 

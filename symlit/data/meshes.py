@@ -13,11 +13,15 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import torch
 
 from symlit.errors import DatasetError
 
 #: The OBJ file of a class folder.
 MESH_FILE = "textured.obj"
+
+#: Weights of red, green and blue in a grey level (ITU-R BT.601 luma).
+LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)
 
 
 @dataclass(frozen=True)
@@ -144,3 +148,26 @@ def read_textured_mesh(path: str | Path) -> TexturedMesh:
             raise DatasetError(f"{texture_path}: cannot be decoded as an image (the texture)")
         texture = np.ascontiguousarray(bgr[..., ::-1])
     return TexturedMesh(vertices=vertices, faces=faces, uv=uv, texture=texture, color=color)
+
+
+def surface_grey(mesh: TexturedMesh, points: np.ndarray) -> np.ndarray:
+    """The mesh's mean grey level (in [0, 1], ITU-R BT.601 luma) around each of ``points``
+    (T, 3, its frame, metres): over the faces whose centroids lie nearer that point than
+    any other (the point's share of the surface), or at its nearest face where none does.
+    Texels are looked up at the faces' centroid texture coordinates; a mesh without a
+    texture is its ``color`` everywhere."""
+    if mesh.texture is None or mesh.uv is None:
+        return np.full(len(points), float(mesh.color @ LUMA), dtype=np.float32)
+    height, width = mesh.texture.shape[:2]
+    uv = mesh.uv.mean(1) % 1.0  # (F, 2): wrapped like a repeating texture
+    rows = np.clip(((1.0 - uv[:, 1]) * height).astype(np.int64), 0, height - 1)
+    cols = np.clip((uv[:, 0] * width).astype(np.int64), 0, width - 1)
+    face_grey = (mesh.texture[rows, cols].astype(np.float64) / 255.0) @ LUMA  # (F,)
+    centroids = torch.from_numpy(mesh.vertices[mesh.faces].mean(1))
+    query = torch.from_numpy(np.asarray(points, dtype=np.float64))
+    owner = torch.cdist(centroids, query).argmin(1).numpy()  # (F,) each face's nearest point
+    total = np.bincount(owner, weights=face_grey, minlength=len(points))
+    count = np.bincount(owner, minlength=len(points))
+    nearest = torch.cdist(query, centroids).argmin(1).numpy()
+    grey = np.where(count > 0, total / np.maximum(count, 1), face_grey[nearest])
+    return grey.astype(np.float32)

@@ -13,6 +13,7 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
+from symlit.data.meshes import MESH_FILE, read_textured_mesh, surface_grey
 from symlit.data.ycb import (
     MAX_PLANES,
     DatasetError,
@@ -104,6 +105,8 @@ class ObjectLibrary:
         models_dir: folder holding ``<class>/points.xyz``.
         circumference_band: half-width of the band of model points that defines a plane's
             cut through the surface, metres (DESIGN.md section 4).
+        meshes_dir: folder holding ``<class>/textured.obj`` (:mod:`symlit.data.meshes`), the
+            templates' colours; None, or a class without one: templates without colour.
     """
 
     def __init__(
@@ -112,8 +115,10 @@ class ObjectLibrary:
         symmetries_file: str | Path,
         models_dir: str | Path,
         circumference_band: float,
+        meshes_dir: str | Path | None = None,
     ) -> None:
         self.classes_file = Path(classes_file)
+        self.meshes_dir = None if meshes_dir is None else Path(meshes_dir)
         self.symmetries_file = Path(symmetries_file)
         self.models_dir = Path(models_dir)
         self.circumference_band = circumference_band
@@ -183,13 +188,26 @@ class ObjectLibrary:
             sizes[class_id] = (points.amax(0) - points.amin(0)).norm().float()
         return sizes
 
+    def surface_colours(self, points: Tensor) -> Tensor:
+        """(num_classes + 1, T) the grey level of each class's textured mesh around its
+        template points ``points`` (num_classes + 1, T, 3); 0.5 for row 0 and the classes
+        without a mesh under :attr:`meshes_dir`."""
+        colours = torch.full(points.shape[:2], 0.5)
+        for class_id in range(1, self.num_classes + 1):
+            folder = self.meshes_dir / self.names[class_id - 1]
+            if (folder / MESH_FILE).is_file():
+                mesh = read_textured_mesh(folder)
+                colours[class_id] = torch.from_numpy(surface_grey(mesh, points[class_id].numpy()))
+        return colours
+
     def templates(self, count: int, neighbours: int) -> Templates:
         """Every class's model as a registration template: row ``c`` is class id ``c``
         (row 0, the unknown class, has no planes and no axis).
 
         Each class keeps ``count`` of its model points (:meth:`sampled_points`), with
         normals by PCA of ``neighbours`` neighbours, oriented away from the model's
-        centroid.
+        centroid, and where the library has meshes, the grey level of the class's textured
+        mesh around each (:func:`symlit.data.meshes.surface_grey`; 0.5 where it has none).
         """
         rows = self.num_classes + 1
         points = self.sampled_points(count)
@@ -214,6 +232,7 @@ class ObjectLibrary:
         return Templates(
             points=points,
             normals=torch.where(outward >= 0, normals, -normals),
+            colours=None if self.meshes_dir is None else self.surface_colours(points),
             plane_normals=plane_normals,
             plane_points=plane_points,
             plane_mask=plane_mask,

@@ -22,8 +22,10 @@ from symlit.geometry.registration import (
     RegistrationConfig,
     TemplateFit,
     Templates,
+    colour_agreement,
     icp,
     score_poses,
+    take_poses,
 )
 
 
@@ -110,4 +112,99 @@ def with_alternatives(
         alternative_rotations=torch.cat([fit.alternative_rotations, rotations], 1),
         alternative_translations=torch.cat([fit.alternative_translations, translations], 1),
         alternative_ranking=torch.cat([fit.alternative_ranking, ranking], 1),
+    )
+
+
+def decided_by_colour(
+    observed: Tensor,
+    colours: Tensor,
+    templates: Templates,
+    fit: TemplateFit,
+    same_planes: Tensor,
+    depth: Tensor,
+    intrinsics: Tensor,
+    registration: RegistrationConfig,
+    consensus_margin: float,
+    colour_margin: float,
+    min_contrast: float,
+) -> TemplateFit:
+    """``fit`` with the poses the colour rules out dropped from the alternatives: of the
+    poses ranked within ``consensus_margin`` of the best (those the shape cannot tell
+    apart), each whose planes no such pose holds with colours that correlate with the
+    view's (:func:`symlit.geometry.registration.colour_agreement`, ``min_contrast`` its)
+    within ``colour_margin`` of the best correlation among them. Where that rules out the
+    best pose, the best-ranked pose left takes its place (first, refined by
+    ``registration.iterations`` ICP steps; the others follow). The colour decides between
+    sets of planes only: a box turned half about a plane's normal holds the same planes,
+    and its print deciding the turn would move nothing but the pose.
+
+    Args:
+        observed: (B, N, 3) observed points, camera frame, metres; colours (B, N) their
+            grey levels in [0, 1].
+        templates: one row per object, with colours; fit: their registration with its
+            alternatives (:func:`with_alternatives`).
+        same_planes: (B, A, A) whether two alternatives hold the same planes
+            (:func:`symlit.geometry.symmetry.same_plane_sets`).
+        depth: (B, S, S) depth windows, metres; intrinsics (B, 3, 3).
+        registration: the registration's settings; consensus_margin and colour_margin as
+            above (ranking score and correlation).
+
+    Returns:
+        the fit, its ruled-out alternatives ranked ``-inf``.
+    """
+    ranking = fit.alternative_ranking  # (B, A), the first the best pose's
+    agreement = colour_agreement(
+        observed,
+        colours,
+        templates,
+        fit.alternative_rotations,
+        fit.alternative_translations,
+        registration,
+        min_contrast,
+    )
+    open_poses = ranking >= ranking[:, :1] - consensus_margin
+    open_agreement = torch.where(open_poses, agreement, -torch.inf)  # (B, A)
+    best_colour = open_agreement.amax(1, keepdim=True)
+    # Each pose's planes by the best correlation of the open poses that hold them.
+    held = torch.where(same_planes, open_agreement[:, None], -torch.inf).amax(-1)
+    ruled_out = open_poses & (held < best_colour - colour_margin)
+    ranking = torch.where(ruled_out, -torch.inf, ranking)
+    # The best pose stays first (a turned pose may rank higher: with_alternatives) unless
+    # the colour rules it out; then the best-ranked pose left takes its place.
+    chosen = torch.where(ruled_out[:, :1], ranking.argmax(1, keepdim=True), 0)
+    # The chosen pose first, then the others in their order.
+    positions = torch.arange(ranking.shape[1], device=ranking.device).expand_as(ranking)
+    order = torch.where(positions == chosen, -1, positions).argsort(1)
+    rotations = take_poses(fit.alternative_rotations, order)
+    translations = take_poses(fit.alternative_translations, order)
+    best = fit.rotations.shape[1]
+    # A turned pose had a few ICP steps only: the new best one gets the refined poses' own.
+    moved = (chosen[:, 0] != 0).nonzero()[:, 0]
+    if len(moved) > 0:
+        refined = icp(
+            observed[moved],
+            templates.rows(moved),
+            rotations[moved, :1],
+            translations[moved, :1],
+            registration.iterations,
+            registration,
+        )
+        rotations[moved, :1], translations[moved, :1] = refined
+    inliers, violation, new_ranking = score_poses(
+        observed,
+        templates,
+        rotations[:, :best],
+        translations[:, :best],
+        depth,
+        intrinsics,
+        registration,
+    )
+    return TemplateFit(
+        rotations=rotations[:, :best],
+        translations=translations[:, :best],
+        inliers=inliers,
+        violation=violation,
+        alternative_rotations=rotations,
+        alternative_translations=translations,
+        alternative_ranking=torch.cat([new_ranking[:, :1], ranking.gather(1, order)[:, 1:]], 1),
     )

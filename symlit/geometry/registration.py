@@ -189,6 +189,8 @@ class Templates:
         axis_points: (R, 3) a point on it, metres.
         axis_mask: (R,) bool, the rows with an axis. The three are None where the axes
             are not known (templates stored before they held them).
+        colours: (R, T) the surface's grey level (in [0, 1]) around each model point, from
+            the class's textured mesh (constant where it has none), or None.
         grid: the points' nearest-neighbour grid (:meth:`with_grid`), or None. Derived
             from the points, so not part of :meth:`state`.
     """
@@ -201,6 +203,7 @@ class Templates:
     axis_directions: Tensor | None = None
     axis_points: Tensor | None = None
     axis_mask: Tensor | None = None
+    colours: Tensor | None = None
     grid: ModelGrid | None = None
 
     def rows(self, index: Tensor) -> Templates:
@@ -237,7 +240,7 @@ class Templates:
         return Templates(**self.state(), grid=model_grid(self.points, cells, neighbours))
 
     def state(self) -> dict[str, Tensor]:
-        """The tensors by field name, the grid and unknown axes left out (stored in
+        """The tensors by field name, the grid and unknown axes and colours left out (stored in
         checkpoints; ``Templates(**state)``)."""
         state = {
             "points": self.points,
@@ -248,6 +251,7 @@ class Templates:
             "axis_directions": self.axis_directions,
             "axis_points": self.axis_points,
             "axis_mask": self.axis_mask,
+            "colours": self.colours,
         }
         return {name: value for name, value in state.items() if value is not None}
 
@@ -492,13 +496,60 @@ def score_poses(
     return inliers, violation, _ranking(inliers, violation, config)
 
 
+def colour_agreement(
+    observed: Tensor,
+    colours: Tensor,
+    templates: Templates,
+    rotations: Tensor,
+    translations: Tensor,
+    config: RegistrationConfig,
+    min_contrast: float,
+) -> Tensor:
+    """How well the posed model's surface colours match the observed points' colours: the
+    correlation of their grey levels over the observed points within ``inlier_distance``
+    of the posed model's camera-facing surface (each with its nearest model point's grey
+    level). A correlation is blind to the light's gain and offset and to the camera's
+    exposure; it is 0 where either side's grey levels spread (standard deviation) less
+    than ``min_contrast`` (a plain surface, whose shading would decide; a template without
+    colours) or fewer than 3 points match.
+
+    Args:
+        observed: (B, N, 3) observed points, camera frame, metres; colours (B, N) their
+            grey levels.
+        templates: one row per object, with ``colours``; its grid is built where it has
+            none of ``config``'s size.
+        rotations: (B, H, 3, 3); translations (B, H, 3), metres.
+
+    Returns:
+        (B, H) correlations in [-1, 1].
+    """
+    if templates.colours is None:
+        raise ValueError("colour_agreement needs templates with colours")
+    templates = templates.with_grid(config.grid_cells, config.grid_neighbours)
+    distance, index = _nearest_facing(observed, templates, rotations, translations)
+    weights = (distance <= config.inlier_distance).to(observed.dtype)  # (B, H, N)
+    model = templates.colours.to(observed.dtype)[:, None].expand(-1, index.shape[1], -1)
+    model = model.gather(2, index)
+    seen = colours.to(observed.dtype)[:, None].expand_as(model)
+    total = weights.sum(-1, keepdim=True).clamp_min(1.0)
+    model = model - (weights * model).sum(-1, keepdim=True) / total
+    seen = seen - (weights * seen).sum(-1, keepdim=True) / total
+    covariance = (weights * model * seen).sum(-1)
+    model_spread = (weights * model.square()).sum(-1)
+    seen_spread = (weights * seen.square()).sum(-1)
+    floor = total[..., 0] * min_contrast**2
+    enough = (weights.sum(-1) >= 3) & (model_spread > floor) & (seen_spread > floor)
+    scale = (model_spread * seen_spread).sqrt().clamp_min(1e-12)
+    return torch.where(enough, covariance / scale, 0.0)
+
+
 def _ranking(inliers: Tensor, violation: Tensor, config: RegistrationConfig) -> Tensor:
     """The ranking score of poses, ``inliers - violation_weight * violation`` (any shape)."""
     return inliers - config.violation_weight * violation
 
 
-def _take(tensor: Tensor, index: Tensor) -> Tensor:
-    """``tensor[b, index[b, p]]`` for a (B, H, ...) tensor and (B, P) indices."""
+def take_poses(tensor: Tensor, index: Tensor) -> Tensor:
+    """``tensor[b, index[b, p]]`` for a (B, H, ...) tensor (per pose) and (B, P) indices."""
     shape = index.shape + tensor.shape[2:]
     flat = index.reshape(*index.shape, *([1] * (tensor.dim() - 2)))
     return tensor.gather(1, flat.expand(shape))
@@ -608,7 +659,7 @@ def _refine(
     """The ``refined_starts`` best coarse poses (by ``ranking``, (B, H)) refined on all the
     observed points and ranked again: the ``poses`` best, and every refined one."""
     kept = ranking.topk(config.refined_starts, dim=1).indices
-    rotations, translations = _take(rotations, kept), _take(translations, kept)
+    rotations, translations = take_poses(rotations, kept), take_poses(translations, kept)
     rotations, translations = icp(
         observed, templates, rotations, translations, config.iterations, config
     )
@@ -618,13 +669,13 @@ def _refine(
     order = ranking.argsort(dim=1, descending=True, stable=True)
     best = order[:, : config.poses]
     return TemplateFit(
-        rotations=_take(rotations, best),
-        translations=_take(translations, best),
-        inliers=_take(inliers, best),
-        violation=_take(violation, best),
-        alternative_rotations=_take(rotations, order),
-        alternative_translations=_take(translations, order),
-        alternative_ranking=_take(ranking, order),
+        rotations=take_poses(rotations, best),
+        translations=take_poses(translations, best),
+        inliers=take_poses(inliers, best),
+        violation=take_poses(violation, best),
+        alternative_rotations=take_poses(rotations, order),
+        alternative_translations=take_poses(translations, order),
+        alternative_ranking=take_poses(ranking, order),
     )
 
 

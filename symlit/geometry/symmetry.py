@@ -166,6 +166,29 @@ def same_plane(first: Tensor, second: Tensor, angle: float, distance: float) -> 
     return (cosine.abs() >= math.cos(math.radians(angle))) & (offsets <= distance)
 
 
+def same_plane_sets(
+    alternatives: Tensor, alternative_mask: Tensor, angle: float, distance: float
+) -> Tensor:
+    """Whether two alternatives hold the same set of planes: each real plane of either
+    coincides with one of the other's (:func:`same_plane`).
+
+    Use in a frame centred on the object, so that the offsets are distances from it.
+
+    Args:
+        alternatives: (B, R, K, 4) the K planes of each of R alternatives.
+        alternative_mask: (B, R, K) the real ones.
+        angle: degrees; distance: metres.
+
+    Returns:
+        (B, R, R) bool, symmetric, true on the diagonal.
+    """
+    close = same_plane(alternatives[:, :, None], alternatives[:, None], angle, distance)
+    close = close & alternative_mask[:, None, :, None, :]  # (B, R, R, K, K): [i, j, k, l]
+    # Every real plane k of i has a match l in j, and every real plane l of j one in i.
+    covers = (close.any(-1) | ~alternative_mask[:, :, None]).all(-1)  # (B, R, R)
+    return covers & covers.transpose(1, 2)
+
+
 def distinct_plane_sets(
     alternatives: Tensor,
     alternative_mask: Tensor,
@@ -173,13 +196,12 @@ def distinct_plane_sets(
     angle: float,
     distance: float,
 ) -> Tensor:
-    """One alternative per set of planes, the first by ``priority``: two alternatives hold
-    the same set when each real plane of either coincides with one of the other's
-    (:func:`same_plane`). Poses that differ only by a symmetry of the model (a can turned
-    about its axis, a box turned half about one of its planes' normals) hold the same
-    planes: they are one explanation of the view, and a vote of explanations counts
-    them once. Greedy: in order of priority, an alternative is kept unless it holds the
-    same planes as one kept before it.
+    """One alternative per set of planes, the first by ``priority`` (two alternatives hold
+    the same set by :func:`same_plane_sets`). Poses that differ only by a symmetry of the
+    model (a can turned about its axis, a box turned half about one of its planes'
+    normals) hold the same planes: they are one explanation of the view, and a vote of
+    explanations counts them once. Greedy: in order of priority, an alternative is kept
+    unless it holds the same planes as one kept before it.
 
     Use in a frame centred on the object, so that the offsets are distances from it.
 
@@ -193,11 +215,7 @@ def distinct_plane_sets(
         (B, R) bool, the alternatives kept.
     """
     batch, count = priority.shape
-    close = same_plane(alternatives[:, :, None], alternatives[:, None], angle, distance)
-    close = close & alternative_mask[:, None, :, None, :]  # (B, R, R, K, K): [i, j, k, l]
-    # Every real plane k of i has a match l in j, and every real plane l of j one in i.
-    covers = (close.any(-1) | ~alternative_mask[:, :, None]).all(-1)  # (B, R, R)
-    same = covers & covers.transpose(1, 2)
+    same = same_plane_sets(alternatives, alternative_mask, angle, distance)
     order = priority.argsort(dim=1, descending=True, stable=True)
     rows = torch.arange(batch, device=priority.device)
     kept = torch.zeros(batch, count, dtype=torch.bool, device=priority.device)

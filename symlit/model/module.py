@@ -14,6 +14,7 @@ from torch import Tensor
 from torchmetrics import CatMetric, MetricCollection
 from torchmetrics.classification import BinaryPrecision, BinaryRecall
 
+from symlit.data.collate import point_grey
 from symlit.detections import Detections, FusedAxes, FusedPlanes
 from symlit.errors import is_number, require
 from symlit.geometry import Templates, normal_angle_deg
@@ -500,6 +501,7 @@ class SymmetryModule(L.LightningModule):
                 plane_limits=class_plane_limits(self.planes_per_class, batch["class_id"]),
                 templates=self.templates_of(batch["class_id"], inference.verification),
                 registration_generator=registration_generator,
+                colours=point_grey(batch["rgb"], batch["choose"]),
             )
 
     def templates_of(
@@ -542,8 +544,9 @@ class SymmetryModule(L.LightningModule):
     def adopt_classes(self, objects: Any, verification: VerificationConfig | None) -> bool:
         """:meth:`use_classes` where the priors held are not those of ``objects`` (other
         class names, or a checkpoint written before they were stored) or lack the
-        templates ``verification`` uses (none, another number of model points, or no axes
-        where the library has them: a checkpoint written before they were stored);
+        templates ``verification`` uses (none, another number of model points, no axes
+        where the library has them: a checkpoint written before they were stored, or no
+        colours where the library has meshes and ``verification`` uses the colour);
         returns whether they were replaced."""
         templates = None if verification is None else verification.templates
         held = self.class_templates
@@ -554,6 +557,11 @@ class SymmetryModule(L.LightningModule):
                 and held.points.shape[1] == templates.points
                 and held.axis_mask is not None
                 and held.axis_mask[1:].tolist() == objects.axis_per_class()
+                and (
+                    held.colours is not None
+                    or templates.colour_margin is None
+                    or objects.meshes_dir is None
+                )
             )
         ):
             return False

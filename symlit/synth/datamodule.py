@@ -175,6 +175,7 @@ class SyntheticDataModule(SymmetryDataModule):
             classes=root / "classes.txt",
             symmetries=root / "symmetries.txt",
             models_root=root / "models",
+            meshes_root=meshes_root,
             cache_dir=cache_dir,
             **reader,
         )
