@@ -188,6 +188,11 @@ class ObjectLibrary:
             sizes[class_id] = (points.amax(0) - points.amin(0)).norm().float()
         return sizes
 
+    @property
+    def has_meshes(self) -> bool:
+        """Whether the library has a folder of meshes (:attr:`meshes_dir`)."""
+        return self.meshes_dir is not None and self.meshes_dir.is_dir()
+
     def surface_colours(self, points: Tensor) -> Tensor:
         """(num_classes + 1, T) the grey level of each class's textured mesh around its
         template points ``points`` (num_classes + 1, T, 3); 0.5 for row 0 and the classes
@@ -206,8 +211,9 @@ class ObjectLibrary:
 
         Each class keeps ``count`` of its model points (:meth:`sampled_points`), with
         normals by PCA of ``neighbours`` neighbours, oriented away from the model's
-        centroid, and where the library has meshes, the grey level of the class's textured
-        mesh around each (:func:`symlit.data.meshes.surface_grey`; 0.5 where it has none).
+        centroid, and where the library has a folder of meshes, the grey level of the
+        class's textured mesh around each (:func:`symlit.data.meshes.surface_grey`; 0.5
+        where it has none).
         """
         rows = self.num_classes + 1
         points = self.sampled_points(count)
@@ -232,7 +238,7 @@ class ObjectLibrary:
         return Templates(
             points=points,
             normals=torch.where(outward >= 0, normals, -normals),
-            colours=None if self.meshes_dir is None else self.surface_colours(points),
+            colours=None if not self.has_meshes else self.surface_colours(points),
             plane_normals=plane_normals,
             plane_points=plane_points,
             plane_mask=plane_mask,

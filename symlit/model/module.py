@@ -560,7 +560,7 @@ class SymmetryModule(L.LightningModule):
                 and (
                     held.colours is not None
                     or templates.colour_margin is None
-                    or objects.meshes_dir is None
+                    or not objects.has_meshes
                 )
             )
         ):
