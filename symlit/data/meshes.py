@@ -67,6 +67,9 @@ def _numbers(lines: list[str], path: Path, what: str, columns: int) -> np.ndarra
 
 def _faces(lines: list[str], path: Path) -> tuple[np.ndarray, np.ndarray | None]:
     """Vertex and texture-coordinate indices (0-based) of triangle ``f`` lines."""
+    fast = _uniform_faces(lines)
+    if fast is not None:
+        return fast
     corners = [line.split() for line in lines]
     bad = next((k for k, c in enumerate(corners) if len(c) != 3), None)
     if bad is not None:
@@ -85,6 +88,25 @@ def _faces(lines: list[str], path: Path) -> tuple[np.ndarray, np.ndarray | None]
     except ValueError as error:
         raise DatasetError(f"{path}: malformed 'f' line ({error}; expected v/vt/vn)") from error
     return vertex - 1, None if texcoord is None else texcoord - 1
+
+
+def _uniform_faces(lines: list[str]) -> tuple[np.ndarray, np.ndarray | None] | None:
+    """:func:`_faces` in one parse where every line is a triangle of ``v/vt/vn`` or
+    ``v/vt`` corners (a scan's OBJ), else None (the line-by-line parse names the fault)."""
+    text = " ".join(lines)
+    if "//" in text:
+        return None
+    fields = 1 + text.split(maxsplit=1)[0].count("/")
+    if fields not in (2, 3):
+        return None
+    try:
+        numbers = np.array(text.replace("/", " ").split(), dtype=np.int64)
+    except ValueError:
+        return None
+    if numbers.size != 3 * fields * len(lines):
+        return None
+    corners = numbers.reshape(len(lines), 3, fields)
+    return corners[..., 0] - 1, corners[..., 1] - 1
 
 
 def _material(obj_path: Path, library: str | None) -> tuple[Path | None, np.ndarray]:
@@ -163,11 +185,11 @@ def surface_grey(mesh: TexturedMesh, points: np.ndarray) -> np.ndarray:
     rows = np.clip(((1.0 - uv[:, 1]) * height).astype(np.int64), 0, height - 1)
     cols = np.clip((uv[:, 0] * width).astype(np.int64), 0, width - 1)
     face_grey = (mesh.texture[rows, cols].astype(np.float64) / 255.0) @ LUMA  # (F,)
-    centroids = torch.from_numpy(mesh.vertices[mesh.faces].mean(1))
-    query = torch.from_numpy(np.asarray(points, dtype=np.float64))
-    owner = torch.cdist(centroids, query).argmin(1).numpy()  # (F,) each face's nearest point
+    centroids = torch.from_numpy(mesh.vertices[mesh.faces].mean(1).astype(np.float32))
+    distance = torch.cdist(centroids, torch.from_numpy(np.asarray(points, dtype=np.float32)))
+    owner = distance.argmin(1).numpy()  # (F,) each face's nearest point
     total = np.bincount(owner, weights=face_grey, minlength=len(points))
     count = np.bincount(owner, minlength=len(points))
-    nearest = torch.cdist(query, centroids).argmin(1).numpy()
+    nearest = distance.argmin(0).numpy()  # (T,) each point's nearest face
     grey = np.where(count > 0, total / np.maximum(count, 1), face_grey[nearest])
     return grey.astype(np.float32)

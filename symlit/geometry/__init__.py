@@ -28,13 +28,10 @@ from symlit.geometry.planes import (
     transform_points,
 )
 from symlit.geometry.registration import (
-    ModelGrid,
     RegistrationConfig,
     TemplateFit,
-    Templates,
     colour_agreement,
     fit_template,
-    model_grid,
     point_to_plane_step,
     score_poses,
     uniform_rotations,
@@ -56,6 +53,7 @@ from symlit.geometry.symmetry import (
     select_planes,
     symmetric_fit,
 )
+from symlit.geometry.templates import ModelGrid, Templates, model_grid
 from symlit.geometry.visibility import (
     convex_hull_perimeter,
     near_plane_mask,

@@ -21,12 +21,12 @@ from symlit.geometry.planes import axis_angle_rotations, principal_frame
 from symlit.geometry.registration import (
     RegistrationConfig,
     TemplateFit,
-    Templates,
     colour_agreement,
     icp,
     score_poses,
     take_poses,
 )
+from symlit.geometry.templates import Templates
 
 
 @dataclass(frozen=True)
