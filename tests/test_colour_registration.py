@@ -17,8 +17,11 @@ from symlit.data.samples import IMAGENET_MEAN, IMAGENET_STD
 from symlit.errors import instantiate
 from symlit.geometry import TemplateFit, Templates, colour_agreement
 from symlit.geometry.alternatives import decided_by_colour
+from symlit.network_planes import detect_network
 from symlit.paths import CONFIG_DIR
 from symlit.testing import can_view
+from tests.test_registration import mug_plane_right, uninformative_outputs
+from tests.test_verification import inference_config
 
 
 def template_config() -> TemplateConfig:
@@ -202,3 +205,26 @@ def test_the_colour_replaces_the_best_pose_only_with_one_that_holds_other_planes
     same = decided(torch.ones(1, 3, 3, dtype=torch.bool))
     for name in ("rotations", "translations", "alternative_rotations", "alternative_ranking"):
         torch.testing.assert_close(getattr(same, name), getattr(fit, name))
+
+
+def test_the_verified_default_takes_the_points_colours_to_the_registration():
+    """Through ``detect_network`` (votes that say nothing, the can's model known): with the
+    view's colours the printed can's true plane comes first and confident, above its
+    confidence from a plain view."""
+    view = can_view(0.012, 30.0)
+    chosen = torch.randperm(len(view.points), generator=torch.Generator().manual_seed(0))
+    points = view.points[chosen[:1000]][None]
+    template = replace(view.template, colours=print_on_one_end(view.template.points[..., 2]))
+    config = inference_config("default")
+
+    def first_plane(colours: torch.Tensor) -> tuple[bool, float]:
+        planes, _ = detect_network(
+            points, uninformative_outputs(1000, 0), view.depth_window[None],
+            view.intrinsics[None], config, torch.Generator().manual_seed(0),
+            plane_limits=torch.tensor([1]), templates=template, colours=colours,
+        )  # fmt: skip
+        return bool(mug_plane_right(planes, view)[0]), float(planes.confidence[0, 0])
+
+    right, printed = first_plane(print_on_one_end(points[..., 0]))
+    assert right and printed > 0.5
+    assert printed > first_plane(torch.full_like(points[..., 0], 0.5))[1]
