@@ -1,7 +1,7 @@
 """How often a view cannot decide a class's planes, and how right the registration is
 when it can and when it cannot.
 
-    python benchmarks/view_ambiguity.py [--seed 0] [evaluate overrides, e.g.
+    python benchmarks/view_ambiguity.py [--seed 0] [--colour] [evaluate overrides, e.g.
         data=ycb data.root=../shared/ycb data.test_list=image_sets/real_val.txt]
 
 Registers each test instance's class model to its view (``method=registration``'s
@@ -10,7 +10,9 @@ prints, per class, its planes of the best pose, the share of them whose consensu
 most 0.5 (no majority of the view's explanations poses them: the view cannot decide them;
 :func:`symlit.class_prior.pose_consensus`), and the
 share of the decided and of the undecided planes that match a GT plane by Table 1's rule
-(20 degrees, the first ``d_th``). No network is involved.
+(20 degrees, the first ``d_th``). No network is involved. By the shape alone, or with
+``--colour`` with the views' colours as well (the registration's colour decision,
+``inference.verification.templates.colour_margin``).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from hydra import compose, initialize_config_dir
 from rich.progress import track
 
 from symlit.class_prior import template_candidates
+from symlit.data.collate import point_grey
 from symlit.metrics import match_planes
 from symlit.paths import CONFIG_DIR
 from symlit.predictors import best_pose_planes
@@ -32,6 +35,7 @@ from symlit.predictors import best_pose_planes
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--colour", action="store_true", help="the views' colours decide too")
     args, overrides = parser.parse_known_args()
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose("evaluate", overrides=["data.num_workers=0", *overrides])
@@ -51,7 +55,8 @@ def main() -> None:
             continue
         rows = templates.rows(batch["class_id"])
         scene = (batch["depth_window"], batch["window_intrinsics"])
-        found = template_candidates(batch["points"], rows, *scene, config, generator)
+        colours = point_grey(batch["rgb"], batch["choose"]) if args.colour else None
+        found = template_candidates(batch["points"], rows, *scene, config, generator, colours)
         planes = best_pose_planes(batch["points"], found)
         _, matched = match_planes(
             planes.normals,
