@@ -240,7 +240,10 @@ def load_module(
             f"{path}: its weights do not fit the network its model_config describes "
             f"(another symlit version's checkpoint?): {str(error).splitlines()[0][:200]}"
         ) from error
-    module.on_load_checkpoint(checkpoint)
+    try:
+        module.on_load_checkpoint(checkpoint)
+    except ValueError as error:  # class templates of the wrong shape, or not finite
+        raise DatasetError(f"{path}: {error}") from error
     priors = {
         "class_names": module.class_names,
         "planes_per_class": module.planes_per_class,

@@ -284,3 +284,27 @@ def test_a_model_trained_with_a_depth_gap_carries_it_to_evaluation(clean, tmp_pa
         alone = Detector.from_checkpoint(path, overrides=overrides)
         assert alone.sample_config.depth_gap == 0.02
         assert alone.sample_config.whole_label_classes == frozenset(), overrides
+
+
+@pytest.mark.parametrize(
+    "damage, message",
+    [
+        (lambda t: t.update(colours=t["colours"][:, :10]), r"colours: shape \(22, 10\)"),
+        (lambda t: t["points"].__setitem__((3, 0, 0), float("nan")), "points: values that are"),
+        (lambda t: t.pop("plane_mask"), r"\['plane_mask'\] missing"),
+    ],
+)
+def test_a_checkpoint_whose_class_templates_do_not_fit_is_one_line_naming_it(
+    tmp_path, damage, message
+):
+    """Class templates read back from a checkpoint are checked before any registration:
+    a field of the wrong shape, a value that is not finite, a field missing."""
+    from symlit.checkpoints import load_module, shipped_checkpoint
+
+    checkpoint = torch.load(shipped_checkpoint(), map_location="cpu", weights_only=True)
+    damage(checkpoint["class_templates"])
+    path = tmp_path / "damaged.ckpt"
+    torch.save(checkpoint, path)
+    with pytest.raises(DatasetError, match=message) as raised:
+        load_module(path)
+    assert str(path) in str(raised.value) and "\n" not in str(raised.value)

@@ -5,7 +5,8 @@ and surface colours, and the grid that answers their nearest-neighbour queries
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
 
 import torch
 from torch import Tensor
@@ -109,6 +110,44 @@ class Templates:
     axis_mask: Tensor | None = None
     colours: Tensor | None = None
     grid: ModelGrid | None = None
+
+    @classmethod
+    def from_state(cls, state: Mapping[str, Tensor]) -> Templates:
+        """Templates from their :meth:`state` read back (a checkpoint's), each tensor's
+        shape and values checked: a ValueError names the first that does not fit."""
+        required = {"points", "normals", "plane_normals", "plane_points", "plane_mask"}
+        stored = {field.name for field in fields(cls)} - {"grid"}
+        unknown, missing = sorted(set(state) - stored), sorted(required - set(state))
+        if unknown or missing:
+            raise ValueError(
+                f"class_templates: fields {unknown or missing} "
+                f"{'unknown' if unknown else 'missing'} (expected those of Templates.state)"
+            )
+        points, mask = state["points"], state["plane_mask"]
+        if points.dim() != 3 or points.shape[-1] != 3 or mask.dim() != 2:
+            raise ValueError(
+                f"class_templates: points {tuple(points.shape)} and plane_mask "
+                f"{tuple(mask.shape)}, expected (R, T, 3) and (R, K)"
+            )
+        (rows, count, _), planes = points.shape, mask.shape[1]
+        expected = {
+            "normals": (rows, count, 3),
+            "plane_normals": (rows, planes, 3),
+            "plane_points": (rows, planes, 3),
+            "axis_directions": (rows, 3),
+            "axis_points": (rows, 3),
+            "axis_mask": (rows,),
+            "colours": (rows, count),
+        }
+        for name, value in state.items():
+            if name in expected and tuple(value.shape) != expected[name]:
+                raise ValueError(
+                    f"class_templates.{name}: shape {tuple(value.shape)}, "
+                    f"expected {expected[name]} (points {tuple(points.shape)})"
+                )
+            if value.is_floating_point() and not bool(torch.isfinite(value).all()):
+                raise ValueError(f"class_templates.{name}: values that are not finite")
+        return cls(**state)
 
     def rows(self, index: Tensor) -> Templates:
         """The rows ``index`` (any shape of int64 indices, e.g. (B,) class ids)."""

@@ -604,7 +604,7 @@ class SymmetryModule(L.LightningModule):
         if templates is None:
             self.class_templates = None
         elif held is None or not held.holds(templates):
-            self.class_templates = Templates(**templates)
+            self.class_templates = Templates.from_state(templates)
 
     def configure_optimizers(self):
         optimizer = self.optimizer_factory(params=self.parameters())
