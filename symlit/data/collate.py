@@ -73,6 +73,15 @@ def collate_samples(samples: Sequence[Sample | None]) -> dict[str, Tensor | list
     return batch
 
 
+def unnormalised(rgb: Tensor) -> Tensor:
+    """Colours in [0, 1] of crops normalised by the ImageNet statistics, channels on
+    dimension 1: (B, 3, ...) in, the same shape out."""
+    shape = (1, 3) + (1,) * (rgb.dim() - 2)
+    mean = torch.as_tensor(IMAGENET_MEAN, dtype=rgb.dtype, device=rgb.device).view(shape)
+    std = torch.as_tensor(IMAGENET_STD, dtype=rgb.dtype, device=rgb.device).view(shape)
+    return (rgb * std + mean).clamp(0, 1)
+
+
 def point_grey(rgb: Tensor, choose: Tensor) -> Tensor:
     """Each point's grey level (in [0, 1], ITU-R BT.601 luma) at its pixel of a batch's
     normalised colour crops.
@@ -85,8 +94,6 @@ def point_grey(rgb: Tensor, choose: Tensor) -> Tensor:
         (B, N) grey levels.
     """
     pixels = rgb.flatten(2).gather(2, choose[:, None].expand(-1, 3, -1))  # (B, 3, N)
-    mean = torch.as_tensor(IMAGENET_MEAN, dtype=rgb.dtype, device=rgb.device)[:, None]
-    std = torch.as_tensor(IMAGENET_STD, dtype=rgb.dtype, device=rgb.device)[:, None]
-    colour = (pixels * std + mean).clamp(0, 1)
+    colour = unnormalised(pixels)
     luma = torch.as_tensor(LUMA, dtype=rgb.dtype, device=rgb.device)
     return (colour * luma[:, None]).sum(1)

@@ -172,6 +172,9 @@ def decided_by_colour(
     # The best pose stays first (a turned pose may rank higher: with_alternatives) unless
     # the colour rules it out; then the best-ranked pose left takes its place.
     chosen = torch.where(ruled_out[:, :1], ranking.argmax(1, keepdim=True), 0)
+    moved = (chosen[:, 0] != 0).nonzero()[:, 0]
+    if len(moved) == 0:  # every best pose stays: its poses and their scores are the fit's
+        return replace(fit, alternative_ranking=ranking)
     # The chosen pose first, then the others in their order.
     positions = torch.arange(ranking.shape[1], device=ranking.device).expand_as(ranking)
     order = torch.where(positions == chosen, -1, positions).argsort(1)
@@ -179,17 +182,14 @@ def decided_by_colour(
     translations = take_poses(fit.alternative_translations, order)
     best = fit.rotations.shape[1]
     # A turned pose had a few ICP steps only: the new best one gets the refined poses' own.
-    moved = (chosen[:, 0] != 0).nonzero()[:, 0]
-    if len(moved) > 0:
-        refined = icp(
-            observed[moved],
-            templates.rows(moved),
-            rotations[moved, :1],
-            translations[moved, :1],
-            registration.iterations,
-            registration,
-        )
-        rotations[moved, :1], translations[moved, :1] = refined
+    rotations[moved, :1], translations[moved, :1] = icp(
+        observed[moved],
+        templates.rows(moved),
+        rotations[moved, :1],
+        translations[moved, :1],
+        registration.iterations,
+        registration,
+    )
     inliers, violation, new_ranking = score_poses(
         observed,
         templates,

@@ -383,7 +383,7 @@ def colour_agreement(
     model_spread = (weights * model.square()).sum(-1)
     seen_spread = (weights * seen.square()).sum(-1)
     floor = total[..., 0] * min_contrast**2
-    enough = (weights.sum(-1) >= 3) & (model_spread > floor) & (seen_spread > floor)
+    enough = (total[..., 0] >= 3) & (model_spread > floor) & (seen_spread > floor)
     scale = (model_spread * seen_spread).sqrt().clamp_min(1e-12)
     return torch.where(enough, covariance / scale, 0.0)
 

@@ -14,7 +14,7 @@ from torch import Tensor
 from torchmetrics import CatMetric, MetricCollection
 from torchmetrics.classification import BinaryPrecision, BinaryRecall
 
-from symlit.data.collate import point_grey
+from symlit.data.collate import point_grey, unnormalised
 from symlit.detections import Detections, FusedAxes, FusedPlanes
 from symlit.errors import is_number, require
 from symlit.geometry import Templates, normal_angle_deg
@@ -37,9 +37,6 @@ log = logging.getLogger(__name__)
 #: The layout of the checkpoints this version writes (``symlit_format``); a reader refuses
 #: newer ones. Checkpoints without the key are format 1.
 CHECKPOINT_FORMAT = 1
-
-_IMAGENET_MEAN = torch.tensor([0.485, 0.456, 0.406])[:, None, None]
-_IMAGENET_STD = torch.tensor([0.229, 0.224, 0.225])[:, None, None]
 
 
 def compile_in_place(net: torch.nn.Module) -> bool:
@@ -439,8 +436,7 @@ class SymmetryModule(L.LightningModule):
         if writer is None or not hasattr(writer, "add_mesh"):
             return
         height, width = (int(v) for v in batch["crop_size"][0])
-        rgb = batch["rgb"][0, :, :height, :width].detach().cpu()
-        rgb = (rgb * _IMAGENET_STD + _IMAGENET_MEAN).clamp(0, 1)
+        rgb = unnormalised(batch["rgb"][:1, :, :height, :width].detach().cpu())[0]
         writer.add_image("val/rgb_crop", rgb, self.global_step)
         points = batch["points"][:1, : self.image_log_points].detach().cpu()
         shown = {"val/onplane_confidence": result["confidence"]}
@@ -491,6 +487,9 @@ class SymmetryModule(L.LightningModule):
         (plane counts and templates of the batch's classes)."""
         # The fusion measures millimetres: float32 even under mixed precision.
         with torch.autocast(self.device.type, enabled=False):
+            templates = self.templates_of(batch["class_id"], inference.verification)
+            # Only the class templates' registration weighs the colours.
+            colours = None if templates is None else point_grey(batch["rgb"], batch["choose"])
             return detect_network(
                 batch["points"],
                 outputs,
@@ -499,9 +498,9 @@ class SymmetryModule(L.LightningModule):
                 inference,
                 generator,
                 plane_limits=class_plane_limits(self.planes_per_class, batch["class_id"]),
-                templates=self.templates_of(batch["class_id"], inference.verification),
+                templates=templates,
                 registration_generator=registration_generator,
-                colours=point_grey(batch["rgb"], batch["choose"]),
+                colours=colours,
             )
 
     def templates_of(
