@@ -192,6 +192,7 @@ def template_candidates(
             config.consensus_margin,
             config.colour_margin,
             config.colour_contrast,
+            config.alternatives.footprint,
         )
     normals, centres = pose_planes(  # (B, P, K, 3) each
         templates.plane_normals[:, None],

@@ -193,7 +193,7 @@ def test_the_colour_replaces_the_best_pose_only_with_one_that_holds_other_planes
     def decided(same_planes: torch.Tensor) -> TemplateFit:
         return decided_by_colour(
             points, reversed_print, templates, fit, same_planes, *scene, config.registration,
-            config.consensus_margin, 0.1, 0.05,
+            config.consensus_margin, 0.1, 0.05, config.alternatives.footprint,
         )  # fmt: skip
 
     other = decided(torch.eye(3, dtype=torch.bool)[None])

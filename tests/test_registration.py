@@ -31,7 +31,7 @@ from symlit.geometry import (
     uniform_rotations,
     weighted_kabsch,
 )
-from symlit.geometry.alternatives import turned_poses
+from symlit.geometry.alternatives import AlternativesConfig, turned_poses
 from symlit.geometry.registration import _nearest_facing
 from symlit.metrics import match_planes
 from symlit.network_planes import detect_network, verify_network_planes
@@ -422,6 +422,44 @@ def test_the_true_pose_outscores_the_same_box_moved_nearer_or_aside():
     assert int(ranking[0].argmax()) == 0
     expected = inliers - registration().violation_weight * violation
     torch.testing.assert_close(ranking, expected)
+
+
+def test_a_sparsely_sampled_half_of_the_model_explains_its_view_by_its_footprint():
+    """The box's model sampled ten times more sparsely on its x < 0 half: by the distance
+    to the nearest model point, the sparse half explains less of its view than the dense
+    half does; within each model point's footprint on its tangent plane, both explain it."""
+    points, window, camera, _ = box_view(0, samples=150)
+    dense = box_template(6000)
+    keep = (dense.points[0, :, 0] > 0) | (torch.arange(6000) % 10 == 0)
+    template = Templates(
+        **{**dense.state(), "points": dense.points[:, keep], "normals": dense.normals[:, keep]}
+    )
+    rotation = torch.from_numpy(Rotation.random(random_state=0).as_matrix()).float()
+    true = torch.tensor(CENTRE).float()
+    local = (points - true) @ rotation
+    shares = {}
+    for footprint in (None, 8):
+        for half, side in (("sparse", local[:, 0] < -0.005), ("dense", local[:, 0] > 0.005)):
+            inliers, *_ = score_poses(
+                points[side][None],
+                template,
+                rotation.expand(1, 1, 3, 3),
+                true.expand(1, 1, 3),
+                window[None],
+                camera[None],
+                registration(),
+                footprint,
+            )
+            shares[footprint, half] = float(inliers[0, 0])
+    assert shares[None, "dense"] > 0.95
+    assert shares[None, "sparse"] < shares[None, "dense"] - 0.1
+    assert shares[8, "dense"] > 0.95 and shares[8, "sparse"] > 0.95
+
+
+@pytest.mark.parametrize("footprint", [0, 9])
+def test_a_footprint_beyond_the_kept_neighbours_is_refused_naming_the_key(footprint):
+    with pytest.raises(ValueError, match=rf"alternatives.footprint .* got {footprint}"):
+        AlternativesConfig(turns=8, footprint=footprint)
 
 
 def test_template_candidates_are_every_pose_times_every_annotated_plane():

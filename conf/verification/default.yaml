@@ -43,6 +43,8 @@ templates:                   # the class prior: the class's model registered to 
   shift_inlier_distance: 0.01  # ... this close (m) to the facing model; the better-ranked fit is kept
   alternatives:              # the poses a view may leave open (docs/method.md):
     turns: 8                 # the best pose turned about each principal axis of its model in 45-degree steps, registered again
+    footprint: 8             # all ranked by the observed points within 5 mm of a model point's tangent plane and no farther from it
+                             # than its 8th nearest model point (null: within 5 mm of a model point, the registration's own test)
   agreement_angle: 10.0      # deg: a candidate within this angle ...
   agreement_distance: 0.01   # ... and offset (m, at the object) of a posed model plane agrees with it
   consensus_margin: 0.05     # the refined and alternative poses ranked within this of the best explain the view as well: a posed

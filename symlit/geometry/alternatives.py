@@ -3,11 +3,13 @@
 A partial view may fit several poses of a model equally well: a mug turned about its axis
 while its handle stays hidden behind its body, a box whose faces look alike. The best pose
 is turned about each principal axis of its model, each turned pose registered again by a
-few ICP steps and ranked like the registration's own poses
-(:func:`symlit.geometry.registration.score_poses`). The poses ranked about as well as the
-best one are what the view cannot tell apart; how many of them pose the same plane is that
-plane's consensus (:func:`symlit.geometry.symmetry.plane_consensus`). Batched over objects
-``B``; camera frame, metres.
+few ICP steps and ranked with the registration's refined poses
+(:func:`symlit.geometry.registration.score_poses`, each model point explaining its
+footprint on its tangent plane, so that how densely a model is sampled does not rank its
+poses). The poses ranked about as well as the best one are what the view cannot tell
+apart; how many of them pose the same plane is that plane's consensus
+(:func:`symlit.geometry.symmetry.plane_consensus`). Batched over objects ``B``; camera
+frame, metres.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from symlit.geometry.registration import (
     score_poses,
     take_poses,
 )
-from symlit.geometry.templates import Templates
+from symlit.geometry.templates import SPACING_NEIGHBOURS, Templates
 
 
 @dataclass(frozen=True)
@@ -37,13 +39,22 @@ class AlternativesConfig:
     Attributes:
         turns: turns about each principal axis of the model by every multiple of
             ``360 / turns`` degrees (0 or 1: none).
+        footprint: how the alternatives, the refined poses among them, are ranked:
+            :func:`~symlit.geometry.registration.score_poses`'s ``footprint`` (None: by
+            the registration's own test).
     """
 
     turns: int
+    footprint: int | None
 
     def __post_init__(self) -> None:
         if self.turns < 0:
             raise ValueError(f"alternatives need turns >= 0, got {self.turns}")
+        if self.footprint is not None and not 1 <= self.footprint <= SPACING_NEIGHBOURS:
+            raise ValueError(
+                f"alternatives.footprint must be null or 1 to {SPACING_NEIGHBOURS}, "
+                f"got {self.footprint}"
+            )
 
 
 def turned_poses(
@@ -84,10 +95,10 @@ def with_alternatives(
     config: AlternativesConfig,
 ) -> TemplateFit:
     """``fit`` with its best pose's turned poses (:func:`turned_poses`), each registered
-    again in ``coarse_iterations`` ICP steps with all the observed points and ranked, added
-    to its alternatives. They never replace the best poses: letting a turned pose that
-    ranks higher take the best pose's place lowers the real frames' Table 1
-    (docs/results.md).
+    again in ``coarse_iterations`` ICP steps with all the observed points, added to its
+    alternatives, and every alternative ranked by ``config.footprint``'s test. They never
+    replace the best poses: letting a turned pose that ranks higher take the best pose's
+    place lowers the real frames' Table 1 (docs/results.md).
 
     Args:
         observed: (B, N, 3) observed points, camera frame, metres.
@@ -96,22 +107,37 @@ def with_alternatives(
         depth: (B, S, S) depth windows, metres; intrinsics (B, 3, 3).
         registration: the registration's settings; config: the alternatives'.
     """
-    if config.turns < 2:
-        return fit
-    rotations, translations = turned_poses(
-        fit.rotations[:, 0], fit.translations[:, 0], templates.points, config.turns
-    )
     templates = templates.with_grid(registration.grid_cells, registration.grid_neighbours)
-    steps = registration.coarse_iterations
-    rotations, translations = icp(observed, templates, rotations, translations, steps, registration)
-    *_, ranking = score_poses(
-        observed, templates, rotations, translations, depth, intrinsics, registration
-    )
+    rotations, translations = fit.alternative_rotations, fit.alternative_translations
+    ranking = fit.alternative_ranking
+    if config.footprint is not None:
+        *_, ranking = score_poses(
+            observed,
+            templates,
+            rotations,
+            translations,
+            depth,
+            intrinsics,
+            registration,
+            config.footprint,
+        )
+    if config.turns >= 2:
+        turned = turned_poses(
+            fit.rotations[:, 0], fit.translations[:, 0], templates.points, config.turns
+        )
+        steps = registration.coarse_iterations
+        turned = icp(observed, templates, *turned, steps, registration)
+        *_, turned_ranking = score_poses(
+            observed, templates, *turned, depth, intrinsics, registration, config.footprint
+        )
+        rotations = torch.cat([rotations, turned[0]], 1)
+        translations = torch.cat([translations, turned[1]], 1)
+        ranking = torch.cat([ranking, turned_ranking], 1)
     return replace(
         fit,
-        alternative_rotations=torch.cat([fit.alternative_rotations, rotations], 1),
-        alternative_translations=torch.cat([fit.alternative_translations, translations], 1),
-        alternative_ranking=torch.cat([fit.alternative_ranking, ranking], 1),
+        alternative_rotations=rotations,
+        alternative_translations=translations,
+        alternative_ranking=ranking,
     )
 
 
@@ -127,6 +153,7 @@ def decided_by_colour(
     consensus_margin: float,
     colour_margin: float,
     min_contrast: float,
+    footprint: int | None,
 ) -> TemplateFit:
     """``fit`` with the poses the colour rules out dropped from the alternatives: of the
     poses ranked within ``consensus_margin`` of the best (those the shape cannot tell
@@ -147,7 +174,8 @@ def decided_by_colour(
             (:func:`symlit.geometry.symmetry.same_plane_sets`).
         depth: (B, S, S) depth windows, metres; intrinsics (B, 3, 3).
         registration: the registration's settings; consensus_margin and colour_margin as
-            above (ranking score and correlation).
+            above (ranking score and correlation); footprint: the alternatives' ranking
+            test (:class:`AlternativesConfig`).
 
     Returns:
         the fit, its ruled-out alternatives ranked ``-inf``.
@@ -190,15 +218,9 @@ def decided_by_colour(
         registration.iterations,
         registration,
     )
-    inliers, violation, new_ranking = score_poses(
-        observed,
-        templates,
-        rotations[:, :best],
-        translations[:, :best],
-        depth,
-        intrinsics,
-        registration,
-    )
+    poses = (observed, templates, rotations[:, :best], translations[:, :best], depth, intrinsics)
+    inliers, violation, _ = score_poses(*poses, registration)
+    *_, new_ranking = score_poses(*poses, registration, footprint)
     return TemplateFit(
         rotations=rotations[:, :best],
         translations=translations[:, :best],

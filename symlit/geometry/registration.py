@@ -122,7 +122,9 @@ class TemplateFit:
         alternative_rotations, alternative_translations: (B, A, 3, 3) and (B, A, 3), the
             poses a view may leave open: every refined pose (``refined_starts``, best
             first; :func:`symlit.geometry.alternatives.with_alternatives` adds more).
-        alternative_ranking: (B, A) their ranking scores (:func:`score_poses`).
+        alternative_ranking: (B, A) their ranking scores (:func:`score_poses`; by the
+            alternatives' own test once :func:`~symlit.geometry.alternatives.with_alternatives`
+            added them).
     """
 
     rotations: Tensor
@@ -312,6 +314,7 @@ def score_poses(
     depth: Tensor,
     intrinsics: Tensor,
     config: RegistrationConfig,
+    footprint: int | None = None,
 ) -> tuple[Tensor, Tensor, Tensor]:
     """How well poses of each object's model explain its view (the ranking of
     :func:`fit_template`, for any poses: e.g. a known one).
@@ -324,21 +327,55 @@ def score_poses(
         depth: (B, S, S) depth windows, metres (0: no reading); intrinsics (B, 3, 3).
         config: settings (the inlier distance, the free-space margin, the violation weight
             and the grid).
+        footprint: None: an observed point is explained where it lies within
+            ``inlier_distance`` of its nearest facing model point (the registration's
+            own test); ``k`` (1 to :data:`~symlit.geometry.templates.SPACING_NEIGHBOURS`):
+            where it lies within ``inlier_distance`` of that point's tangent plane and no
+            farther from the point than its ``k``-th nearest model point (at least
+            ``inlier_distance``), so that a sparsely sampled part of the model explains
+            its view as well as a densely sampled part.
 
     Returns:
-        (B, H) each: the share of the observed points within ``inlier_distance`` of the
-        posed model's camera-facing surface, the share of its camera-facing points in
+        (B, H) each: the share of the observed points the posed model's camera-facing
+        surface explains, the share of its camera-facing points in
         space the depth image saw as empty, and the ranking score
         ``inliers - violation_weight * violation``.
     """
     templates = templates.with_grid(config.grid_cells, config.grid_neighbours)
-    distance, _ = _nearest_facing(observed, templates, rotations, translations)
-    inliers = (distance <= config.inlier_distance).to(observed.dtype).mean(-1)
+    inliers = _inlier_share(observed, templates, rotations, translations, config, footprint)
     posed = rotate_by_each(templates.points, rotations) + translations[:, :, None]
     facing = _facing(templates, rotations, translations)
     seen_through = free_space_violations(posed, depth, intrinsics, config.free_space_margin)
     violation = (seen_through & facing).to(observed.dtype).sum(-1) / facing.sum(-1).clamp_min(1)
     return inliers, violation, _ranking(inliers, violation, config)
+
+
+def _inlier_share(
+    observed: Tensor,
+    templates: Templates,
+    rotations: Tensor,
+    translations: Tensor,
+    config: RegistrationConfig,
+    footprint: int | None,
+) -> Tensor:
+    """(B, H): the share of the observed points (B, N, 3) the posed model explains
+    (:func:`score_poses`)."""
+    distance, index, local = _match(observed, templates, rotations, translations)
+    if footprint is None:
+        return (distance <= config.inlier_distance).to(observed.dtype).mean(-1)
+    batch, hypotheses, count = index.shape
+    grid = templates.grid
+    column = min(footprint, grid.spacing.shape[-1]) - 1
+    spacing = grid.spacing[grid.table_rows, :, column]  # (B, T)
+    flat = index.reshape(batch, -1)
+    reach = spacing.gather(1, flat).view(batch, hypotheses, count)
+    reach = reach.clamp_min(config.inlier_distance)
+    flat = flat[..., None].expand(-1, -1, 3)
+    matched = templates.points.gather(1, flat).view(batch, hypotheses, count, 3)
+    normals = templates.normals.gather(1, flat).view(batch, hypotheses, count, 3)
+    along = ((local - matched) * normals).sum(-1).abs()
+    explained = (along <= config.inlier_distance) & (distance <= reach)
+    return explained.to(observed.dtype).mean(-1)
 
 
 def colour_agreement(

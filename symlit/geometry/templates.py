@@ -11,6 +11,9 @@ from dataclasses import dataclass, fields
 import torch
 from torch import Tensor
 
+#: The model points' nearest neighbours whose distances :class:`ModelGrid` keeps.
+SPACING_NEIGHBOURS = 8
+
 
 @dataclass(frozen=True)
 class ModelGrid:
@@ -29,6 +32,8 @@ class ModelGrid:
         candidates: (C, G, G, G, 4, K) those points' x, y, z (metres) and squared norm,
             coordinate by coordinate: one row lookup gives a query all it needs.
         table_rows: (R,) int64, each row's table row.
+        spacing: (C, T, S) each model point's distances to its ``S`` nearest other model
+            points, nearest first, metres: how sparsely the model is sampled around it.
     """
 
     origin: Tensor
@@ -36,6 +41,7 @@ class ModelGrid:
     index: Tensor
     candidates: Tensor
     table_rows: Tensor
+    spacing: Tensor
 
     @property
     def cells(self) -> int:
@@ -54,6 +60,7 @@ class ModelGrid:
             self.index,
             self.candidates,
             self.table_rows[index],
+            self.spacing,
         )
 
 
@@ -66,17 +73,20 @@ def model_grid(points: Tensor, cells: int, neighbours: int) -> ModelGrid:
     steps = torch.arange(cells, dtype=points.dtype, device=points.device) + 0.5
     lattice = torch.stack(torch.meshgrid(steps, steps, steps, indexing="ij"), dim=-1)
     keep = min(neighbours, points.shape[1])
-    index = []
+    index, spacing = [], []
+    others = min(SPACING_NEIGHBOURS, points.shape[1] - 1)
     for row_points, row_origin, row_cell in zip(points, origin, cell, strict=True):
         centres = (row_origin + lattice * row_cell).reshape(-1, 3)
         nearest = torch.cdist(centres, row_points).topk(keep, dim=-1, largest=False).indices
         index.append(nearest.reshape(cells, cells, cells, keep).to(torch.int32))
-    index = torch.stack(index)
+        pairs = torch.cdist(row_points, row_points)
+        spacing.append(pairs.topk(others + 1, dim=-1, largest=False).values[:, 1:])
+    index, spacing = torch.stack(index), torch.stack(spacing)
     table_rows = torch.arange(len(points), device=points.device)  # one table row per model
     table = torch.cat([points, points.square().sum(-1, keepdim=True)], dim=-1)  # (R, T, 4)
     rows = table_rows[:, None, None, None, None]
     candidates = table[rows, index.long()].movedim(-1, -2)  # (R, G, G, G, 4, K)
-    return ModelGrid(origin, cell, index, candidates.contiguous(), table_rows)
+    return ModelGrid(origin, cell, index, candidates.contiguous(), table_rows, spacing)
 
 
 @dataclass(frozen=True)
@@ -170,6 +180,7 @@ class Templates:
                 grid.index.to(device),
                 moved(grid.candidates),
                 grid.table_rows.to(device),
+                moved(grid.spacing),
             )
         return Templates(**{name: moved(value) for name, value in self.state().items()}, grid=grid)
 
