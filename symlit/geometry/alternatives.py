@@ -199,17 +199,45 @@ def decided_by_colour(
     ranking = torch.where(ruled_out, -torch.inf, ranking)
     # The best pose stays first (a turned pose may rank higher: with_alternatives) unless
     # the colour rules it out; then the best-ranked pose left takes its place.
-    chosen = torch.where(ruled_out[:, :1], ranking.argmax(1, keepdim=True), 0)
-    moved = (chosen[:, 0] != 0).nonzero()[:, 0]
+    chosen = torch.where(ruled_out[:, :1], ranking.argmax(1, keepdim=True), 0)[:, 0]
+    return promoted(
+        observed, templates, replace(fit, alternative_ranking=ranking), chosen, depth,
+        intrinsics, registration, footprint,
+    )  # fmt: skip
+
+
+def promoted(
+    observed: Tensor,
+    templates: Templates,
+    fit: TemplateFit,
+    chosen: Tensor,
+    depth: Tensor,
+    intrinsics: Tensor,
+    registration: RegistrationConfig,
+    footprint: int | None,
+) -> TemplateFit:
+    """``fit`` with each object's alternative ``chosen`` (B,) as its best pose: first,
+    refined by ``registration.iterations`` ICP steps (a turned pose had a few only) and
+    scored again, the other alternatives after it in their order. An object whose choice
+    is 0, the best pose, keeps its fit as it is.
+
+    Args:
+        observed: (B, N, 3) observed points, camera frame, metres.
+        templates: one row per object; fit: their registration with its alternatives.
+        chosen: (B,) int64 index into the alternatives.
+        depth: (B, S, S) depth windows, metres; intrinsics (B, 3, 3).
+        registration: the registration's settings; footprint: the alternatives' ranking
+            test (:class:`AlternativesConfig`).
+    """
+    moved = (chosen != 0).nonzero()[:, 0]
     if len(moved) == 0:  # every best pose stays: its poses and their scores are the fit's
-        return replace(fit, alternative_ranking=ranking)
-    # The chosen pose first, then the others in their order.
+        return fit
+    ranking = fit.alternative_ranking
     positions = torch.arange(ranking.shape[1], device=ranking.device).expand_as(ranking)
-    order = torch.where(positions == chosen, -1, positions).argsort(1)
+    order = torch.where(positions == chosen[:, None], -1, positions).argsort(1)
     rotations = take_poses(fit.alternative_rotations, order)
     translations = take_poses(fit.alternative_translations, order)
     best = fit.rotations.shape[1]
-    # A turned pose had a few ICP steps only: the new best one gets the refined poses' own.
     rotations[moved, :1], translations[moved, :1] = icp(
         observed[moved],
         templates.rows(moved),
