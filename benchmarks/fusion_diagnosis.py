@@ -4,7 +4,8 @@
         data=ycb data.root=../shared/ycb data.test_list=image_sets/real_val.txt]
 
 Runs the network on every test instance and the paper's fusion (``conf/ransac/paper.yaml``)
-on its votes, and prints per class and pooled:
+on its votes (weighed by the network's proposals with ``inference.ransac.proposal_gate=M``),
+and prints per class and pooled:
 
 - the votes: step 1's candidate points per object (median), the share of them within the
   fusion's inlier distance of a GT plane, the same share of all points, and the on-plane
@@ -29,7 +30,7 @@ from torchmetrics.functional.classification import binary_auroc
 
 from symlit.checkpoints import load_module
 from symlit.geometry import plane_match_errors
-from symlit.inference import candidate_points, fuse_planes
+from symlit.inference import candidate_points, fuse_planes, proposal_proximity
 from symlit.losses import onplane_targets, plane_distances
 from symlit.paths import CONFIG_DIR
 
@@ -62,6 +63,9 @@ def main() -> None:
             outputs = module(batch)
         points = batch["points"]
         confidence = torch.sigmoid(outputs["onplane_logits"].float())
+        if ransac.proposal_gate is not None:  # the votes weighed as the fusion weighs them
+            proposals = (outputs["proposal_normals"].float(), outputs["proposal_points"].float())
+            confidence = confidence * proposal_proximity(points, *proposals, ransac.proposal_gate)
         normals = outputs["normals"].float()
         candidates = candidate_points(confidence, ransac)
         fused = fuse_planes(points, confidence, normals, ransac, generator=generator)

@@ -16,7 +16,7 @@ from symlit.axis_fusion import AxisFusionConfig, fuse_axes
 from symlit.class_prior import TemplateCandidates, template_candidates
 from symlit.detections import FusedAxes, FusedPlanes
 from symlit.geometry import Templates, plane_from_normal_point, principal_planes
-from symlit.inference import RansacConfig, fuse_planes
+from symlit.inference import RansacConfig, fuse_planes, proposal_proximity
 from symlit.verification import (
     ORIGIN_SCORES,
     PRINCIPAL,
@@ -201,12 +201,25 @@ def _fuse_outputs(
     config: InferenceConfig,
     generator: torch.Generator | None,
 ) -> tuple[FusedPlanes, Tensor, Tensor]:
-    """The RANSAC planes of the outputs, and the on-plane probabilities and normals in the
-    points' dtype (the fusion measures millimetres: float32 under mixed precision too)."""
+    """The RANSAC planes of the outputs (their votes weighed by the proposals where
+    ``config.ransac.proposal_gate`` says so), and the on-plane probabilities and normals in
+    the points' dtype (the fusion measures millimetres: float32 under mixed precision too)."""
     onplane = torch.sigmoid(outputs["onplane_logits"].to(points.dtype))
     normals = outputs["normals"].to(points.dtype)
+    votes = onplane
+    gate = config.ransac.proposal_gate
+    if gate is not None:
+        if "proposal_normals" not in outputs or "proposal_points" not in outputs:
+            raise ValueError(
+                f"inference.ransac.proposal_gate={gate} needs a network with plane proposals "
+                "(model.net.plane_proposals > 0); set it to null"
+            )
+        proposals = [
+            outputs[key].to(points.dtype) for key in ("proposal_normals", "proposal_points")
+        ]
+        votes = onplane * proposal_proximity(points, *proposals, gate)
     return (
-        fuse_planes(points, onplane, normals, config.ransac, generator=generator),
+        fuse_planes(points, votes, normals, config.ransac, generator=generator),
         onplane,
         normals,
     )

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import math
+import re
+from dataclasses import replace
+
 import pytest
 import torch
 import torch.nn.functional as F
@@ -9,7 +13,8 @@ from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
 from symlit.geometry import normal_angle_deg
-from symlit.inference import RansacConfig, fuse_planes, refine_planes
+from symlit.inference import RansacConfig, fuse_planes, proposal_proximity, refine_planes
+from symlit.network_planes import InferenceConfig, detect_network
 from symlit.paths import CONFIG_DIR
 from symlit.testing import box_predictions
 
@@ -134,3 +139,52 @@ def test_confidence_is_the_covered_share_minus_the_authors_deviation_penalty():
     expected = 300 / 400 - config.deviation_penalty * l1 / 3
     assert float(planes.confidence[0, 0]) == pytest.approx(expected, abs=0.01)
     assert float(planes.points[0, 0, 2]) == pytest.approx(0.0, abs=1e-4)
+
+
+def test_proposal_proximity_is_one_on_a_proposal_and_falls_with_the_nearest_ones_distance():
+    points = torch.tensor([[[0.0, 0.0, 0.0], [0.002, 0.0, 0.0], [0.010, 0.0, 0.004]]])
+    normals = torch.tensor([[[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]])  # x = 0 and z = 0.004
+    centres = torch.tensor([[[0.0, 0.5, 0.0], [0.3, 0.0, 0.004]]])
+    proximity = proposal_proximity(points, normals, centres, 0.002)
+    expected = torch.tensor([[1.0, math.exp(-0.5), 1.0]])
+    torch.testing.assert_close(proximity, expected)
+
+
+def test_votes_weighed_by_a_proposal_find_the_mid_plane_where_a_face_outvotes_it():
+    """A box whose every point says on-plane with the x-plane's normal: the paper's fusion
+    puts the plane at one of the box's faces parallel to it (all of a face's points lie in
+    one slab); weighed by a proposal through the box's middle, at the middle."""
+    points, _, _, gt_normals, centre = box_predictions(1, 3000, 0.0, 0)
+    normal = gt_normals[:, 0]
+    normals = normal[:, None].expand_as(points).contiguous()
+    # Half the points above step 1's threshold (P > the mean of the largest and the mean).
+    half = torch.rand(points.shape[:2], generator=torch.Generator().manual_seed(1)) < 0.5
+    confidence = torch.where(half, 0.95, 0.85)
+
+    def offset(config: RansacConfig) -> float:
+        outputs = {
+            "onplane_logits": torch.logit(confidence),
+            "normals": normals,
+            "proposal_normals": normal[:, None],
+            "proposal_points": centre[:, None],
+        }
+        inference = InferenceConfig(ransac=config, verification=None, axes=None)
+        planes, _ = detect_network(points, outputs, None, None, inference, torch.Generator())
+        assert planes.mask[0].any()
+        best = int(torch.where(planes.mask[0], planes.confidence[0], -1.0).argmax())
+        return float(((planes.points[0, best] - centre[0]) * normal[0]).sum().abs())
+
+    assert abs(offset(ransac_config()) - 0.05) < 0.003  # the face at half the 10 cm side
+    assert offset(replace(ransac_config(), proposal_gate=0.002)) < 0.002
+
+
+def test_a_proposal_gate_without_proposals_is_refused_naming_the_key():
+    points, confidence, normals, _, _ = box_predictions(1, 200, 5.0, 0)
+    outputs = {"onplane_logits": torch.logit(confidence), "normals": normals}
+    inference = InferenceConfig(
+        ransac=replace(ransac_config(), proposal_gate=0.002), verification=None, axes=None
+    )
+    with pytest.raises(ValueError, match=re.escape("proposal_gate=0.002 needs a network")):
+        detect_network(points, outputs, None, None, inference)
+    with pytest.raises(ValueError, match=re.escape("proposal_gate must be null")):
+        replace(ransac_config(), proposal_gate=0.0)

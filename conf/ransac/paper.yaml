@@ -14,3 +14,4 @@ max_planes: 3
 refine_iterations: 3         # closed-form refits on the points near the plane
 refine_distance: 0.006       # m: points used by a refit
 normal_scale: 0.002          # m: weight of the predicted normals in the refit
+proposal_gate: null          # m: each point's P times exp(-d^2 / 2 gate^2), d to the nearest of the network's plane proposals (symlit's; null: the paper's)
