@@ -30,8 +30,9 @@ from torchmetrics.functional.classification import binary_auroc
 
 from symlit.checkpoints import load_module
 from symlit.geometry import plane_match_errors
-from symlit.inference import candidate_points, fuse_planes, proposal_proximity
+from symlit.inference import candidate_points, fuse_planes
 from symlit.losses import onplane_targets, plane_distances
+from symlit.network_planes import fusion_votes
 from symlit.paths import CONFIG_DIR
 
 FACE_DISTANCE = 0.005  # m: a plane this close to the cloud's end along its normal lies at a face
@@ -62,10 +63,7 @@ def main() -> None:
         with torch.no_grad():
             outputs = module(batch)
         points = batch["points"]
-        confidence = torch.sigmoid(outputs["onplane_logits"].float())
-        if ransac.proposal_gate is not None:  # the votes weighed as the fusion weighs them
-            proposals = (outputs["proposal_normals"].float(), outputs["proposal_points"].float())
-            confidence = confidence * proposal_proximity(points, *proposals, ransac.proposal_gate)
+        confidence = fusion_votes(points, outputs, ransac)  # as the fusion weighs them
         normals = outputs["normals"].float()
         candidates = candidate_points(confidence, ransac)
         fused = fuse_planes(points, confidence, normals, ransac, generator=generator)

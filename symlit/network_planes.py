@@ -195,29 +195,35 @@ def _verify(
     return (*verified, template)
 
 
+def fusion_votes(points: Tensor, outputs: Mapping[str, Tensor], config: RansacConfig) -> Tensor:
+    """(B, N) the on-plane probabilities the fusion's step 1 takes, in the points' dtype:
+    ``P``, weighed by the network's plane proposals where ``config.proposal_gate`` says so
+    (:func:`symlit.inference.proposal_proximity`)."""
+    onplane = torch.sigmoid(outputs["onplane_logits"].to(points.dtype))
+    gate = config.proposal_gate
+    if gate is None:
+        return onplane
+    if "proposal_normals" not in outputs or "proposal_points" not in outputs:
+        raise ValueError(
+            f"inference.ransac.proposal_gate={gate} needs a network with plane proposals "
+            "(model.net.plane_proposals > 0); set it to null"
+        )
+    proposals = [outputs[key].to(points.dtype) for key in ("proposal_normals", "proposal_points")]
+    return onplane * proposal_proximity(points, *proposals, gate)
+
+
 def _fuse_outputs(
     points: Tensor,
     outputs: Mapping[str, Tensor],
     config: InferenceConfig,
     generator: torch.Generator | None,
 ) -> tuple[FusedPlanes, Tensor, Tensor]:
-    """The RANSAC planes of the outputs (their votes weighed by the proposals where
-    ``config.ransac.proposal_gate`` says so), and the on-plane probabilities and normals in
-    the points' dtype (the fusion measures millimetres: float32 under mixed precision too)."""
+    """The RANSAC planes of the outputs (of :func:`fusion_votes`), and the on-plane
+    probabilities and normals in the points' dtype (the fusion measures millimetres:
+    float32 under mixed precision too)."""
     onplane = torch.sigmoid(outputs["onplane_logits"].to(points.dtype))
     normals = outputs["normals"].to(points.dtype)
-    votes = onplane
-    gate = config.ransac.proposal_gate
-    if gate is not None:
-        if "proposal_normals" not in outputs or "proposal_points" not in outputs:
-            raise ValueError(
-                f"inference.ransac.proposal_gate={gate} needs a network with plane proposals "
-                "(model.net.plane_proposals > 0); set it to null"
-            )
-        proposals = [
-            outputs[key].to(points.dtype) for key in ("proposal_normals", "proposal_points")
-        ]
-        votes = onplane * proposal_proximity(points, *proposals, gate)
+    votes = fusion_votes(points, outputs, config.ransac)
     return (
         fuse_planes(points, votes, normals, config.ransac, generator=generator),
         onplane,

@@ -365,11 +365,14 @@ def _inlier_share(
         return (distance <= config.inlier_distance).to(observed.dtype).mean(-1)
     batch, hypotheses, count = index.shape
     grid = templates.grid
-    column = min(footprint, grid.spacing.shape[-1]) - 1
-    spacing = grid.spacing[grid.table_rows, :, column]  # (B, T)
     flat = index.reshape(batch, -1)
-    reach = spacing.gather(1, flat).view(batch, hypotheses, count)
-    reach = reach.clamp_min(config.inlier_distance)
+    if grid.spacing.shape[-1] == 0:  # a model of one point: its footprint is the distance
+        reach = torch.full_like(distance, config.inlier_distance)
+    else:
+        column = min(footprint, grid.spacing.shape[-1]) - 1
+        spacing = grid.spacing[grid.table_rows, :, column]  # (B, T)
+        reach = spacing.gather(1, flat).view(batch, hypotheses, count)
+        reach = reach.clamp_min(config.inlier_distance)
     flat = flat[..., None].expand(-1, -1, 3)
     matched = templates.points.gather(1, flat).view(batch, hypotheses, count, 3)
     normals = templates.normals.gather(1, flat).view(batch, hypotheses, count, 3)
