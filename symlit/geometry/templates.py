@@ -173,14 +173,9 @@ class Templates:
             return value.to(device, cast)
 
         grid = self.grid
-        if grid is not None:
+        if grid is not None:  # integer tables keep their dtype: moved casts floats only
             grid = ModelGrid(
-                moved(grid.origin),
-                moved(grid.cell),
-                grid.index.to(device),
-                moved(grid.candidates),
-                grid.table_rows.to(device),
-                moved(grid.spacing),
+                **{field.name: moved(getattr(grid, field.name)) for field in fields(grid)}
             )
         return Templates(**{name: moved(value) for name, value in self.state().items()}, grid=grid)
 
@@ -196,18 +191,10 @@ class Templates:
     def state(self) -> dict[str, Tensor]:
         """The tensors by field name, without the grid, the axes and colours only where
         known (stored in checkpoints; ``Templates(**state)``)."""
-        state = {
-            "points": self.points,
-            "normals": self.normals,
-            "plane_normals": self.plane_normals,
-            "plane_points": self.plane_points,
-            "plane_mask": self.plane_mask,
-            "axis_directions": self.axis_directions,
-            "axis_points": self.axis_points,
-            "axis_mask": self.axis_mask,
-            "colours": self.colours,
+        values = {field.name: getattr(self, field.name) for field in fields(self)}
+        return {
+            name: value for name, value in values.items() if name != "grid" and value is not None
         }
-        return {name: value for name, value in state.items() if value is not None}
 
     def holds(self, state: dict[str, Tensor]) -> bool:
         """Whether these templates are ``state`` (:meth:`state`, e.g. from a checkpoint),
