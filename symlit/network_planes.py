@@ -199,7 +199,15 @@ def fusion_votes(points: Tensor, outputs: Mapping[str, Tensor], config: RansacCo
     """(B, N) the on-plane probabilities the fusion's step 1 takes, in the points' dtype:
     ``P``, weighed by the network's plane proposals where ``config.proposal_gate`` says so
     (:func:`symlit.inference.proposal_proximity`)."""
-    onplane = torch.sigmoid(outputs["onplane_logits"].to(points.dtype))
+    return _weighed_votes(
+        points, torch.sigmoid(outputs["onplane_logits"].to(points.dtype)), outputs, config
+    )
+
+
+def _weighed_votes(
+    points: Tensor, onplane: Tensor, outputs: Mapping[str, Tensor], config: RansacConfig
+) -> Tensor:
+    """:func:`fusion_votes` of the on-plane probabilities ``onplane`` (B, N)."""
     gate = config.proposal_gate
     if gate is None:
         return onplane
@@ -223,7 +231,7 @@ def _fuse_outputs(
     float32 under mixed precision too)."""
     onplane = torch.sigmoid(outputs["onplane_logits"].to(points.dtype))
     normals = outputs["normals"].to(points.dtype)
-    votes = fusion_votes(points, outputs, config.ransac)
+    votes = _weighed_votes(points, onplane, outputs, config.ransac)
     return (
         fuse_planes(points, votes, normals, config.ransac, generator=generator),
         onplane,

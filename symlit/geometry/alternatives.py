@@ -238,17 +238,27 @@ def promoted(
     rotations = take_poses(fit.alternative_rotations, order)
     translations = take_poses(fit.alternative_translations, order)
     best = fit.rotations.shape[1]
+    moved_templates = templates.rows(moved)
     rotations[moved, :1], translations[moved, :1] = icp(
         observed[moved],
-        templates.rows(moved),
+        moved_templates,
         rotations[moved, :1],
         translations[moved, :1],
         registration.iterations,
         registration,
     )
-    poses = (observed, templates, rotations[:, :best], translations[:, :best], depth, intrinsics)
-    inliers, violation, _ = score_poses(*poses, registration)
-    *_, new_ranking = score_poses(*poses, registration, footprint)
+    # Only the moved objects' poses changed: their registration poses are scored again by
+    # the registration's test, their new best pose by the alternatives' ranking.
+    view = (observed[moved], moved_templates)
+    window = (depth[moved], intrinsics[moved])
+    inliers, violation = fit.inliers.clone(), fit.violation.clone()
+    inliers[moved], violation[moved], _ = score_poses(
+        *view, rotations[moved, :best], translations[moved, :best], *window, registration
+    )
+    ranking = ranking.gather(1, order)
+    ranking[moved, :1] = score_poses(
+        *view, rotations[moved, :1], translations[moved, :1], *window, registration, footprint
+    )[2]
     return TemplateFit(
         rotations=rotations[:, :best],
         translations=translations[:, :best],
@@ -256,5 +266,5 @@ def promoted(
         violation=violation,
         alternative_rotations=rotations,
         alternative_translations=translations,
-        alternative_ranking=torch.cat([new_ranking[:, :1], ranking.gather(1, order)[:, 1:]], 1),
+        alternative_ranking=ranking,
     )
