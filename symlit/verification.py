@@ -7,7 +7,11 @@ Batched over objects ``B`` and candidates ``H`` (CPU or GPU). Per object:
    by point pairs whose normals mirror each other (the geometric baseline's hypotheses;
    normals estimated from the points themselves) and, where the object's class is known,
    the annotated planes of its model registered to the observed points (the class
-   prior: :func:`symlit.geometry.registration.fit_template`, a few poses each);
+   prior: :func:`symlit.geometry.registration.fit_template`, a few poses each); for an
+   object without posed model planes, each candidate also turned onto the nearest of the
+   most common directions of the object's surface normals, where one lies within
+   ``snap_angle`` (a box's mirror planes lie parallel to its faces:
+   :func:`symlit.geometry.snapped_planes`);
 2. each is refined on the observed points by a light symmetric fit
    (:func:`symlit.geometry.symmetric_fit`: the mirrored cloud is pulled onto the observed
    one) and, with ``keep_unrefined``, scored both as proposed and as fitted;
@@ -51,6 +55,8 @@ from symlit.geometry import (
     same_plane,
     select_planes,
     signed_distance,
+    snapped_planes,
+    surface_directions,
     symmetric_fit,
 )
 from symlit.geometry.sampling import random_subset
@@ -100,6 +106,11 @@ class VerificationConfig:
         min_pair_separation: ... at least this far apart, metres;
         cluster_angle: planes closer than this (degrees) ...
         cluster_distance: ... and this (metres) vote for one mode.
+        surface_directions: the candidates of an object without posed model planes are
+            also tried turned onto the nearest of this many most common directions of the
+            object's surface normals (:func:`symlit.geometry.surface_directions`; 0:
+            none) ...
+        snap_angle: ... within this, degrees.
         templates: the class prior, or None for none.
         calibration: the logistic model, ``bias`` and one weight per
             :class:`CandidateFeatures` field.
@@ -132,6 +143,8 @@ class VerificationConfig:
     min_pair_separation: float
     cluster_angle: float
     cluster_distance: float
+    surface_directions: int
+    snap_angle: float
     templates: TemplateConfig | None
     calibration: Mapping[str, float]
     merge_angle: float
@@ -148,6 +161,11 @@ class VerificationConfig:
             raise ValueError(
                 f"verification.calibration needs exactly the keys {sorted(expected)}, got "
                 f"{sorted(given)}"
+            )
+        if self.surface_directions < 0 or not 0 <= self.snap_angle <= 90:
+            raise ValueError(
+                "verification needs surface_directions >= 0 and snap_angle in 0..90 degrees, "
+                f"got {self.surface_directions} and {self.snap_angle}"
             )
         for name in ("scored_points", "fit_points"):
             if not 0 < getattr(self, name) <= self.evidence_points:
@@ -302,8 +320,10 @@ def verify_planes(
 
     Returns:
         the kept planes (``max_planes`` slots, best first); every scored candidate with
-        its confidence (the H given, then the mirror-pair modes; with ``keep_unrefined``
-        all of these as proposed, then as fitted); and their features.
+        its confidence (the H given, then the mirror-pair modes, then with
+        ``surface_directions``, where an object has no posed model planes, all of these
+        turned onto the surface directions; with
+        ``keep_unrefined`` all of these as proposed, then as fitted); and their features.
     """
     batch, count, _ = points.shape
     device, dtype = points.device, points.dtype
@@ -334,6 +354,18 @@ def verify_planes(
             name: torch.cat([score, torch.zeros_like(pairs[1], dtype=dtype)], 1)
             for name, score in origin_scores.items()
         }
+    # The turns serve the objects without posed model planes: where the class model is
+    # registered its planes are the view's, and the turns add nothing but time.
+    model = (sources == TEMPLATE) | (sources == TEMPLATE_LATER)
+    unposed = ~(candidate_mask & model).any(1, keepdim=True)
+    if config.surface_directions > 0 and bool(unposed.any()):
+        directions = surface_directions(normals, config.surface_directions, config.cluster_angle)
+        own = candidate_mask & ~model & unposed
+        turned, turned_mask = snapped_planes(planes, own, *directions, config.snap_angle)
+        planes = torch.cat([planes, turned], dim=1)
+        candidate_mask = torch.cat([candidate_mask, turned_mask], dim=1)
+        sources = sources.repeat(1, 2)
+        origin_scores = {name: score.repeat(1, 2) for name, score in origin_scores.items()}
     refined = torch.zeros_like(candidate_mask, dtype=dtype)
     if config.fit_radii:
         fitted = symmetric_fit(

@@ -28,6 +28,8 @@ from symlit.geometry import (
     select_planes,
     signed_distance,
     smallest_eigenvectors,
+    snapped_planes,
+    surface_directions,
     transform_points,
     visible_circumference,
     visible_points,
@@ -373,3 +375,42 @@ def test_plane_match_errors_of_a_tilted_and_shifted_plane():
     assert angles.shape == offsets.shape == (1, 1, 2)
     torch.testing.assert_close(angles[0, 0], torch.tensor([30.0, 90.0], dtype=torch.float64))
     torch.testing.assert_close(offsets[0, 0], torch.tensor([0.02, 0.0], dtype=torch.float64))
+
+
+def test_surface_directions_are_a_seen_boxs_face_normals_most_common_first():
+    """Three faces of a rotated box seen by 300, 200 and 100 points, their normals tilted
+    by about 3 degrees and signed at random: the modes are the face normals, in that order."""
+    generator = torch.Generator().manual_seed(0)
+    rotation = random_rotation(generator).float()
+    faces = rotation.T  # row k: face k's normal
+    counts = (300, 200, 100)
+    normals = torch.cat([faces[k].expand(count, 3) for k, count in enumerate(counts)])
+    normals = torch.nn.functional.normalize(
+        normals + 0.05 * torch.randn(normals.shape, generator=generator), dim=-1
+    )
+    signs = torch.randint(0, 2, (len(normals), 1), generator=generator) * 2 - 1
+    directions, found = surface_directions((normals * signs)[None], 3, 10.0)
+    assert found.all()
+    for k in range(3):
+        assert float(normal_angle_deg(directions[0, k], faces[k])) < 1.0
+
+
+def test_snapped_planes_turn_onto_the_nearest_direction_about_their_nearest_point():
+    """A plane 15 degrees off the x axis is turned onto it through the point of the plane
+    nearest the origin; one 40 degrees from every direction stays as it was."""
+    turn = math.radians(15.0)
+    near = plane_from_normal_point(
+        torch.tensor([math.cos(turn), math.sin(turn), 0.0]), torch.tensor([0.02, 0.0, 0.0])
+    )
+    far = plane_from_normal_point(
+        torch.nn.functional.normalize(torch.tensor([1.0, 1.0, 1.0]), dim=0), torch.zeros(3)
+    )
+    planes = torch.stack([near, far])[None]
+    directions = torch.eye(3)[None, :2]  # x and y
+    every = torch.ones(1, 2, dtype=torch.bool)
+    turned, kept = snapped_planes(planes, every, directions, every, 25.0)
+    assert kept.tolist() == [[True, False]]
+    _, point = plane_normal_point(near[None])
+    assert float(normal_angle_deg(turned[0, 0, :3], torch.tensor([1.0, 0.0, 0.0]))) < 1e-4
+    assert float(signed_distance(point, turned[0, :1]).abs()) < 1e-6  # through its point
+    torch.testing.assert_close(turned[0, 1], far)

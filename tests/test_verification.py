@@ -23,6 +23,7 @@ from symlit.testing import box_predictions
 from symlit.verification import (
     ORIGIN_SCORES,
     PROPOSAL,
+    TEMPLATE,
     TEMPLATE_CONSENSUS,
     VerificationConfig,
     calibrated_confidence,
@@ -165,8 +166,10 @@ def test_calibrated_confidence_is_higher_for_matching_candidates():
             candidates.append(torch.stack([tilted(plane, 30.0, 0.0), tilted(plane, 0.0, 0.03)]))
         candidates = torch.cat(candidates)
         _, scored, features = verify(points, window, camera, candidates, config)
+        real = scored.mask[0]  # the padded slots (modes and turns not found) score nothing
         confidence = calibrated_confidence(features, config.calibration)[0]
-        assert torch.allclose(confidence, scored.confidence[0])
+        assert torch.allclose(confidence[real], scored.confidence[0, real])
+        assert not scored.confidence[0, ~real].any()
         _, matched = match_planes(
             scored.normals,
             scored.points,
@@ -177,8 +180,8 @@ def test_calibrated_confidence_is_higher_for_matching_candidates():
             20.0,
             torch.tensor([0.01]),
         )
-        confidences.append(confidence)
-        labels.append(matched[0, :, 0])
+        confidences.append(confidence[real])
+        labels.append(matched[0, real, 0])
     confidence, label = torch.cat(confidences), torch.cat(labels)
     assert label.any() and (~label).any()
     # Ranking: the share of (matched, unmatched) pairs ordered right (the AUROC).
@@ -245,6 +248,13 @@ def test_a_calibration_without_every_feature_is_refused():
         VerificationConfig(**broken)
 
 
+@pytest.mark.parametrize(("key", "value"), [("surface_directions", -1), ("snap_angle", 120.0)])
+def test_surface_direction_settings_out_of_range_are_refused(key, value):
+    config = inference_config("default").verification
+    with pytest.raises(ValueError, match=key):
+        VerificationConfig(**{**config.__dict__, key: value})
+
+
 def test_the_class_prior_keeps_at_most_the_annotated_planes():
     limits = class_plane_limits([1, 3, 0], torch.tensor([1, 2, 3]))
     assert limits.tolist() == [1, 3, 0]
@@ -268,3 +278,40 @@ def test_every_inference_preset_builds_typed_configs_from_its_targets():
     # The registration ranks poses with the verification's own free-space margin.
     assert verification.templates.registration.free_space_margin == verification.free_space_margin
     assert inference_config("paper").verification is None
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_a_candidate_turned_onto_the_boxs_faces_recovers_its_tilted_plane(seed):
+    """The one candidate is the box's plane across its longest side tilted by 20 degrees:
+    turned onto the nearest common direction of the box's surface normals (its end faces
+    in view), it becomes the true plane, which the verification keeps first; the light
+    symmetric fit alone does not turn it that far."""
+    config = inference_config("default").verification
+    assert config.surface_directions > 0
+    points, window, camera, planes = box_view(seed)
+    true = planes[0]
+    candidates = tilted(true, 20.0, 0.0)[None]
+    settings = VerificationConfig(**{**config.__dict__, "pair_hypotheses": 0})
+    detected, _, _ = verify(points, window, camera, candidates, settings)
+    assert float(normal_angle_deg(detected.normals[0, 0], true[:3])) < 1.0
+    without = VerificationConfig(**{**settings.__dict__, "surface_directions": 0})
+    detected, _, _ = verify(points, window, camera, candidates, without)
+    assert float(normal_angle_deg(detected.normals[0, 0], true[:3])) > 10.0
+
+
+def test_an_object_with_posed_model_planes_gets_no_turned_candidates():
+    """The turns serve objects without their class model: with a posed model plane among
+    the candidates the verification scores as many candidates as without the turns."""
+    config = inference_config("default").verification
+    points, window, camera, planes = box_view(1)
+    candidates = torch.stack([planes[0], tilted(planes[1], 20.0, 0.0)])
+    without = VerificationConfig(**{**config.__dict__, "surface_directions": 0})
+    counts = {}
+    for name, sources in (("posed", [TEMPLATE, PROPOSAL]), ("unposed", [PROPOSAL, PROPOSAL])):
+        for settings in (config, without):
+            _, scored, _ = verify(
+                points, window, camera, candidates, settings, torch.tensor(sources)
+            )
+            counts[name, settings.surface_directions] = scored.mask.shape[1]
+    assert counts["posed", 3] == counts["posed", 0]
+    assert counts["unposed", 3] > counts["unposed", 0]

@@ -21,6 +21,8 @@ pair_normal_angle: 10.0      # deg: ... whose normals mirror each other this wel
 min_pair_separation: 0.01    # m: ... at least this far apart
 cluster_angle: 6.0           # deg and m: the same plane when voting for modes
 cluster_distance: 0.006
+surface_directions: 3        # the candidates also turned onto the nearest of this many most common surface-normal directions ...
+snap_angle: 45.0             # deg: ... within this (a box's mirror planes lie parallel to its faces)
 templates:                   # the class prior: the class's model registered to the view poses its planes (null: off)
   _target_: symlit.class_prior.TemplateConfig.from_settings
   points: 1000               # model points per class (drawn once; stored with the checkpoint; 300: real_val 0.965, renders 0.771 all-bin)

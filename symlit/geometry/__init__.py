@@ -51,6 +51,8 @@ from symlit.geometry.symmetry import (
     same_plane,
     same_plane_sets,
     select_planes,
+    snapped_planes,
+    surface_directions,
     symmetric_fit,
 )
 from symlit.geometry.templates import ModelGrid, Templates, model_grid
@@ -116,6 +118,8 @@ __all__ = [
     "sign_invariant_l1",
     "signed_distance",
     "smallest_eigenvectors",
+    "snapped_planes",
+    "surface_directions",
     "symmetric_fit",
     "transform_points",
     "uniform_rotations",

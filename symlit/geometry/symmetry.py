@@ -358,6 +358,53 @@ def plane_modes(
     return modes, found
 
 
+def surface_directions(
+    normals: Tensor, count: int, angle: float, valid: Tensor | None = None
+) -> tuple[Tensor, Tensor]:
+    """The ``count`` most common directions of each object's surface normals (sign-free
+    modes, :func:`plane_modes` of planes through the origin): a box's faces.
+
+    Args:
+        normals: (B, N, 3) unit surface normals; valid: optional (B, N) bool.
+        count: modes per object; angle: normals closer than this (degrees) vote for one.
+
+    Returns:
+        (B, count, 3) unit directions, most common first, and (B, count) bool, found.
+    """
+    if valid is None:
+        valid = torch.ones_like(normals[..., 0], dtype=torch.bool)
+    through_origin = torch.cat([normals, torch.zeros_like(normals[..., :1])], -1)
+    modes, found = plane_modes(through_origin, valid, count, angle, 1.0)
+    return modes[..., :3], found
+
+
+def snapped_planes(
+    planes: Tensor, valid: Tensor, directions: Tensor, found: Tensor, angle: float
+) -> tuple[Tensor, Tensor]:
+    """Each plane turned onto its nearest direction within ``angle`` degrees, about its
+    point nearest the origin (a box's mirror planes are parallel to its faces).
+
+    Args:
+        planes: (B, H, 4) unit-normal planes, object-centred; valid: (B, H) bool.
+        directions: (B, K, 3) unit directions; found: (B, K) bool, the real ones.
+
+    Returns:
+        (B, H, 4) the turned planes and (B, H) bool, those with a direction that near
+        (the others hold their plane unchanged).
+    """
+    normals = planes[..., :3]
+    cosine = (normals @ directions.transpose(1, 2)).abs()  # (B, H, K)
+    cosine = torch.where(found[:, None], cosine, torch.full_like(cosine, -1.0))
+    nearest, index = cosine.max(-1)
+    direction = directions.gather(1, index[..., None].expand(-1, -1, 3))
+    direction = direction * torch.sign((direction * normals).sum(-1, keepdim=True) + 1e-12)
+    # The plane n.x + d = 0 holds -d n; the turned plane m.x + d' = 0 through it: d' = d n.m.
+    offset = planes[..., 3:] * (direction * normals).sum(-1, keepdim=True)
+    turned = torch.cat([direction, offset], -1)
+    keep = valid & (nearest >= math.cos(math.radians(angle)))
+    return torch.where(keep[..., None], turned, planes), keep
+
+
 def mirror_correspondences(
     reflected: Tensor,
     reflected_normals: Tensor,
