@@ -11,6 +11,16 @@ from symlit.geometry.axes import (
 )
 from symlit.geometry.camera import backproject, project
 from symlit.geometry.neighbours import knn_indices, nearest_neighbours
+from symlit.geometry.plane_sets import (
+    distinct_plane_sets,
+    plane_consensus,
+    plane_modes,
+    same_plane,
+    same_plane_sets,
+    select_planes,
+    snapped_planes,
+    surface_directions,
+)
 from symlit.geometry.planes import (
     axis_angle_rotations,
     normal_angle_deg,
@@ -39,20 +49,12 @@ from symlit.geometry.registration import (
 )
 from symlit.geometry.symmetry import (
     MirrorEvidence,
-    distinct_plane_sets,
     estimate_normals,
     free_space_violations,
     mirror_correspondences,
     mirror_evidence,
     mirror_pair_planes,
-    plane_consensus,
-    plane_modes,
     principal_planes,
-    same_plane,
-    same_plane_sets,
-    select_planes,
-    snapped_planes,
-    surface_directions,
     symmetric_fit,
 )
 from symlit.geometry.templates import ModelGrid, Templates, model_grid

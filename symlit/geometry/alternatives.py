@@ -8,7 +8,7 @@ few ICP steps and ranked with the registration's refined poses
 footprint on its tangent plane, so that how densely a model is sampled does not rank its
 poses). The poses ranked about as well as the best one are what the view cannot tell
 apart; how many of them pose the same plane is that plane's consensus
-(:func:`symlit.geometry.symmetry.plane_consensus`). Batched over objects ``B``; camera
+(:func:`symlit.geometry.plane_sets.plane_consensus`). Batched over objects ``B``; camera
 frame, metres.
 """
 
@@ -171,7 +171,7 @@ def decided_by_colour(
         templates: one row per object, with colours; fit: their registration with its
             alternatives (:func:`with_alternatives`).
         same_planes: (B, A, A) whether two alternatives hold the same planes
-            (:func:`symlit.geometry.symmetry.same_plane_sets`).
+            (:func:`symlit.geometry.plane_sets.same_plane_sets`).
         depth: (B, S, S) depth windows, metres; intrinsics (B, 3, 3).
         registration: the registration's settings; consensus_margin and colour_margin as
             above (ranking score and correlation); footprint: the alternatives' ranking
