@@ -106,10 +106,10 @@ class VerificationConfig:
         min_pair_separation: ... at least this far apart, metres;
         cluster_angle: planes closer than this (degrees) ...
         cluster_distance: ... and this (metres) vote for one mode.
-        surface_directions: the candidates of an object without posed model planes are
-            also tried turned onto the nearest of this many most common directions of the
-            object's surface normals (:func:`symlit.geometry.surface_directions`; 0:
-            none) ...
+        surface_directions: the candidates of an object without posed model planes (and
+            with planes to keep, under the class prior) are also tried turned onto the
+            nearest of this many most common directions of the object's surface normals
+            (:func:`symlit.geometry.surface_directions`; 0: none) ...
         snap_angle: ... within this, degrees.
         templates: the class prior, or None for none.
         calibration: the logistic model, ``bias`` and one weight per
@@ -355,9 +355,13 @@ def verify_planes(
             for name, score in origin_scores.items()
         }
     # The turns serve the objects without posed model planes: where the class model is
-    # registered its planes are the view's, and the turns add nothing but time.
+    # registered its planes are the view's, and the turns add nothing but time (as for an
+    # object whose class keeps no plane).
+    limits = plane_limits if config.class_prior else None
     model = (sources == TEMPLATE) | (sources == TEMPLATE_LATER)
     unposed = ~(candidate_mask & model).any(1, keepdim=True)
+    if limits is not None:
+        unposed = unposed & (limits[:, None] > 0)
     if config.surface_directions > 0 and bool(unposed.any()):
         directions = surface_directions(normals, config.surface_directions, config.cluster_angle)
         own = candidate_mask & ~model & unposed
@@ -442,7 +446,6 @@ def verify_planes(
         confidence=confidence,
         mask=candidate_mask,
     )
-    limits = plane_limits if config.class_prior else None
     picks, kept = select_planes(
         planes,
         confidence,
