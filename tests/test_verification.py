@@ -96,7 +96,14 @@ def tilted(plane: torch.Tensor, degrees: float, shift: float) -> torch.Tensor:
 
 
 def verify(
-    points, window, camera, candidates, config: VerificationConfig, sources=None, scores=None
+    points,
+    window,
+    camera,
+    candidates,
+    config: VerificationConfig,
+    sources=None,
+    scores=None,
+    limits=None,
 ):
     """verify_planes on one object with uninformative network votes; the candidates
     (H, 4) are proposals without origin scores unless ``sources`` (H,) and ``scores``
@@ -120,6 +127,7 @@ def verify(
         camera[None],
         config,
         torch.Generator().manual_seed(0),
+        None if limits is None else torch.tensor([limits]),
     )
 
 
@@ -315,3 +323,8 @@ def test_an_object_with_posed_model_planes_gets_no_turned_candidates():
             counts[name, settings.surface_directions] = scored.mask.shape[1]
     assert counts["posed", 3] == counts["posed", 0]
     assert counts["unposed", 3] > counts["unposed", 0]
+    # Nor for an object whose class keeps no plane under the class prior.
+    assert config.class_prior
+    for limits, turned in ((0, False), (3, True)):
+        _, scored, _ = verify(points, window, camera, candidates, config, limits=limits)
+        assert (scored.mask.shape[1] > counts["unposed", 0]) == turned
