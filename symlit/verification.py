@@ -58,6 +58,7 @@ from symlit.geometry import (
     snapped_planes,
     surface_directions,
     symmetric_fit,
+    with_perpendicular,
 )
 from symlit.geometry.sampling import random_subset
 
@@ -109,7 +110,9 @@ class VerificationConfig:
         surface_directions: the candidates of an object without posed model planes (and
             with planes to keep, under the class prior) are also tried turned onto the
             nearest of this many most common directions of the object's surface normals
-            (:func:`symlit.geometry.surface_directions`; 0: none) ...
+            (:func:`symlit.geometry.surface_directions`; from 2, and the direction
+            perpendicular to the first two, :func:`symlit.geometry.with_perpendicular`;
+            0: none) ...
         snap_angle: ... within this, degrees.
         templates: the class prior, or None for none.
         calibration: the logistic model, ``bias`` and one weight per
@@ -364,6 +367,8 @@ def verify_planes(
         unposed = unposed & (limits[:, None] > 0)
     if config.surface_directions > 0 and bool(unposed.any()):
         directions = surface_directions(normals, config.surface_directions, config.cluster_angle)
+        if config.surface_directions >= 2:
+            directions = with_perpendicular(*directions)
         own = candidate_mask & ~model & unposed
         turned, turned_mask = snapped_planes(planes, own, *directions, config.snap_angle)
         planes = torch.cat([planes, turned], dim=1)

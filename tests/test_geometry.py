@@ -33,6 +33,7 @@ from symlit.geometry import (
     transform_points,
     visible_circumference,
     visible_points,
+    with_perpendicular,
 )
 
 
@@ -414,3 +415,17 @@ def test_snapped_planes_turn_onto_the_nearest_direction_about_their_nearest_poin
     assert float(normal_angle_deg(turned[0, 0, :3], torch.tensor([1.0, 0.0, 0.0]))) < 1e-4
     assert float(signed_distance(point, turned[0, :1]).abs()) < 1e-6  # through its point
     torch.testing.assert_close(turned[0, 1], far)
+
+
+def test_with_perpendicular_adds_the_direction_across_the_first_two():
+    """Two of a rotated box's face normals give its third; parallel or missing ones none."""
+    rotation = random_rotation(torch.Generator().manual_seed(3)).float()
+    faces = rotation.T
+    directions = torch.stack([faces[:2], torch.stack([faces[0], faces[0]])])  # (2, 2, 3)
+    found = torch.tensor([[True, True], [True, True]])
+    out, out_found = with_perpendicular(directions, found)
+    assert out.shape == (2, 3, 3) and out_found[:, :2].all()
+    assert float(normal_angle_deg(out[0, 2], faces[2])) < 1e-3
+    assert out_found[:, 2].tolist() == [True, False]
+    _, missing = with_perpendicular(directions[:1], torch.tensor([[True, False]]))
+    assert not missing[0, 2]

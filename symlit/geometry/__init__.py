@@ -20,6 +20,7 @@ from symlit.geometry.plane_sets import (
     select_planes,
     snapped_planes,
     surface_directions,
+    with_perpendicular,
 )
 from symlit.geometry.planes import (
     axis_angle_rotations,
@@ -128,4 +129,5 @@ __all__ = [
     "visible_circumference",
     "visible_points",
     "weighted_kabsch",
+    "with_perpendicular",
 ]

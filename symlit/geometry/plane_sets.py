@@ -242,6 +242,24 @@ def surface_directions(
     return modes[..., :3], found
 
 
+def with_perpendicular(directions: Tensor, found: Tensor) -> tuple[Tensor, Tensor]:
+    """``directions`` and, after them, the direction perpendicular to the first two (a
+    box's faces that the view does not show: its mirror planes are mutually perpendicular).
+
+    Args:
+        directions: (B, K, 3) unit directions, K >= 2; found: (B, K) bool.
+
+    Returns:
+        (B, K + 1, 3) and (B, K + 1) bool: the added one found where the first two are
+        and are not parallel.
+    """
+    across = torch.linalg.cross(directions[:, 0], directions[:, 1])
+    length = across.norm(dim=-1, keepdim=True)
+    added = found[:, 0] & found[:, 1] & (length[:, 0] > 1e-6)
+    across = across / length.clamp_min(1e-12)
+    return torch.cat([directions, across[:, None]], 1), torch.cat([found, added[:, None]], 1)
+
+
 def snapped_planes(
     planes: Tensor, valid: Tensor, directions: Tensor, found: Tensor, angle: float
 ) -> tuple[Tensor, Tensor]:
