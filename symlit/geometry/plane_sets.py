@@ -222,23 +222,20 @@ def plane_modes(
     return modes, found
 
 
-def surface_directions(
-    normals: Tensor, count: int, angle: float, valid: Tensor | None = None
-) -> tuple[Tensor, Tensor]:
+def surface_directions(normals: Tensor, count: int, angle: float) -> tuple[Tensor, Tensor]:
     """The ``count`` most common directions of each object's surface normals (sign-free
     modes, :func:`plane_modes` of planes through the origin): a box's faces.
 
     Args:
-        normals: (B, N, 3) unit surface normals; valid: optional (B, N) bool.
+        normals: (B, N, 3) unit surface normals.
         count: modes per object; angle: normals closer than this (degrees) vote for one.
 
     Returns:
         (B, count, 3) unit directions, most common first, and (B, count) bool, found.
     """
-    if valid is None:
-        valid = torch.ones_like(normals[..., 0], dtype=torch.bool)
+    every = torch.ones_like(normals[..., 0], dtype=torch.bool)
     through_origin = torch.cat([normals, torch.zeros_like(normals[..., :1])], -1)
-    modes, found = plane_modes(through_origin, valid, count, angle, 1.0)
+    modes, found = plane_modes(through_origin, every, count, angle, 1.0)
     return modes[..., :3], found
 
 
