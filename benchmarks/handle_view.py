@@ -12,7 +12,8 @@ the axis than the body's radius (the median distance) by ``--reach`` (8 mm). A h
 point is seen where it projects into the frame onto a pixel labelled with the class whose
 depth lies within 1 cm of the point's. The predictions are ``python -m symlit.evaluate``'s
 ``predictions.jsonl`` of the same split; a plane is wrong where its top-confidence plane
-is more than 20 degrees or 1 cm (d_th) off the annotated plane. Prints each instance and
+is off the annotated plane by more than Table 1's angle or first d_th (``conf/metric``: 20
+degrees, 1 cm; :func:`symlit.geometry.plane_match_errors`). Prints each instance and
 how many of the wrong ones show at least ``--seen`` (a quarter) of their handle: about
 half of a handle faces away from the camera in any view, so 0.25 is half its visible side.
 """
@@ -25,6 +26,8 @@ import math
 from pathlib import Path
 
 import numpy as np
+import torch
+from hydra import compose, initialize_config_dir
 
 from symlit.data.ycb import (
     read_classes,
@@ -34,10 +37,15 @@ from symlit.data.ycb import (
     read_symmetries,
     resolve_list,
 )
+from symlit.geometry import plane_match_errors
+from symlit.paths import CONFIG_DIR
 
 SAME_DEPTH = 0.01  # m: a projected handle point is the pixel's surface within this
-WRONG_ANGLE = 20.0  # deg and m: d_th, as Table 1
-WRONG_OFFSET = 0.01
+
+
+def _single(vector) -> torch.Tensor:
+    """(1, 1, 3) float64: one object's one plane vector, as plane_match_errors takes it."""
+    return torch.as_tensor(vector, dtype=torch.float64).view(1, 1, 3)
 
 
 def revolution_axis(points: np.ndarray, normal: np.ndarray, steps: int = 180) -> np.ndarray:
@@ -79,6 +87,9 @@ def main() -> None:
     parser.add_argument("--reach", type=float, default=0.008, help="m beyond the body's radius")
     parser.add_argument("--seen", type=float, default=0.25, help="share of the handle seen")
     args = parser.parse_args()
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        metric = compose("evaluate").metric
+    angle_limit, d_th = float(metric.angle_threshold), float(metric.distance_thresholds[0])
 
     root = Path(args.root)
     classes = read_classes(root / "classes.txt")
@@ -127,10 +138,12 @@ def main() -> None:
         planes = predicted[frame_id]
         if planes:
             top = max(planes, key=lambda plane: plane["confidence"])
-            cosine = min(1.0, abs(float(np.dot(top["normal"], normal))))
-            angle = math.degrees(math.acos(cosine))
-            offset = abs(float(np.dot(np.asarray(top["point"]) - point, normal)))
-            wrong = angle > WRONG_ANGLE or offset > WRONG_OFFSET
+
+            angles, offsets = plane_match_errors(
+                _single(top["normal"]), _single(top["point"]), _single(normal), _single(point)
+            )
+            angle, offset = float(angles), float(offsets)
+            wrong = angle > angle_limit or offset > d_th
             error = f"{angle:5.1f} deg {offset * 1000:5.1f} mm conf {top['confidence']:.2f}"
         else:
             wrong, error = True, "no plane"
