@@ -27,6 +27,7 @@ from symlit.verification import (
     TEMPLATE_LATER,
     CandidateFeatures,
     VerificationConfig,
+    frame_axes,
     verify_planes,
 )
 
@@ -250,14 +251,23 @@ def detect_network(
     templates: Templates | None = None,
     registration_generator: torch.Generator | None = None,
     colours: Tensor | None = None,
+    axis_generator: torch.Generator | None = None,
+    axis_prior: Tensor | None = None,
 ) -> tuple[FusedPlanes, FusedAxes | None]:
-    """The network's planes and axes (the arguments are :func:`verify_network_planes`').
+    """The network's planes and axes (the arguments are :func:`verify_network_planes`',
+    and ``axis_generator``: seeds the axis search apart from the planes, so that searching
+    axes leaves the planes as they are, None: ``generator``; ``axis_prior``: optional (B,)
+    bool, False where the object's class has no axis (:func:`class_axis_prior`), used
+    with ``config.verification.class_prior``).
 
     Planes: RANSAC fusion of the votes, then (unless ``config.verification`` is None)
     verification of every candidate. Axes: an object of a known class with templates
     registered (that know the axes) gets its class's annotated axis as posed by the best
     registration (or no axis, where the class has none); the others the fused votes of
-    the axis head (:func:`detect_network_axes`); None where neither gives any.
+    the axis head (:func:`detect_network_axes`), or, for a network without it, the axis
+    searched in the frame (``config.verification.axes``:
+    :func:`symlit.verification.frame_axes`; none for a class without an axis under the
+    class prior); None where none of these gives any.
     """
     head = detect_network_axes(points, outputs, config)
     if config.verification is None:
@@ -274,18 +284,51 @@ def detect_network(
         registration_generator,
         colours,
     )
-    if template is None or template.axes is None:
-        return detected, head
-    if head is None:
-        return detected, template.axes
-    known = template.mask.any(-1, keepdim=True) | template.axes.mask  # (B, 1)
-    prior, votes = template.axes, head
+    prior = None if template is None else template.axes
+    # An object whose class model is registered has its class's axis, or none.
+    known = None if prior is None else template.mask.any(-1, keepdim=True) | prior.mask  # (B, 1)
+    votes = head
+    if votes is None and config.verification.axes is not None:
+        searching = generator if axis_generator is None else axis_generator
+        skipped = known
+        if axis_prior is not None and config.verification.class_prior:
+            ruled_out = ~axis_prior[:, None]
+            skipped = ruled_out if skipped is None else skipped | ruled_out
+        votes = _searched_axes(points, depth, intrinsics, config, searching, skipped)
+    if prior is None:
+        return detected, votes
+    if votes is None:
+        return detected, prior
     return detected, FusedAxes(
         directions=torch.where(known[..., None], prior.directions, votes.directions),
         points=torch.where(known[..., None], prior.points, votes.points),
         confidence=torch.where(known, prior.confidence, votes.confidence),
         mask=torch.where(known, prior.mask, votes.mask),
     )
+
+
+def _searched_axes(
+    points: Tensor,
+    depth: Tensor,
+    intrinsics: Tensor,
+    config: InferenceConfig,
+    generator: torch.Generator | None,
+    skipped: Tensor | None,
+) -> FusedAxes:
+    """:func:`symlit.verification.frame_axes` of the objects not ``skipped`` (B, 1) (all
+    where None), no axis for the others."""
+    rows = torch.arange(points.shape[0], device=points.device)
+    if skipped is not None:
+        rows = rows[~skipped[:, 0]]
+    axes = FusedAxes.empty(points.shape[0], 1, device=points.device)
+    if len(rows) == 0:
+        return axes
+    found = frame_axes(points[rows], depth[rows], intrinsics[rows], config.verification, generator)
+    if len(rows) == points.shape[0]:
+        return found
+    for name in ("directions", "points", "confidence", "mask"):
+        getattr(axes, name)[rows] = getattr(found, name).to(getattr(axes, name).dtype)
+    return axes
 
 
 def detect_network_axes(
@@ -314,3 +357,14 @@ def class_plane_limits(planes_per_class: Sequence[int] | None, class_ids: Tensor
     table = torch.tensor([unlimited, *planes_per_class], device=class_ids.device)
     known = (class_ids >= 0) & (class_ids < len(table))
     return table[torch.where(known, class_ids, 0)]
+
+
+def class_axis_prior(axis_mask: Tensor | None, class_ids: Tensor) -> Tensor | None:
+    """(B,) bool, whether each object's class may have a rotation axis: False for a known
+    class whose annotation has none (``axis_mask`` (C + 1,), the class templates' rows,
+    row 0 the unknown class), True for class 0 and for an id the rows do not cover; None
+    where no table is known (templates stored before they held axes, or none)."""
+    if axis_mask is None:
+        return None
+    known = (class_ids > 0) & (class_ids < len(axis_mask))
+    return ~known | axis_mask.to(class_ids.device)[torch.where(known, class_ids, 0)]

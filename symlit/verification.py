@@ -32,6 +32,9 @@ Batched over objects ``B`` and candidates ``H`` (CPU or GPU). Per object:
    near-duplicate of it or oblique to it (a bounded object's reflective planes are
    mutually perpendicular), and, with the class prior, once the object has as many planes
    as its class has in the training annotation.
+
+An object no class model poses an axis for may get one searched in its frame
+(:func:`frame_axes`).
 """
 
 from __future__ import annotations
@@ -44,7 +47,7 @@ import torch
 from torch import Tensor
 
 from symlit.class_prior import TemplateConfig
-from symlit.detections import FusedPlanes
+from symlit.detections import FusedAxes, FusedPlanes
 from symlit.geometry import (
     estimate_normals,
     mirror_evidence,
@@ -60,6 +63,7 @@ from symlit.geometry import (
     symmetric_fit,
     with_perpendicular,
 )
+from symlit.geometry.axis_search import AxisSearchConfig, axis_hypotheses, score_axes
 from symlit.geometry.sampling import random_subset
 
 #: Where a candidate comes from (the ``sources`` codes of :func:`verify_planes`): the
@@ -115,6 +119,8 @@ class VerificationConfig:
             0: none) ...
         snap_angle: ... within this, degrees.
         templates: the class prior, or None for none.
+        axes: the rotation axis of an object no class model poses one for, searched in
+            the frame (:func:`frame_axes`), or None for none.
         calibration: the logistic model, ``bias`` and one weight per
             :class:`CandidateFeatures` field.
         merge_angle: kept planes closer than this (degrees) ...
@@ -149,6 +155,7 @@ class VerificationConfig:
     surface_directions: int
     snap_angle: float
     templates: TemplateConfig | None
+    axes: AxisSearchConfig | None
     calibration: Mapping[str, float]
     merge_angle: float
     merge_distance: float
@@ -471,3 +478,53 @@ def verify_planes(
         mask=kept,
     )
     return detected, scored, features
+
+
+def frame_axes(
+    points: Tensor,
+    depth: Tensor,
+    intrinsics: Tensor,
+    config: VerificationConfig,
+    generator: torch.Generator | None = None,
+) -> FusedAxes:
+    """Each object's rotation axis from its frame alone (``config.axes``; the search of
+    :mod:`symlit.geometry.axis_search`): hypotheses from the normal lines of
+    ``evidence_points`` of its points (normals estimated as for the planes), scored by
+    rotating the points about them and by how many of the normal lines meet them.
+
+    Args:
+        points: (B, N, 3) the objects' observed points, camera frame, metres.
+        depth: (B, S, S) depth windows, metres; intrinsics (B, 3, 3).
+        config: settings (``axes`` must be set).
+        generator: draws the point subsets (on the points' device).
+
+    Returns:
+        one axis slot per object (camera frame), masked where every hypothesis scores 0.
+    """
+    search = config.axes
+    if search is None:
+        raise ValueError("frame_axes needs verification.axes")
+    centroid = points.mean(dim=1)
+    keep = min(config.evidence_points, points.shape[1])
+    evidence_points, _ = random_subset(points - centroid[:, None], keep, generator)
+    normals, spacing = estimate_normals(evidence_points, min(config.neighbours, keep - 1))
+    hypotheses = axis_hypotheses(evidence_points, normals, search, generator)
+    match_distance = torch.clamp(config.match_spacing * spacing, min=config.min_match_distance)
+    # The subset is in random order: its first points are a random sample too.
+    sources = torch.arange(min(search.evidence_points, keep), device=points.device)
+    direction, point, confidence = score_axes(
+        evidence_points,
+        normals,
+        hypotheses,
+        search,
+        match_distance.to(points.dtype),
+        config.correspondence_angle,
+        sources.expand(points.shape[0], -1),
+        (centroid, depth, intrinsics, config.free_space_margin),
+    )
+    return FusedAxes(
+        directions=direction[:, None],
+        points=(point + centroid)[:, None],
+        confidence=confidence[:, None],
+        mask=(confidence > 0)[:, None],
+    )

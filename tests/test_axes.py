@@ -4,6 +4,7 @@ point-wise axis votes and the axis metric, on analytic cases."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import pytest
 import torch
@@ -23,9 +24,15 @@ from symlit.geometry import (
     project,
     rotate_about_axes,
 )
+from symlit.geometry.axis_search import AxisHypotheses, AxisSearchConfig, normal_line_share
 from symlit.losses import axis_feet
 from symlit.metrics import AxisPR
+from symlit.network_planes import class_axis_prior, detect_network
 from symlit.paths import CONFIG_DIR
+from symlit.testing import can_view
+from symlit.verification import VerificationConfig, frame_axes
+from tests.test_registration import uninformative_outputs
+from tests.test_verification import box_view, inference_config
 
 BASELINE: GeometricConfig = instantiate(OmegaConf.load(CONFIG_DIR / "baseline" / "geometric.yaml"))
 INTRINSICS = torch.tensor([[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]])
@@ -91,6 +98,11 @@ def camera_view(surface: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     index = seen.nonzero()[:, 0]
     points = backproject((index % 640).float(), (index // 640).float(), depth[index], INTRINSICS)
     return points, depth.view(480, 640)
+
+
+def verification_config() -> VerificationConfig:
+    """The default inference's verification (``conf/verification/default.yaml``)."""
+    return inference_config("default").verification
 
 
 def fusion_config(**changes) -> AxisFusionConfig:
@@ -278,3 +290,120 @@ def test_axis_metric_on_hand_built_cases():
     metric.update(gt_directions, gt_points, has_axis, points, torch.full((4,), math.nan), axes)
     assert metric.compute()["all"]["0.01"]["num_gt"] == 0
     assert int(metric.fp_hist.sum()) == 0
+
+
+def test_normal_lines_meet_a_solid_of_revolutions_axis_and_only_a_strip_of_a_boxs():
+    """The share of the normal lines that meet an axis: every line of a cylinder's side
+    meets its axis, few meet a line 1 cm off it; a box's sides meet the line through
+    its middle along its long edges only where they cross it (a strip 2 x 2 mm of the
+    8 and 6 cm sides: a twentieth), and its caps across the axis do not count."""
+    surface, normals = solid_of_revolution("cylinder", 3000, seed=4)
+    axis = torch.tensor([[[0.0, 0.0, 1.0]]])
+    on_axis = AxisHypotheses(
+        axis.expand(1, 2, 3), torch.tensor([[[0.0, 0.0, 0.0], [0.01, 0.0, 0.0]]])
+    )
+    share = normal_line_share(
+        surface[None], normals[None], on_axis, torch.tensor([0.003]), 0.002, 0.5
+    )
+    assert float(share[0, 0]) == 1.0 and float(share[0, 1]) < 0.2
+    box = box_surface(20_000, seed=4)
+    face = (box.abs() / torch.tensor([0.04, 0.03, 0.06])).argmax(-1)
+    box_normals = torch.nn.functional.one_hot(face, 3).float() * box.sign()
+    middle = AxisHypotheses(axis, torch.zeros(1, 1, 3))
+    share = normal_line_share(
+        box[None], box_normals[None], middle, torch.tensor([0.003]), 0.002, 0.5
+    )
+    sides = face != 2
+    strip = (box[sides, :2].abs().amin(-1) <= 0.002).float().mean()
+    torch.testing.assert_close(share[0, 0], strip, atol=1e-6, rtol=0)
+    assert float(share[0, 0]) < 0.1
+
+
+def test_frame_axes_find_a_seen_cans_axis_and_not_a_boxs():
+    """The verification's axis search, from the frame alone: a can seen from above its side
+    gets its axis (within 2 degrees, and 5 mm over its length: half of Table 1's 1 cm) with
+    a confidence above every axis it gives a box."""
+    settings = verification_config()
+    view = can_view(0.0)
+    generator = torch.Generator().manual_seed(0)
+    can = frame_axes(
+        view.points[None], view.depth_window[None], view.intrinsics[None], settings, generator
+    )
+    length = torch.tensor([[-0.05, 0.05]])
+    angle, distance = axis_match_errors(
+        can.directions,
+        can.points,
+        torch.tensor([[1.0, 0.0, 0.0]]),
+        torch.tensor([[0.0, 0.0, 0.6]]),
+        length,
+    )
+    assert bool(can.mask[0, 0]) and float(angle) < 2.0 and float(distance) < 0.005
+    boxes = [box_view(seed) for seed in range(3)]
+    found = frame_axes(
+        torch.stack([box[0] for box in boxes]),
+        torch.stack([box[1] for box in boxes]),
+        torch.stack([box[2] for box in boxes]),
+        settings,
+        generator,
+    )
+    assert float(found.confidence.max()) < float(can.confidence[0, 0])
+
+
+def test_the_axis_search_leaves_the_planes_of_the_next_batch_as_they_are():
+    """The search draws from a stream of its own: the planes of a second batch are those
+    of a run without it, as they would not be if it drew from the planes' stream."""
+    points, window, camera, _ = box_view(0, samples=150)
+    outputs = uninformative_outputs(len(points), 0)
+    config = inference_config("default")
+    unsearched = replace(config, verification=replace(config.verification, axes=None))
+
+    def second_batch(settings, own_stream: bool):
+        generator = torch.Generator().manual_seed(0)
+        axis_generator = torch.Generator().manual_seed(0) if own_stream else None
+        for _ in range(2):
+            planes, axes = detect_network(
+                points[None], outputs, window[None], camera[None], settings, generator,
+                axis_generator=axis_generator,
+            )  # fmt: skip
+        return planes, axes
+
+    alone, no_axes = second_batch(unsearched, True)
+    planes, axes = second_batch(config, True)
+    assert no_axes is None and axes is not None
+    torch.testing.assert_close(planes.normals, alone.normals)
+    torch.testing.assert_close(planes.confidence, alone.confidence)
+    shared, _ = second_batch(config, False)
+    assert not torch.equal(shared.confidence, alone.confidence)
+
+
+def test_the_class_prior_searches_no_axis_for_a_class_without_one():
+    """``class_axis_prior``: a known class whose annotation has no axis may have none;
+    class 0 (unknown) and an id past the table may. Under the class prior the search gives
+    such an object no axis and leaves the others as they were."""
+    table = torch.tensor([False, True, False])  # row 0 the unknown class
+    prior = class_axis_prior(table, torch.tensor([0, 1, 2, 7]))
+    assert prior.tolist() == [True, True, False, True]
+    assert class_axis_prior(None, torch.tensor([1])) is None
+    view = can_view(0.0)
+    config = inference_config("default")
+    outputs = uninformative_outputs(len(view.points), 0)
+
+    def axes_of(allowed: bool, settings=config):
+        return detect_network(
+            view.points[None], outputs, view.depth_window[None], view.intrinsics[None],
+            settings, torch.Generator().manual_seed(0),
+            axis_generator=torch.Generator().manual_seed(0),
+            axis_prior=torch.tensor([allowed]),
+        )[1]  # fmt: skip
+
+    allowed = axes_of(True)
+    assert bool(allowed.mask[0, 0]) and float(allowed.confidence[0, 0]) > 0
+    assert not bool(axes_of(False).mask.any())
+    without_prior = replace(config, verification=replace(config.verification, class_prior=False))
+    torch.testing.assert_close(axes_of(False, without_prior).points, allowed.points)
+
+
+def test_an_axis_search_without_rotations_is_refused_naming_the_key():
+    settings = {**verification_config().axes.__dict__, "rotation_steps": 1}
+    with pytest.raises(ValueError, match="rotation_steps must be at least 2, got 1"):
+        AxisSearchConfig(**settings)

@@ -19,6 +19,7 @@ from symlit.data.objects import ObjectLibrary
 from symlit.data.rgbd import read_rgbd_frame
 from symlit.data.ycb import DatasetError, read_camera
 from symlit.evaluate import evaluate
+from symlit.geometry import normal_angle_deg
 from symlit.paths import CONFIG_DIR
 from symlit.predict import predict
 
@@ -230,7 +231,8 @@ def test_the_class_library_of_data_root_gives_an_older_checkpoint_its_templates(
     """A checkpoint without class templates (as written before they held axes) predicts
     with those of ``data.root``'s class library, as evaluate scores it: each class with
     an annotated axis gets the posed axis; without the library, the network (no axis
-    head) gives none."""
+    head) gives the axes searched in the frame: the can's within 5 degrees of its posed
+    one."""
     layout = ["frames=image_sets/sample.txt", "views=[]"]
     rows = predict(
         compose_predict(
@@ -249,4 +251,7 @@ def test_the_class_library_of_data_root_gives_an_older_checkpoint_its_templates(
         )
     )
     assert [row["class_id"] for row in plain] == [row["class_id"] for row in rows]
-    assert not any(row.get("axes") for row in plain)
+    for posed, searched, known in zip(rows, plain, has_axis, strict=True):
+        if known:
+            first, second = (torch.tensor(row["axes"][0]["direction"]) for row in (posed, searched))
+            assert float(normal_angle_deg(first, second)) < 5.0

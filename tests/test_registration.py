@@ -506,24 +506,30 @@ def test_the_registered_template_poses_its_annotated_axis(seed):
 
 def test_network_axes_come_from_the_class_template_where_the_class_is_known():
     """With templates, a known class's axis is its posed annotated axis (none for a class
-    without one), whatever the votes; without templates or an axis head there are none."""
+    without one), whatever the votes; without templates, or with templates that do not know
+    the axes, and no axis head, the axis searched in the frame (none without
+    ``verification.axes``): for this box a line of little confidence."""
     points, window, camera, planes = box_view(0, samples=150)
     outputs = uninformative_outputs(len(points), 0)
     config = inference_config("default")
 
-    def axes_of(template):
+    def axes_of(template, settings=config):
         return detect_network(
-            points[None], outputs, window[None], camera[None], config,
+            points[None], outputs, window[None], camera[None], settings,
             torch.Generator().manual_seed(0), templates=template,
         )[1]  # fmt: skip
 
-    assert axes_of(None) is None  # no axis head, no templates
+    searched = axes_of(None)
+    assert float(searched.confidence.max()) < 0.1
+    unsearched = replace(config, verification=replace(config.verification, axes=None))
+    assert axes_of(None, unsearched) is None
     with_axis = axes_of(box_template(1000, with_axis=True))
     assert bool(with_axis.mask.all())
     assert float(normal_angle_deg(with_axis.directions[0, 0], planes[2, :3])) < 5.0
     assert not bool(axes_of(box_template(1000)).mask.any())  # a class without an axis
     unknown = replace(box_template(1000), axis_directions=None, axis_points=None, axis_mask=None)
-    assert axes_of(unknown) is None  # templates that do not know the axes
+    assert float(axes_of(unknown).confidence.max()) < 0.1
+    assert axes_of(unknown, unsearched) is None
 
 
 def test_the_verified_defaults_registration_does_not_depend_on_the_network():

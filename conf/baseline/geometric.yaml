@@ -25,10 +25,14 @@ merge_angle: 10.0            # deg and m: near-duplicate detections are merged
 merge_distance: 0.01
 orthogonal_tolerance: 10.0   # deg: kept planes are mutually perpendicular within this (90: off)
 max_planes: 3
-axes:                        # the rotation axis (symlit.baselines.geometric.AxisSearchConfig); null: planes only
+axes:                        # the rotation axis (symlit.geometry.axis_search.AxisSearchConfig); null: planes only
   hypotheses: 16             # random subsets proposing the line that best meets their normal lines
   subset_points: 48
   refine_iterations: 3       # refits on the points whose normal lines pass within ...
   inlier_residual: 0.004     # m: ... this of the axis
   evidence_points: 256       # points rotated to score an axis
   rotation_steps: 7          # rotations by multiples of 360 / 7 deg are tested
+  violation_weight: 5.0      # confidence = fit share - 5 x share rotated into seen free space, clipped to [0, 1]
+  min_informative: 0.2       # axes moving fewer than 20 % of the points score 0
+  line_residual: null        # no normal-line test (Ecins et al.'s score) ...
+  line_sine: 0.5             # (of the points 30 deg or more from the axis; unused without the test)

@@ -59,6 +59,18 @@ templates:                   # the class prior: the class's model registered to 
   whole_labels: true         # the registered classes' samples keep every labelled pixel whatever data.depth_gap the network
                              # was trained with (the shipped model on real_val: 1.000 all-bin against 0.987 cut, docs/results.md)
   free_space_margin: ${..free_space_margin}   # m: the verification's, for ranking the poses
+axes:                        # the rotation axis of an object no class model poses one for, searched in the frame (null: none):
+  _target_: symlit.geometry.axis_search.AxisSearchConfig
+  hypotheses: 16             # random subsets proposing the line that best meets their normal lines
+  subset_points: 48
+  refine_iterations: 3       # refits on the points whose normal lines pass within ...
+  inlier_residual: 0.004     # m: ... this of the axis
+  evidence_points: 256       # points rotated to score an axis
+  rotation_steps: 7          # rotations by multiples of 360 / 7 deg are tested
+  violation_weight: 0.5      # confidence = fit share - 0.5 x share rotated into seen free space, clipped to [0, 1], ...
+  min_informative: 0.2       # axes moving fewer than 20 % of the points score 0
+  line_residual: 0.002       # m: the confidence times the share of the points whose normal lines pass this close to the axis,
+  line_sine: 0.5             # of those whose normal is 30 deg or more from it (a surface of revolution: all; a box: a strip)
 # confidence = sigmoid(bias + sum w_k feature_k), fitted on the validation split of
 # experiment=ycb's renders for its checkpoint:
 #   python benchmarks/calibrate_verification.py --ckpt <experiment=ycb run>/checkpoints/best.ckpt \

@@ -20,11 +20,11 @@ behind the scene", IROS 2018), DESIGN.md section 4. No learning; per object:
 5. merge near-duplicates and planes oblique to a more confident one (see
    :func:`suppress_duplicates`), and keep the best ``max_planes``.
 
-Rotation axes (:func:`detect_axis`, ``axes`` of the config): every normal line of a surface
-of revolution meets its axis, so each hypothesis is the line that best meets the normal
-lines of a random subset of the points (:func:`symlit.geometry.axis_from_normal_lines`),
-refined on the points whose normal lines pass near it, and scored like the planes, with
-the points rotated about it instead of reflected (:func:`symlit.geometry.rotation_evidence`).
+Rotation axes (:func:`axis_of_cloud`, ``axes`` of the config): every normal line of a
+surface of revolution meets its axis, so each hypothesis is the line that best meets the
+normal lines of a random subset of the points, refined on the points whose normal lines
+pass near it, and scored like the planes, with the points rotated about it instead of
+reflected (:mod:`symlit.geometry.axis_search`).
 
 All computation is in a frame centred on the object's centroid, so that plane offsets and
 rotations are well conditioned; planes are returned in the camera frame. Every function
@@ -41,46 +41,15 @@ from torch import Tensor
 
 from symlit.detections import FusedAxes, FusedPlanes
 from symlit.geometry import (
-    axis_from_normal_lines,
     estimate_normals,
     mirror_evidence,
     mirror_pair_planes,
-    normal_line_residuals,
     plane_modes,
     principal_planes,
-    rotation_evidence,
     select_planes,
 )
 from symlit.geometry import symmetric_fit as geometry_symmetric_fit
-
-
-@dataclass(frozen=True)
-class AxisSearchConfig:
-    """The search for a rotation axis (``axes`` of ``conf/baseline/geometric.yaml``).
-
-    Attributes:
-        hypotheses: random subsets of the points, each proposing the line that best meets
-            their normal lines (one more hypothesis uses every point).
-        subset_points: points per subset.
-        refine_iterations: refits on the points whose normal lines pass within ...
-        inlier_residual: ... this of the axis (:func:`symlit.geometry.normal_line_residuals`),
-            metres.
-        evidence_points: points rotated to score an axis (a random subset).
-        rotation_steps: the rotations tested are the multiples of 360 / this (a prime
-            number of steps: a box's faces map onto each other by multiples of 90 degrees).
-    """
-
-    hypotheses: int
-    subset_points: int
-    refine_iterations: int
-    inlier_residual: float
-    evidence_points: int
-    rotation_steps: int
-
-    @property
-    def angles(self) -> list[float]:
-        """The rotation angles tested, degrees."""
-        return [360.0 * k / self.rotation_steps for k in range(1, self.rotation_steps)]
+from symlit.geometry.axis_search import AxisSearchConfig, axis_hypotheses, score_axes
 
 
 @dataclass(frozen=True)
@@ -403,49 +372,33 @@ def axis_of_cloud(
     Returns:
         :class:`FusedAxes` of one object and one slot: the best-scoring hypothesis, its
         point the one nearest the centroid (camera frame) and its confidence
-        ``clip(fit - violation_weight * violation, 0, 1)`` (0 with fewer informative points
-        than ``min_informative``); no axis where the cloud is None, the search is off or
-        every hypothesis scores 0.
+        (:func:`symlit.geometry.axis_search.score_axes`); no axis where the cloud is None,
+        the search is off or every hypothesis scores 0.
     """
     result = FusedAxes.empty(1, 1)
     search = config.axes
     if cloud is None or search is None:
         return result
     centred, normals = cloud.centred, cloud.normals
-    count = centred.shape[0]
-    subsets = torch.rand(search.hypotheses, count, generator=generator).argsort(dim=1)
-    weights = torch.zeros(search.hypotheses + 1, count)
-    weights[:-1].scatter_(1, subsets[:, : search.subset_points], 1.0)
-    weights[-1] = 1.0
-    directions, points = axis_from_normal_lines(centred[None], normals[None], weights[None])
-    for _ in range(search.refine_iterations):
-        residual = normal_line_residuals(centred[None], normals[None], points, directions)
-        weights = (residual <= search.inlier_residual).to(centred.dtype)
-        directions, points = axis_from_normal_lines(centred[None], normals[None], weights)
-    sources = torch.randperm(count, generator=generator)[: search.evidence_points]
+    hypotheses = axis_hypotheses(centred[None], normals[None], search, generator)
+    sources = torch.randperm(centred.shape[0], generator=generator)[: search.evidence_points]
     free_space = None
     if depth is not None and intrinsics is not None:
         free_space = (cloud.centroid[None], depth[None], intrinsics[None], config.free_space_margin)
-    evidence = rotation_evidence(
+    direction, point, confidence = score_axes(
         centred[None],
         normals[None],
-        points,
-        directions,
-        search.angles,
+        hypotheses,
+        search,
         match_distance(cloud.spacing, config),
         config.correspondence_angle,
-        free_space=free_space,
-        sources=sources[None],
+        sources[None],
+        free_space,
     )
-    confidence = (evidence.fit - config.violation_weight * evidence.violation).clamp(0.0, 1.0)
-    confidence = torch.where(
-        evidence.informative >= config.min_informative, confidence, torch.zeros_like(confidence)
-    )[0]
-    best = int(confidence.argmax())
-    if confidence[best] <= 0:
+    if confidence[0] <= 0:
         return result
-    result.directions[0, 0] = directions[0, best]
-    result.points[0, 0] = points[0, best] + cloud.centroid
-    result.confidence[0, 0] = confidence[best]
+    result.directions[0, 0] = direction[0]
+    result.points[0, 0] = point[0] + cloud.centroid
+    result.confidence[0, 0] = confidence[0]
     result.mask[0, 0] = True
     return result

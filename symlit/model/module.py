@@ -29,7 +29,12 @@ from symlit.losses import (
 )
 from symlit.metrics import AxisPR, BinnedAUROC, SymmetryPR, occlusion_keys
 from symlit.model.network import SymmetryNet
-from symlit.network_planes import InferenceConfig, class_plane_limits, detect_network
+from symlit.network_planes import (
+    InferenceConfig,
+    class_axis_prior,
+    class_plane_limits,
+    detect_network,
+)
 from symlit.verification import VerificationConfig
 
 log = logging.getLogger(__name__)
@@ -222,6 +227,7 @@ class SymmetryModule(L.LightningModule):
         self.prediction_seed = 0
         self._prediction_generator: torch.Generator | None = None
         self._registration_generator: torch.Generator | None = None
+        self._axis_generator: torch.Generator | None = None
 
     def forward(self, batch: dict[str, Any]) -> dict[str, Tensor]:
         return self.net(batch["points"], batch["rgb"], batch["choose"], batch["class_id"])
@@ -458,6 +464,9 @@ class SymmetryModule(L.LightningModule):
         # those of method=registration with the same seed, whatever the network outputs.
         self._registration_generator = torch.Generator(device=self.device)
         self._registration_generator.manual_seed(self.prediction_seed)
+        # So does the search of axes in the frame: the planes stay as they are without it.
+        self._axis_generator = torch.Generator(device=self.device)
+        self._axis_generator.manual_seed(self.prediction_seed)
 
     def predict_step(self, batch: dict[str, Any] | None, batch_idx: int) -> Detections | None:
         """The planes of a batch of instances (``self.inference``), or None for a batch
@@ -471,6 +480,7 @@ class SymmetryModule(L.LightningModule):
             self.inference,
             self._prediction_generator,
             self._registration_generator,
+            self._axis_generator,
         )
         return Detections.of_batch(batch, planes, axes)
 
@@ -481,6 +491,7 @@ class SymmetryModule(L.LightningModule):
         inference: InferenceConfig,
         generator: torch.Generator,
         registration_generator: torch.Generator | None = None,
+        axis_generator: torch.Generator | None = None,
     ) -> tuple[FusedPlanes, FusedAxes | None]:
         """The planes and axes of a batch from the network's ``outputs`` by ``inference``
         (:func:`symlit.network_planes.detect_network`), with this module's class priors
@@ -501,6 +512,11 @@ class SymmetryModule(L.LightningModule):
                 templates=templates,
                 registration_generator=registration_generator,
                 colours=colours,
+                axis_generator=axis_generator,
+                axis_prior=class_axis_prior(
+                    None if self.class_templates is None else self.class_templates.axis_mask,
+                    batch["class_id"],
+                ),
             )
 
     def templates_of(
