@@ -243,9 +243,9 @@ class Detector:
             )
         if self.module is not None and self.module.net.needs_class_ids and unknown:
             raise InputError(
-                f"class_ids: missing, and the heads of the network of ckpt_path="
-                f"{self.cfg.ckpt_path} are per class: give class_ids=[...] (the class id of "
-                "each mask value, in order)"
+                f"class_ids: missing, and the network of ckpt_path={self.cfg.ckpt_path} "
+                "takes each instance's class (per-class heads or a class embedding): give "
+                "class_ids=[...] (the class id of each mask value, in order)"
             )
         frames = self.cfg.get("frames")
         where = f"frames={frames}" if frames else "mask"
@@ -315,8 +315,8 @@ class Detector:
                 0 = background.
             intrinsics: ``[fx, fy, cx, cy]`` or the (3, 3) camera matrix, pixels.
             depth_scale: units per metre of a 16-bit depth.
-            class_ids: the class id of mask value k at position k - 1 (the shipped model's
-                heads are per class: YCB-Video's ids, ``classes.txt``).
+            class_ids: the class id of mask value k at position k - 1 (the shipped model
+                takes the class, by a class embedding: YCB-Video's ids, ``classes.txt``).
             frame_id: the frame's name in the result.
 
         Raises:
