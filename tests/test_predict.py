@@ -197,7 +197,7 @@ def bad_input(ycb_root: Path, tmp_path: Path, checkpoint: Path, case: str) -> li
         ("8-bit depth", ["depth.png", "16-bit", "uint8"]),
         ("depth in mm as floats", ["depth.npy", "metres"]),
         ("no intrinsics", ["intrinsics", "[fx, fy, cx, cy]"]),
-        ("no class ids", ["per class", "class_ids="]),
+        ("no class ids", ["takes each instance's class", "class_ids="]),
     ],
 )
 def test_bad_input_is_named_before_any_work(ycb_root, tmp_path, checkpoint, case, expected):
