@@ -7,7 +7,7 @@ frame (:mod:`symlit.verification`), and the axes. Batched over objects ``B``.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import torch
 from torch import Tensor
@@ -326,8 +326,9 @@ def _searched_axes(
     found = frame_axes(points[rows], depth[rows], intrinsics[rows], config.verification, generator)
     if len(rows) == points.shape[0]:
         return found
-    for name in ("directions", "points", "confidence", "mask"):
-        getattr(axes, name)[rows] = getattr(found, name).to(getattr(axes, name).dtype)
+    for field in fields(FusedAxes):
+        slots = getattr(axes, field.name)
+        slots[rows] = getattr(found, field.name).to(slots.dtype)
     return axes
 
 
