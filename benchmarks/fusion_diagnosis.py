@@ -4,8 +4,7 @@
         data=ycb data.root=../shared/ycb data.test_list=image_sets/real_val.txt]
 
 Runs the network on every test instance and the paper's fusion (``conf/ransac/paper.yaml``)
-on its votes (weighed by the network's proposals with ``inference.ransac.proposal_gate=M``),
-and prints per class and pooled:
+on its votes, and prints per class and pooled:
 
 - the votes: step 1's candidate points per object (median), the share of them within the
   fusion's inlier distance of a GT plane, the same share of all points, and the on-plane
@@ -32,7 +31,6 @@ from symlit.checkpoints import load_module
 from symlit.geometry import plane_match_errors
 from symlit.inference import candidate_points, fuse_planes
 from symlit.losses import onplane_targets, plane_distances
-from symlit.network_planes import fusion_votes
 from symlit.paths import CONFIG_DIR
 
 FACE_DISTANCE = 0.005  # m: a plane this close to the cloud's end along its normal lies at a face
@@ -63,7 +61,7 @@ def main() -> None:
         with torch.no_grad():
             outputs = module(batch)
         points = batch["points"]
-        confidence = fusion_votes(points, outputs, ransac)  # as the fusion weighs them
+        confidence = torch.sigmoid(outputs["onplane_logits"].float())
         normals = outputs["normals"].float()
         candidates = candidate_points(confidence, ransac)
         fused = fuse_planes(points, confidence, normals, ransac, generator=generator)

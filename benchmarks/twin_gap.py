@@ -139,7 +139,7 @@ def main() -> None:
                         f"data.test_list=image_sets/{Path(args.list).name}",
                         "metrics=[]",
                     ]
-                    table = evaluate(args.ckpt, [*data, *overrides, f"seed={seed}"], out)
+                    table, _ = evaluate(args.ckpt, [*data, *overrides, f"seed={seed}"], out)
                     figures = {b: table[b]["pxr"] for b in BINS}
                     rows.setdefault((name, mode), []).append(figures)
                     print(f"{name} / {mode} / seed {seed}: {figures}", flush=True)

@@ -20,10 +20,6 @@ the plane through itself with its predicted normal; per object and per round:
 Rounds repeat while at least ``min_points`` points remain, up to ``max_planes`` planes; a
 plane with fewer than ``min_votes`` votes is dropped (a fit to a handful of points covers
 them trivially and would score high).
-
-Beyond the paper (``proposal_gate``): a network that regresses whole planes may weigh its
-votes by them, each point's ``P`` times its proximity to the nearest proposal
-(:func:`proposal_proximity`), before step 1.
 """
 
 from __future__ import annotations
@@ -56,13 +52,6 @@ class RansacConfig:
     refine_iterations: int
     refine_distance: float
     normal_scale: float
-    proposal_gate: float | None
-
-    def __post_init__(self) -> None:
-        if self.proposal_gate is not None and not self.proposal_gate > 0:
-            raise ValueError(
-                f"ransac.proposal_gate must be null or a distance > 0 (m), got {self.proposal_gate}"
-            )
 
 
 def _plane_distance(points: Tensor, normals: Tensor, centres: Tensor) -> Tensor:
@@ -93,7 +82,10 @@ def refine_planes(
     still fixed by the predicted normals. Since ``sin^2 = 1 - (n . n_i)^2``, the minimiser is
     the smallest eigenvector of ``A - s^2 M`` (``A`` the scatter of the points about their
     centroid ``c``, ``M`` that of the normals). The fit is repeated with the points near the
-    refined plane.
+    refined plane. Where a plane cuts a flat face, its votes within ``refine_distance`` ``w``
+    form a band on the face: their scatter along the plane's normal is ``w^2 / 3`` per point,
+    along the face's normal about 0, so ``s`` must exceed ``w / sqrt(3)`` or the fit turns to
+    the face's normal.
 
     Args:
         points: (B, N, 3), metres.
@@ -123,25 +115,6 @@ def refine_planes(
         plane_normal = torch.where(usable, fitted, plane_normal)
         plane_point = torch.where(usable, centroid, plane_point)
     return plane_normal, plane_point
-
-
-def proposal_proximity(
-    points: Tensor, proposal_normals: Tensor, proposal_points: Tensor, scale: float
-) -> Tensor:
-    """How near each point lies to the nearest of its object's plane proposals,
-    ``exp(-d^2 / (2 scale^2))`` of that distance ``d``: 1 on a proposal, 0.61 at ``scale``.
-
-    Args:
-        points: (B, N, 3), metres.
-        proposal_normals: (B, P, 3) unit normals; proposal_points: (B, P, 3) a point on
-            each, metres.
-        scale: metres.
-
-    Returns:
-        (B, N) in (0, 1].
-    """
-    distance = _plane_distance(points, proposal_normals, proposal_points).amin(1)  # (B, N)
-    return torch.exp(-0.5 * (distance / scale).square())
 
 
 def candidate_points(

@@ -16,7 +16,7 @@ from symlit.axis_fusion import AxisFusionConfig, fuse_axes
 from symlit.class_prior import TemplateCandidates, template_candidates
 from symlit.detections import FusedAxes, FusedPlanes
 from symlit.geometry import Templates, plane_from_normal_point, principal_planes
-from symlit.inference import RansacConfig, fuse_planes, proposal_proximity
+from symlit.inference import RansacConfig, fuse_planes
 from symlit.verification import (
     ORIGIN_SCORES,
     PRINCIPAL,
@@ -196,45 +196,18 @@ def _verify(
     return (*verified, template)
 
 
-def fusion_votes(points: Tensor, outputs: Mapping[str, Tensor], config: RansacConfig) -> Tensor:
-    """(B, N) the on-plane probabilities the fusion's step 1 takes, in the points' dtype:
-    ``P``, weighed by the network's plane proposals where ``config.proposal_gate`` says so
-    (:func:`symlit.inference.proposal_proximity`)."""
-    return _weighed_votes(
-        points, torch.sigmoid(outputs["onplane_logits"].to(points.dtype)), outputs, config
-    )
-
-
-def _weighed_votes(
-    points: Tensor, onplane: Tensor, outputs: Mapping[str, Tensor], config: RansacConfig
-) -> Tensor:
-    """:func:`fusion_votes` of the on-plane probabilities ``onplane`` (B, N)."""
-    gate = config.proposal_gate
-    if gate is None:
-        return onplane
-    if "proposal_normals" not in outputs or "proposal_points" not in outputs:
-        raise ValueError(
-            f"inference.ransac.proposal_gate={gate} needs a network with plane proposals "
-            "(model.net.plane_proposals > 0); set it to null"
-        )
-    proposals = [outputs[key].to(points.dtype) for key in ("proposal_normals", "proposal_points")]
-    return onplane * proposal_proximity(points, *proposals, gate)
-
-
 def _fuse_outputs(
     points: Tensor,
     outputs: Mapping[str, Tensor],
     config: InferenceConfig,
     generator: torch.Generator | None,
 ) -> tuple[FusedPlanes, Tensor, Tensor]:
-    """The RANSAC planes of the outputs (of :func:`fusion_votes`), and the on-plane
-    probabilities and normals in the points' dtype (the fusion measures millimetres:
-    float32 under mixed precision too)."""
+    """The RANSAC planes of the outputs, and the on-plane probabilities and normals in the
+    points' dtype (the fusion measures millimetres: float32 under mixed precision too)."""
     onplane = torch.sigmoid(outputs["onplane_logits"].to(points.dtype))
     normals = outputs["normals"].to(points.dtype)
-    votes = _weighed_votes(points, onplane, outputs, config.ransac)
     return (
-        fuse_planes(points, votes, normals, config.ransac, generator=generator),
+        fuse_planes(points, onplane, normals, config.ransac, generator=generator),
         onplane,
         normals,
     )

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import replace
 
 import pytest
@@ -13,8 +12,7 @@ from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 
 from symlit.geometry import normal_angle_deg
-from symlit.inference import RansacConfig, fuse_planes, proposal_proximity, refine_planes
-from symlit.network_planes import InferenceConfig, detect_network
+from symlit.inference import RansacConfig, fuse_planes, refine_planes
 from symlit.paths import CONFIG_DIR
 from symlit.testing import box_predictions
 
@@ -107,6 +105,28 @@ def test_refinement_fixes_collinear_votes_with_the_normals():
     assert abs(float(point[0, 0])) < 1e-4
 
 
+def test_refinement_keeps_the_plane_of_a_band_of_votes_across_a_flat_face():
+    """Votes within the refit's distance of a plane that cuts a flat face form a band on the
+    face, spread along the plane's normal and not at all along the face's: the configured
+    normal weight keeps the plane; one below refine_distance / sqrt(3) turns it onto the face."""
+    config = ransac_config()
+    generator = torch.Generator().manual_seed(0)
+    across = (torch.rand(400, generator=generator) - 0.5) * 0.02  # x: 1 cm either side
+    along = (torch.rand(400, generator=generator) - 0.5) * 0.1
+    points = torch.stack([across, along, torch.full((400,), 0.8)], -1)[None]  # the face z = 0.8
+    true_normal = torch.tensor([1.0, 0.0, 0.0])
+    normals = true_normal.expand(1, 400, 3).clone()
+    members = torch.ones(1, 400, dtype=torch.bool)
+    start = true_normal[None].clone()
+    centre = torch.tensor([[0.0, 0.0, 0.8]])
+    refined, point = refine_planes(points, normals, members, start, centre, config)
+    assert float(normal_angle_deg(refined[0], true_normal)) < 1.0
+    assert abs(float(point[0, 0])) < 1e-3
+    light = replace(config, normal_scale=0.5 * config.refine_distance / math.sqrt(3))
+    turned, _ = refine_planes(points, normals, members, start, centre, light)
+    assert float(normal_angle_deg(turned[0], torch.tensor([0.0, 0.0, 1.0]))) < 1.0
+
+
 def test_fusion_is_seeded():
     config = ransac_config()
     points, confidence, normals, _, _ = box_predictions(3, 800, 10.0, 3)
@@ -124,8 +144,9 @@ def test_confidence_is_the_covered_share_minus_the_authors_deviation_penalty():
     # 300 votes on the plane z = 0 and 100 on a parallel sheet 2 cm away, every normal
     # tilted 0.1 rad from z (100 points of low P, far off, only lower the threshold): the
     # plane covers 3/4 of Vote(C), and the authors' penalty is 4.5 times the mean absolute
-    # component difference (the L1 distance / 3) over Vote(C).
-    config = ransac_config()
+    # component difference (the L1 distance / 3) over Vote(C). The refit weighs the points
+    # alone here (normal_scale 0), so that the plane is z = 0 whatever the normals say.
+    config = replace(ransac_config(), normal_scale=0.0)
     generator = torch.Generator().manual_seed(0)
     spread = torch.rand(500, 2, generator=generator) * 0.06
     heights = torch.cat([torch.zeros(300), torch.full((100,), 0.02), torch.full((100,), 0.5)])
@@ -139,52 +160,3 @@ def test_confidence_is_the_covered_share_minus_the_authors_deviation_penalty():
     expected = 300 / 400 - config.deviation_penalty * l1 / 3
     assert float(planes.confidence[0, 0]) == pytest.approx(expected, abs=0.01)
     assert float(planes.points[0, 0, 2]) == pytest.approx(0.0, abs=1e-4)
-
-
-def test_proposal_proximity_is_one_on_a_proposal_and_falls_with_the_nearest_ones_distance():
-    points = torch.tensor([[[0.0, 0.0, 0.0], [0.002, 0.0, 0.0], [0.010, 0.0, 0.004]]])
-    normals = torch.tensor([[[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]])  # x = 0 and z = 0.004
-    centres = torch.tensor([[[0.0, 0.5, 0.0], [0.3, 0.0, 0.004]]])
-    proximity = proposal_proximity(points, normals, centres, 0.002)
-    expected = torch.tensor([[1.0, math.exp(-0.5), 1.0]])
-    torch.testing.assert_close(proximity, expected)
-
-
-def test_votes_weighed_by_a_proposal_find_the_mid_plane_where_a_face_outvotes_it():
-    """A box whose every point says on-plane with the x-plane's normal: the paper's fusion
-    puts the plane at one of the box's faces parallel to it (all of a face's points lie in
-    one slab); weighed by a proposal through the box's middle, at the middle."""
-    points, _, _, gt_normals, centre = box_predictions(1, 3000, 0.0, 0)
-    normal = gt_normals[:, 0]
-    normals = normal[:, None].expand_as(points).contiguous()
-    # Half the points above step 1's threshold (P > the mean of the largest and the mean).
-    half = torch.rand(points.shape[:2], generator=torch.Generator().manual_seed(1)) < 0.5
-    confidence = torch.where(half, 0.95, 0.85)
-
-    def offset(config: RansacConfig) -> float:
-        outputs = {
-            "onplane_logits": torch.logit(confidence),
-            "normals": normals,
-            "proposal_normals": normal[:, None],
-            "proposal_points": centre[:, None],
-        }
-        inference = InferenceConfig(ransac=config, verification=None, axes=None)
-        planes, _ = detect_network(points, outputs, None, None, inference, torch.Generator())
-        assert planes.mask[0].any()
-        best = int(torch.where(planes.mask[0], planes.confidence[0], -1.0).argmax())
-        return float(((planes.points[0, best] - centre[0]) * normal[0]).sum().abs())
-
-    assert abs(offset(ransac_config()) - 0.05) < 0.003  # the face at half the 10 cm side
-    assert offset(replace(ransac_config(), proposal_gate=0.002)) < 0.002
-
-
-def test_a_proposal_gate_without_proposals_is_refused_naming_the_key():
-    points, confidence, normals, _, _ = box_predictions(1, 200, 5.0, 0)
-    outputs = {"onplane_logits": torch.logit(confidence), "normals": normals}
-    inference = InferenceConfig(
-        ransac=replace(ransac_config(), proposal_gate=0.002), verification=None, axes=None
-    )
-    with pytest.raises(ValueError, match=re.escape("proposal_gate=0.002 needs a network")):
-        detect_network(points, outputs, None, None, inference)
-    with pytest.raises(ValueError, match=re.escape("proposal_gate must be null")):
-        replace(ransac_config(), proposal_gate=0.0)

@@ -11,7 +11,8 @@ deviation_penalty: 4.5       # confidence = covered share of Vote(C) - 4.5 x mea
 min_points: 20               # stop below this many candidate points
 min_votes: 10                # drop a plane with fewer votes (symlit's addition)
 max_planes: 3
-refine_iterations: 3         # closed-form refits on the points near the plane
-refine_distance: 0.006       # m: points used by a refit
-normal_scale: 0.002          # m: weight of the predicted normals in the refit
-proposal_gate: null          # m: each point's P times exp(-d^2 / 2 gate^2), d to the nearest of the network's plane proposals (symlit's; null: the paper's)
+refine_iterations: 3         # step 3's iterative optimiser, which the paper leaves open (symlit's): closed-form refits on the votes ...
+refine_distance: 0.004       # m: ... this near the plane ...
+normal_scale: 0.01           # m: ... and the weight of their predicted normals in it, above refine_distance / sqrt(3): a band of
+                             # votes across a flat face spreads that much along the plane's normal (at 2 mm the refit turned to the
+                             # face's normal: the paper's fusion 0.201 on real_val against 0.593, docs/results.md)
