@@ -35,8 +35,8 @@ from symlit.geometry import sign_invariant_l1
 
 @dataclass(frozen=True)
 class RansacConfig:
-    """Thresholds of the fusion (the values, the paper's authors', live in
-    ``conf/inference/ransac.yaml``; see the module docstring)."""
+    """Thresholds of the fusion (the values live in ``conf/ransac/paper.yaml``: the paper
+    authors' and, for the refit the paper leaves open, symlit's; see the module docstring)."""
 
     confidence_floor: float
     confidence_mix: float
