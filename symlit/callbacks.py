@@ -23,6 +23,7 @@ import lightning as L
 from lightning.pytorch.callbacks import ProgressBar
 
 from symlit.errors import ConfigError
+from symlit.progress import ProgressLog
 
 log = logging.getLogger(__name__)
 
@@ -177,7 +178,9 @@ class StageSwitch(L.Callback):
 
 
 class EpochLog(ProgressBar):
-    """One line per epoch with the logged metrics: progress without a terminal.
+    """Progress without a terminal: a line now and then within each training epoch and
+    prediction (:class:`symlit.progress.ProgressLog`), and one per epoch with the logged
+    metrics.
 
     A :class:`ProgressBar`, so that Lightning adds no bar of its own.
     """
@@ -185,12 +188,34 @@ class EpochLog(ProgressBar):
     def __init__(self) -> None:
         super().__init__()
         self._enabled = True
+        self._log: ProgressLog | None = None
 
     def disable(self) -> None:
         self._enabled = False
 
     def enable(self) -> None:
         self._enabled = True
+
+    def _start(self, trainer: L.Trainer, description: str, total: float) -> None:
+        shown = self._enabled and trainer.is_global_zero
+        known = int(total) if math.isfinite(total) else None
+        self._log = ProgressLog(description, known) if shown else None
+
+    def _step(self) -> None:
+        if self._log is not None:
+            self._log.step()
+
+    def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self._start(trainer, f"epoch {trainer.current_epoch}", trainer.num_training_batches)
+
+    def on_train_batch_end(self, trainer: L.Trainer, *args: Any) -> None:
+        self._step()
+
+    def on_predict_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self._start(trainer, "Predicting", sum(trainer.num_predict_batches))
+
+    def on_predict_batch_end(self, trainer: L.Trainer, *args: Any) -> None:
+        self._step()
 
     def on_validation_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         if trainer.sanity_checking or not trainer.is_global_zero or not self._enabled:

@@ -25,7 +25,6 @@ from typing import Protocol
 
 import lightning as L
 import torch
-from rich.progress import track
 from torch import Tensor
 from torch.utils.data import DataLoader
 
@@ -35,6 +34,7 @@ from symlit.baselines.geometric import (
     planes_of_cloud,
     prepare_cloud,
 )
+from symlit.callbacks import progress_bar
 from symlit.class_prior import TemplateCandidates, TemplateConfig, template_candidates
 from symlit.data.collate import point_grey
 from symlit.data.objects import ObjectLibrary
@@ -46,6 +46,7 @@ from symlit.geometry import Templates
 from symlit.model.module import SymmetryModule
 from symlit.network_planes import InferenceConfig
 from symlit.predictions import RowEntries, RowKey, entries_from_json, entries_of, has_axes
+from symlit.progress import with_progress
 
 
 class PlanePredictor(Protocol):
@@ -116,7 +117,7 @@ class GeometricPredictor:
         return planes, axis_of_cloud(cloud, self.config, depth, intrinsics, generator)
 
     def detect(self, loader: DataLoader) -> Iterator[Detections]:
-        for batch in track(loader, description="Geometric baseline", transient=True):
+        for batch in with_progress(loader, "Geometric baseline"):
             if batch is None:
                 continue
             planes, axes = zip(
@@ -151,7 +152,7 @@ class RegistrationPredictor:
 
     def detect(self, loader: DataLoader) -> Iterator[Detections]:
         generator = torch.Generator().manual_seed(self.seed)
-        for batch in track(loader, description="Registration", transient=True):
+        for batch in with_progress(loader, "Registration"):
             if batch is None:
                 continue
             found = template_candidates(
@@ -226,6 +227,7 @@ def prediction_trainer(device: str, precision: str, progress: bool = True) -> L.
         enable_checkpointing=False,
         enable_model_summary=False,
         enable_progress_bar=progress,
+        callbacks=[progress_bar()] if progress else None,
     )
 
 
@@ -244,7 +246,7 @@ class FilePredictor:
         self.axes = has_axes(table)
 
     def detect(self, loader: DataLoader) -> Iterator[Detections]:
-        for batch in track(loader, description="Scoring predictions", transient=True):
+        for batch in with_progress(loader, "Scoring predictions"):
             if batch is None:
                 continue
             keys = zip(batch["frame"], batch["class_id"].tolist(), batch["instance"], strict=True)

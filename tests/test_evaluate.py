@@ -255,6 +255,7 @@ def test_network_evaluation_end_to_end(tiny_cache, tmp_path):
     result = evaluate(f"ckpt_path={checkpoint}", f"out={out}", *TINY, f"data.cache_dir={cache}")
     assert result.returncode == 0, result.stderr[-3000:]
     assert "Rotation axes" in result.stdout  # the axis table is printed
+    assert "Predicting: " in result.stderr  # progress lines in a log, without a terminal
     rows = [json.loads(line) for line in (out / "predictions.jsonl").read_text().splitlines()]
     assert rows and all(set(r) >= {"frame", "class_id", "planes"} for r in rows)
     assert all(r["frame"].startswith("data/") for r in rows)

@@ -141,11 +141,13 @@ def test_procedural_planes_map_each_shape_onto_itself(clean_dataset, shape, synt
             assert float(error.values.quantile(0.9)) > 0.005, shape.name
 
 
-def test_same_seed_gives_byte_identical_files(tmp_path, synth_cfg):
+def test_same_seed_gives_byte_identical_files(tmp_path, synth_cfg, capsys):
     scene = instantiate(synth_cfg.scene)
     first, second, other = tmp_path / "a", tmp_path / "b", tmp_path / "c"
     generate_dataset(first, 3, 1, seed=7, config=scene, workers=1, progress=False)
-    generate_dataset(second, 3, 1, seed=7, config=scene, workers=2, progress=False)
+    generate_dataset(second, 3, 1, seed=7, config=scene, workers=2, progress=True)
+    # Without a terminal the pool's progress is a line in the log, not a bar drawn at the end.
+    assert "Rendering 3 frames: 3/3 (100%)" in capsys.readouterr().err
     generate_dataset(other, 1, 1, seed=8, config=scene, workers=1, progress=False)
     files = sorted(p.relative_to(first) for p in first.rglob("*") if p.is_file())
     assert len(files) > 20

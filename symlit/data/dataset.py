@@ -13,7 +13,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from rich.progress import track
 from torch.utils.data import Dataset
 
 from symlit.data.augment import Augmentation
@@ -31,6 +30,7 @@ from symlit.data.samples import (
     valid_pixel_mask,
 )
 from symlit.data.ycb import DatasetError, Frame, frame_path, read_frame
+from symlit.progress import with_progress
 
 log = logging.getLogger(__name__)
 
@@ -157,10 +157,7 @@ def build_index(
                 log.warning("rebuilding the unreadable index cache %s: %s", cache_file, error)
     refs: list[InstanceRef] = []
     skipped: list[Skipped] = []
-    iterator: Iterable[str] = frames
-    if len(frames) > 200:
-        iterator = track(frames, description=description, transient=True)
-    for frame_id in iterator:
+    for frame_id in with_progress(frames, description, enabled=len(frames) > 200):
         try:
             refs.extend(index_frame(root, frame_id, objects, min_valid_pixels))
         except DatasetError as error:
@@ -385,10 +382,7 @@ class FrameInstanceDataset(Dataset):
         self.instances: list[InstanceRef] = []
         #: What was left out.
         self.skipped: list[Skipped] = []
-        iterator: Iterable[str] = frame_ids
-        if len(frame_ids) > 200:
-            iterator = track(frame_ids, description="Indexing frames", transient=True)
-        for frame_id in iterator:
+        for frame_id in with_progress(frame_ids, "Indexing frames", enabled=len(frame_ids) > 200):
             try:
                 frame = read(frame_id, False)
             except DatasetError as error:

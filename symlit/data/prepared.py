@@ -26,13 +26,13 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from rich.progress import track
 from torch.utils.data import DataLoader, Dataset
 
 from symlit.data.integrity import check_file, parse_record, record_file
 from symlit.data.objects import ObjectLibrary
 from symlit.data.samples import InstanceAnnotation, PreparedInstance, SampleConfig, prepare_instance
 from symlit.data.ycb import FRAME_FILES, MAX_PLANES, DatasetError, frame_path, read_frame
+from symlit.progress import with_progress
 
 log = logging.getLogger(__name__)
 
@@ -212,8 +212,8 @@ class PreparedInstances:
         log.info("preparing %d instances of %d frames under %s", len(instances), len(groups), root)
         prepared: list[PreparedInstance | None] = [None] * len(instances)
         unreadable = {}
-        for frame_id, members, error in track(
-            loader, description="Preparing instances", total=len(groups), transient=True
+        for frame_id, members, error in with_progress(
+            loader, "Preparing instances", total=len(groups)
         ):
             if error:
                 if not skip_bad_frames:

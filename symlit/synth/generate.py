@@ -29,7 +29,6 @@ import cv2
 import numpy as np
 import scipy.io
 import torch
-from rich.progress import Progress
 
 from symlit.data.meshes import read_textured_mesh
 from symlit.data.ycb import (
@@ -39,6 +38,7 @@ from symlit.data.ycb import (
     read_symmetries,
     write_annotation,
 )
+from symlit.progress import with_progress
 from symlit.synth.mesh_frame import (
     RenderMesh,
     render_mesh_frame,
@@ -374,25 +374,23 @@ def generate_dataset(
     numbers = range(scenes) if only_scenes is None else sorted(set(only_scenes))
     jobs = [SceneJob(out, scene, frames_per_scene, seed, png_compression) for scene in numbers]
     stats: list[dict] = []
-    with Progress(disable=not progress, transient=False) as bar:
-        task = bar.add_task(f"Rendering {len(jobs) * frames_per_scene} frames", total=len(jobs))
-        if workers > 1:
-            # Spawned, not forked: a fork after torch has started its thread pool deadlocks.
-            context = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(
-                workers,
-                mp_context=context,
-                initializer=_init_worker,
-                initargs=(source, config, os.getpid()),
-            ) as pool:
-                for scene_stats in pool.map(_render_in_worker, jobs):
-                    stats.extend(scene_stats)
-                    bar.advance(task)
-        else:
-            meshes = render_meshes_of(classes)
-            for job in jobs:
-                stats.extend(render_scene(job, classes, config, meshes))
-                bar.advance(task)
+    description = f"Rendering {len(jobs) * frames_per_scene} frames"
+    if workers > 1:
+        # Spawned, not forked: a fork after torch has started its thread pool deadlocks.
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(
+            workers,
+            mp_context=context,
+            initializer=_init_worker,
+            initargs=(source, config, os.getpid()),
+        ) as pool:
+            rendered = pool.map(_render_in_worker, jobs)
+            for scene_stats in with_progress(rendered, description, len(jobs), progress, False):
+                stats.extend(scene_stats)
+    else:
+        meshes = render_meshes_of(classes)
+        for job in with_progress(jobs, description, enabled=progress, transient=False):
+            stats.extend(render_scene(job, classes, config, meshes))
     image_sets = out / "image_sets"
     image_sets.mkdir(exist_ok=True)
     for split, members in split_scenes(scenes, seed).items():

@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from rich.progress import track
 
 from symlit.data.ycb import DatasetError, Frame, read_frame, read_frame_list, resolve_list
 from symlit.geometry import backproject
+from symlit.progress import with_progress
 from symlit.synth.generate import model_classes, render_meshes_of, write_classes, write_frame
 from symlit.synth.mesh_frame import (
     RenderMesh,
@@ -166,9 +166,8 @@ def render_twins(
     meshes = render_meshes_of(classes)
     out.mkdir(parents=True, exist_ok=True)
     write_classes(out, classes)
-    for number, frame_id in enumerate(
-        track(frame_ids, description=f"Twins of {len(frame_ids)} frames", disable=not progress)
-    ):
+    shown = with_progress(frame_ids, f"Twins of {len(frame_ids)} frames", enabled=progress)
+    for number, frame_id in enumerate(shown):
         frame = read_frame(root, frame_id, num_classes=len(classes))
         twin = render_twin(classes, meshes, frame, config, np.random.default_rng([seed, number]))
         stem = out / frame_id
