@@ -50,7 +50,9 @@ class TemplateConfig:
         observed_points: observed points (a random subset) the model is registered to.
         registration: the settings of :func:`fit_template`.
         agreement_angle, agreement_distance: a candidate agrees with a posed model plane
-            within this angle (degrees) and offset at the object (metres).
+            within this angle (degrees) and offset at the object (metres) ...
+        same_plane_distance: ... and two poses pose the same plane within that angle and
+            this offset (metres; the consensus and the colour's decision).
         alternatives: the poses tried beside the best one
             (:func:`symlit.geometry.alternatives.with_alternatives`) ...
         consensus_margin: ... and those of them ranked within this of the best (the
@@ -73,6 +75,7 @@ class TemplateConfig:
     registration: RegistrationConfig
     agreement_angle: float
     agreement_distance: float
+    same_plane_distance: float
     alternatives: AlternativesConfig
     consensus_margin: float
     colour_margin: float | None
@@ -88,6 +91,7 @@ class TemplateConfig:
         observed_points: int,
         agreement_angle: float,
         agreement_distance: float,
+        same_plane_distance: float,
         alternatives: Mapping[str, Any],
         consensus_margin: float,
         colour_margin: float | None,
@@ -104,6 +108,7 @@ class TemplateConfig:
             registration=RegistrationConfig(**registration),
             agreement_angle=agreement_angle,
             agreement_distance=agreement_distance,
+            same_plane_distance=same_plane_distance,
             alternatives=AlternativesConfig(**alternatives),
             consensus_margin=consensus_margin,
             colour_margin=colour_margin,
@@ -184,7 +189,7 @@ def template_candidates(
             templates,
             fit,
             same_plane_sets(
-                alternatives, alternative_mask, config.agreement_angle, config.agreement_distance
+                alternatives, alternative_mask, config.agreement_angle, config.same_plane_distance
             ),
             depth,
             intrinsics,
@@ -273,7 +278,7 @@ def pose_consensus(
     priority = ranking.clone()
     priority[:, 0] = torch.inf
     near_best = near_best & distinct_plane_sets(
-        alternatives, mask, priority, config.agreement_angle, config.agreement_distance
+        alternatives, mask, priority, config.agreement_angle, config.same_plane_distance
     )
     return plane_consensus(
         plane_from_normal_point(normals, centres - at_object).flatten(1, 2),
@@ -281,5 +286,5 @@ def pose_consensus(
         mask,
         near_best,
         config.agreement_angle,
-        config.agreement_distance,
+        config.same_plane_distance,
     )

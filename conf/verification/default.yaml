@@ -48,7 +48,9 @@ templates:                   # the class prior: the class's model registered to 
     footprint: 8             # all ranked by the observed points within 5 mm of a model point's tangent plane and no farther from it
                              # than its 8th nearest model point (null: within 5 mm of a model point, the registration's own test)
   agreement_angle: 10.0      # deg: a candidate within this angle ...
-  agreement_distance: 0.01   # ... and offset (m, at the object) of a posed model plane agrees with it
+  agreement_distance: 0.005  # ... and offset (m, at the object) of a posed model plane agrees with it (0.01: the renders'
+                             # validation split 0.772 against 0.793 all-bin, real_val 0.987 against 1.000, docs/results.md)
+  same_plane_distance: 0.01  # m: two poses within agreement_angle and this offset pose the same plane (the consensus below)
   consensus_margin: 0.05     # the refined and alternative poses ranked within this of the best explain the view as well: a posed
                              # plane's consensus (the share of them posing it too) scales its confidence (a hidden mug handle: low)
   colour_margin: 0.1         # of those poses, the ones whose planes no pose holds with model colours (the meshes', data.meshes_root,
