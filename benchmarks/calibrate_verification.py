@@ -20,12 +20,12 @@ import hydra
 import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
-from rich.progress import track
 
 from symlit.checkpoints import load_module
 from symlit.metrics import match_planes
 from symlit.network_planes import verify_network_planes
 from symlit.paths import CONFIG_DIR
+from symlit.progress import with_progress
 from symlit.verification import CandidateFeatures, calibrated_confidence
 
 
@@ -43,7 +43,7 @@ def collect(cfg, ckpt: str, split: str, seed: int) -> tuple[torch.Tensor, torch.
     module.adopt_classes(datamodule.objects, inference.verification)
     generator = torch.Generator().manual_seed(seed)
     features, labels = [], []
-    for batch in track(loader, description="Collecting candidates"):
+    for batch in with_progress(loader, "Collecting candidates"):
         if batch is None:
             continue
         with torch.no_grad():

@@ -28,11 +28,11 @@ import hydra
 import numpy as np
 import torch
 from hydra import compose, initialize_config_dir
-from rich.progress import track
 
 from symlit.data.ycb import Frame, read_frame, read_frame_list, resolve_list
 from symlit.geometry.planes import principal_frame
 from symlit.paths import CONFIG_DIR
+from symlit.progress import with_progress
 from symlit.synth.generate import model_classes, render_meshes_of
 from symlit.synth.twin import render_twin
 
@@ -89,7 +89,7 @@ def main() -> None:
     frame_ids = read_frame_list(resolve_list(args.root, args.frames))
     rows: dict[str, list[tuple[float, float, bool]]] = defaultdict(list)
     skipped: dict[str, int] = defaultdict(int)
-    for number, frame_id in enumerate(track(frame_ids, description="Rendering")):
+    for number, frame_id in enumerate(with_progress(frame_ids, "Rendering")):
         frame = read_frame(args.root, frame_id, num_classes=len(classes))
         meta = frame.meta
         light = [args.seed, number]  # the same backdrop and light for every render

@@ -24,7 +24,6 @@ import hydra
 import numpy as np
 import torch
 from hydra import compose, initialize_config_dir
-from rich.progress import track
 from torchmetrics.functional.classification import binary_auroc
 
 from symlit.checkpoints import load_module
@@ -32,6 +31,7 @@ from symlit.geometry import plane_match_errors
 from symlit.inference import candidate_points, fuse_planes
 from symlit.losses import onplane_targets, plane_distances
 from symlit.paths import CONFIG_DIR
+from symlit.progress import with_progress
 
 FACE_DISTANCE = 0.005  # m: a plane this close to the cloud's end along its normal lies at a face
 
@@ -55,7 +55,7 @@ def main() -> None:
     generator = torch.Generator().manual_seed(args.seed)
     votes: dict[str, list[tuple[int, float, float, float]]] = defaultdict(list)
     planes: dict[str, list[tuple[bool, bool, bool]]] = defaultdict(list)
-    for batch in track(datamodule.test_dataloader(), description="Fusing"):
+    for batch in with_progress(datamodule.test_dataloader(), "Fusing"):
         if batch is None:
             continue
         with torch.no_grad():

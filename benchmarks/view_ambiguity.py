@@ -23,13 +23,13 @@ from collections import defaultdict
 import hydra
 import torch
 from hydra import compose, initialize_config_dir
-from rich.progress import track
 
 from symlit.class_prior import template_candidates
 from symlit.data.collate import point_grey
 from symlit.metrics import match_planes
 from symlit.paths import CONFIG_DIR
 from symlit.predictors import best_pose_planes
+from symlit.progress import with_progress
 
 
 def main() -> None:
@@ -50,7 +50,7 @@ def main() -> None:
     counts: dict[int, list[int]] = defaultdict(
         lambda: [0, 0, 0, 0]
     )  # decided, right, undecided, right
-    for batch in track(datamodule.test_dataloader(), description="Registering"):
+    for batch in with_progress(datamodule.test_dataloader(), "Registering"):
         if batch is None:
             continue
         rows = templates.rows(batch["class_id"])
