@@ -31,7 +31,8 @@ def _l1(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def reference_fusion(points, confidence, normals, config: RansacConfig, rng) -> list[tuple]:
-    """One object, NumPy/SciPy, the three steps with Nelder-Mead on the summed distances."""
+    """One object, NumPy/SciPy, the three steps, the refit by Nelder-Mead on the voters near
+    the hypothesis (the objective of :func:`symlit.inference.refine_planes`)."""
     threshold = max(
         config.confidence_floor,
         config.confidence_mix * confidence.max() + (1 - config.confidence_mix) * confidence.mean(),
@@ -52,11 +53,16 @@ def reference_fusion(points, confidence, normals, config: RansacConfig, rng) -> 
                 best, best_support = index, support
         normal, centre = normals[best], points[best]
         votes = active & (_l1(normals, normal) < config.vote_distance)
-        voters = points[votes]
+        near = votes & (np.abs((points - centre) @ normal) <= config.refine_distance)
+        voters, voter_normals = points[near], normals[near]
 
-        def cost(x: np.ndarray, voters=voters) -> float:
+        def cost(x: np.ndarray, voters=voters, voter_normals=voter_normals) -> float:
+            # symlit.inference.refine_planes's objective: squared distances plus the
+            # predicted normals' disagreement at the scale normal_scale.
             n = x[:3] / max(np.linalg.norm(x[:3]), 1e-12)
-            return float(np.abs((voters - x[3:]) @ n).clip(max=config.refine_distance).sum())
+            distance = ((voters - x[3:]) @ n) ** 2
+            disagreement = config.normal_scale**2 * (1 - (voter_normals @ n) ** 2)
+            return float((distance + disagreement).sum())
 
         result = minimize(
             cost,
