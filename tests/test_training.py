@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import json
 import os
+import re
 import subprocess
 import sys
 import warnings
@@ -381,6 +382,7 @@ def test_train_command_writes_checkpoints_logs_and_metrics(tiny_cache, trained, 
     for name, value in templates.state().items():
         assert torch.equal(checkpoint["class_templates"][name], value), name
     assert "epoch 1" in result.stdout  # one progress line per epoch without a terminal
+    assert re.search(r"epoch 1: (\d+)/\1 \(100%\)", result.stderr)  # and within it, in the log
 
     # Resuming the finished run is a clear message, not a crash (a run that stopped early
     # trains on: test_a_run_killed_inside_an_epoch_resumes_to_the_same_metrics).
