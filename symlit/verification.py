@@ -50,6 +50,7 @@ from symlit.class_prior import TemplateConfig
 from symlit.detections import FusedAxes, FusedPlanes
 from symlit.geometry import (
     estimate_normals,
+    landing_distance,
     mirror_evidence,
     mirror_pair_planes,
     plane_from_normal_point,
@@ -404,7 +405,7 @@ def verify_planes(
         else:
             planes = fitted
             refined = torch.ones_like(refined)
-    match_distance = _match_distance(spacing, config)
+    match_distance = landing_distance(spacing, config.match_spacing, config.min_match_distance)
     evidence = mirror_evidence(
         evidence_points,
         normals,
@@ -480,12 +481,6 @@ def verify_planes(
     return detected, scored, features
 
 
-def _match_distance(spacing: Tensor, config: VerificationConfig) -> Tensor:
-    """(B,) where a mirrored or rotated point lands on the surface: ``match_spacing`` times
-    each cloud's point spacing (B,), at least ``min_match_distance``, metres."""
-    return torch.clamp(config.match_spacing * spacing, min=config.min_match_distance)
-
-
 def frame_axes(
     points: Tensor,
     depth: Tensor,
@@ -515,7 +510,7 @@ def frame_axes(
     evidence_points, _ = random_subset(points - centroid[:, None], keep, generator)
     normals, spacing = estimate_normals(evidence_points, min(config.neighbours, keep - 1))
     hypotheses = axis_hypotheses(evidence_points, normals, search, generator)
-    match_distance = _match_distance(spacing, config)
+    match_distance = landing_distance(spacing, config.match_spacing, config.min_match_distance)
     # The subset is in random order: its first points are a random sample too.
     sources = torch.arange(min(search.evidence_points, keep), device=points.device)
     direction, point, confidence = score_axes(

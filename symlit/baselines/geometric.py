@@ -42,6 +42,7 @@ from torch import Tensor
 from symlit.detections import FusedAxes, FusedPlanes
 from symlit.geometry import (
     estimate_normals,
+    landing_distance,
     mirror_evidence,
     mirror_pair_planes,
     plane_modes,
@@ -172,7 +173,7 @@ def symmetric_fit(
 def match_distance(spacing: Tensor, config: GeometricConfig) -> Tensor:
     """(1,) where a reflected or rotated point lands on the surface: ``match_spacing``
     point spacings (``spacing``, () metres), at least ``min_match_distance``."""
-    return torch.clamp(config.match_spacing * spacing, min=config.min_match_distance).reshape(1)
+    return landing_distance(spacing, config.match_spacing, config.min_match_distance).reshape(1)
 
 
 def score_planes(

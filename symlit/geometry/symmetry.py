@@ -52,6 +52,13 @@ def estimate_normals(points: Tensor, neighbours: int) -> tuple[Tensor, Tensor]:
     return normals, spacing
 
 
+def landing_distance(spacing: Tensor, match_spacing: float, min_distance: float) -> Tensor:
+    """How near the surface a mirrored or rotated point must land to count as on it:
+    ``match_spacing`` times the cloud's point spacing ``spacing`` (any shape, metres), at
+    least ``min_distance`` (metres); the same shape as ``spacing``."""
+    return torch.clamp(match_spacing * spacing, min=min_distance)
+
+
 def depth_gaps(points: Tensor, depth: Tensor, intrinsics: Tensor) -> Tensor:
     """How far points lie behind the depth image: ``z`` minus the reading at their pixel.
 
