@@ -385,7 +385,9 @@ def generate_dataset(
             initargs=(source, config, os.getpid()),
         ) as pool:
             rendered = pool.map(_render_in_worker, jobs)
-            for scene_stats in with_progress(rendered, description, len(jobs), progress, False):
+            for scene_stats in with_progress(
+                rendered, description, total=len(jobs), enabled=progress, transient=False
+            ):
                 stats.extend(scene_stats)
     else:
         meshes = render_meshes_of(classes)
