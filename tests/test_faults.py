@@ -4,6 +4,7 @@ and the empty inputs named before any work. docs/protocol.md keeps the table."""
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -27,6 +28,13 @@ from .conftest import REPO_ROOT, TINY, train_config_here, train_here
 
 #: A training run of a few steps on the TINY renders (4 steps, 2 validations).
 QUICK = ["trainer.max_epochs=2", "+trainer.limit_train_batches=2", "+trainer.limit_val_batches=2"]
+#: The shortest run that reads every cache file back: one step, one validation (the cache
+#: cases run it 15 times).
+ONE_STEP = [
+    "trainer.max_epochs=1",
+    "+trainer.limit_train_batches=1",
+    "+trainer.limit_val_batches=1",
+]
 
 
 def figures(metrics: dict) -> dict:
@@ -39,7 +47,7 @@ def clean(tmp_path_factory) -> tuple[Path, dict]:
     """One cache, rendered and prepared by a clean run, and that run's figures. The cache
     cases below damage it one after another; each run heals it for the next."""
     cache = tmp_path_factory.mktemp("faults") / "cache"
-    metrics = train_here(tmp_path_factory.mktemp("clean"), f"data.cache_dir={cache}", *QUICK)
+    metrics = train_here(tmp_path_factory.mktemp("clean"), f"data.cache_dir={cache}", *ONE_STEP)
     return cache, figures(metrics)
 
 
@@ -83,7 +91,7 @@ def test_after_a_cache_fault_the_next_run_gives_the_clean_run_figures(
     cache, expected = clean
     path = cache_file(cache, kind, name)
     corrupt(path, how)
-    metrics = train_here(tmp_path / "run", f"data.cache_dir={cache}", *QUICK)
+    metrics = train_here(tmp_path / "run", f"data.cache_dir={cache}", *ONE_STEP)
     assert figures(metrics) == expected
     warned = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
     if kind != "index" or how != "delete":  # a deleted index is simply built again
@@ -107,13 +115,20 @@ def test_a_save_cut_short_leaves_the_previous_checkpoint_whole(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["last.ckpt", "last.prev.ckpt"]
 
 
-@pytest.fixture
-def stopped(tmp_path, clean) -> Path:
-    """The checkpoints of a run of two epochs: last.ckpt after the second, last.prev.ckpt
-    after the first."""
+@pytest.fixture(scope="module")
+def stopped_run(tmp_path_factory, clean) -> Path:
+    """A run of two epochs, trained once for the checkpoint cases below."""
     cache, _ = clean
-    train_here(tmp_path / "stopped", f"data.cache_dir={cache}", *QUICK)
-    return tmp_path / "stopped" / "checkpoints"
+    run = tmp_path_factory.mktemp("stopped")
+    train_here(run, f"data.cache_dir={cache}", *QUICK)
+    return run
+
+
+@pytest.fixture
+def stopped(tmp_path, stopped_run) -> Path:
+    """A copy of the checkpoints of :func:`stopped_run`, for one case to damage: last.ckpt
+    after the second epoch, last.prev.ckpt after the first."""
+    return Path(shutil.copytree(stopped_run / "checkpoints", tmp_path / "checkpoints"))
 
 
 @pytest.mark.xdist_group("faults")

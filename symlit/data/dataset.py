@@ -36,6 +36,8 @@ log = logging.getLogger(__name__)
 
 #: Bump when the index layout changes, so stale cache files are not reused.
 _INDEX_VERSION = 2
+#: Frame loops longer than this show their progress (shorter ones end before a line would).
+PROGRESS_FROM = 200
 
 
 @dataclass(frozen=True)
@@ -157,7 +159,7 @@ def build_index(
                 log.warning("rebuilding the unreadable index cache %s: %s", cache_file, error)
     refs: list[InstanceRef] = []
     skipped: list[Skipped] = []
-    for frame_id in with_progress(frames, description, enabled=len(frames) > 200):
+    for frame_id in with_progress(frames, description, enabled=len(frames) > PROGRESS_FROM):
         try:
             refs.extend(index_frame(root, frame_id, objects, min_valid_pixels))
         except DatasetError as error:
@@ -382,7 +384,9 @@ class FrameInstanceDataset(Dataset):
         self.instances: list[InstanceRef] = []
         #: What was left out.
         self.skipped: list[Skipped] = []
-        for frame_id in with_progress(frame_ids, "Indexing frames", enabled=len(frame_ids) > 200):
+        for frame_id in with_progress(
+            frame_ids, "Indexing frames", enabled=len(frame_ids) > PROGRESS_FROM
+        ):
             try:
                 frame = read(frame_id, False)
             except DatasetError as error:
