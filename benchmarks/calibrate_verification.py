@@ -7,7 +7,9 @@ Runs the network, the RANSAC and the verification (``conf/inference/default.yaml
 every instance of a synthetic split, labels each refined candidate by Table 1's matching
 rule (1 cm, 20 degrees to the GT plane of closest normal) and fits the logistic model
 ``sigmoid(bias + sum_k w_k feature_k)`` (L2-regularised, L-BFGS). Prints the weights as
-the ``calibration:`` block of ``conf/verification/default.yaml`` and the candidates' AP
+the ``calibration:`` block of ``conf/verification/default.yaml`` (the objects whose class
+model is registered), or with ``inference.verification.templates=null`` as its
+``calibration_without_model:`` block (the objects without one), and the candidates' AP
 under the current and the fitted weights. Never run it on real validation frames: they
 choose settings, they do not train them.
 """
@@ -112,7 +114,8 @@ def main() -> None:
         cfg = compose("evaluate", overrides=["data.num_workers=0", *overrides])
     names = CandidateFeatures.names()
     features, labels = collect(cfg, args.ckpt, args.split, args.seed)
-    current = OmegaConf.to_container(cfg.inference.verification.calibration)
+    block = "calibration" if cfg.inference.verification.templates else "calibration_without_model"
+    current = OmegaConf.to_container(cfg.inference.verification[block])
     as_features = CandidateFeatures(*features.unbind(-1))
     before = calibrated_confidence(as_features, current)
     unknown = set(args.exclude) - set(names)
@@ -130,13 +133,13 @@ def main() -> None:
         f"candidate AP: current weights {average_precision(before, labels):.3f}, "
         f"fitted {average_precision(after, labels):.3f}"
     )
-    print("calibration:")
+    print(f"{block}:")
     print(f"  bias: {float(weights[-1]):.3f}")
     for name, value in zip(names, weights[:-1].tolist(), strict=True):
         print(f"  {name}: {value:.3f}")
-    overrides = [f"inference.verification.calibration.bias={float(weights[-1]):.3f}"]
+    overrides = [f"inference.verification.{block}.bias={float(weights[-1]):.3f}"]
     overrides += [
-        f"inference.verification.calibration.{name}={value:.3f}"
+        f"inference.verification.{block}.{name}={value:.3f}"
         for name, value in zip(names, weights[:-1].tolist(), strict=True)
     ]
     print("as overrides:", " ".join(overrides))

@@ -16,7 +16,7 @@ split: test            # test | validate | seen | holdout (the test frames' inst
 out: null              # default: the run folder outputs/evaluate/runs/<time>
 seed: 0
 per_class: false       # also Table 1 per class and bin, the median angle error and the confident planes' precision (metrics.json per_class)
-confident: 0.5         # per class: the precision of the planes at least this confident (1 - how often a confident plane is wrong)
+confident: 0.5         # the precision of the planes at least this confident (1 - how often a confident plane is wrong), per bin and class
 figures: 6             # planes_<k>.png: points with predicted and GT planes of this many instances
 metrics: [fscore, errors, symmetrynet, shrec, sde, axis_planes, axes]   # sections of metrics.json beside Table 1 (always there; axes: where the method detects them)
 symmetrynet:           # SymmetryNet's protocol (symlit.plane_errors.ReflectionPR), metrics.json "symmetrynet"

@@ -17,7 +17,7 @@ from __future__ import annotations
 import json
 import logging
 import sys
-from collections.abc import Collection, Iterable, Iterator
+from collections.abc import Collection, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -70,7 +70,8 @@ class Scoring:
     """Table 1 and the chosen :data:`SECTIONS` of a split (the one-to-one F1, the matched
     planes' errors, SymmetryNet's protocol, SHREC's MAP and PHC, the symmetry distance
     error), overall and, with ``per_class``, Table 1 per class and bin, its median angle
-    error and the precision of its confident planes (the first ``d_th``).
+    error and the precision of its confident planes (the first ``d_th``; overall, per bin
+    and ``d_th``).
 
     Args:
         sections: which of :data:`SECTIONS` to score.
@@ -86,7 +87,8 @@ class Scoring:
         models: (num_classes + 1, M, 3) each class's model points, model frame
             (:meth:`symlit.data.objects.ObjectLibrary.sampled_points`).
         per_class: also score each class on its own.
-        confident: per class, the precision of the planes at least this confident.
+        confident: the precision of the planes at least this confident (each bin's and
+            each class's ``confident_precision``).
     """
 
     def __init__(
@@ -209,12 +211,23 @@ class Scoring:
             planes=batch.planes,
         )
 
+    def _table(self, bin_keys: Sequence[str], result: dict[str, Any]) -> dict[str, Any]:
+        """Table 1 per bin and ``d_th`` of a :meth:`SymmetryPR.compute` ``result``, each
+        row with how often a confident plane is right (``confident_precision``)."""
+        table = {key: result[key] for key in bin_keys}
+        for bin_index, key in enumerate(bin_keys):
+            for d_index, row in enumerate(table[key].values()):
+                row["confident_precision"] = precision_at(
+                    result["curves"], bin_index, d_index, self.confident
+                )
+        return table
+
     def compute(self, names: list[str]) -> tuple[dict[str, Any], dict[str, Any]]:
         """The sections of ``metrics.json`` (``per_class`` keyed by class id, with
         ``names[id - 1]``; ``axes`` only where the method detected axes), and Table 1's full
         result with its curves (for the plots)."""
         result = self.metric.compute()
-        metrics: dict[str, Any] = {key: result[key] for key in self.metric.bin_keys}
+        metrics: dict[str, Any] = self._table(self.metric.bin_keys, result)
         errors = self.errors.compute()
         sections = {
             "fscore": lambda: errors["fscore"],
@@ -222,11 +235,7 @@ class Scoring:
             "symmetrynet": self.reflection.compute,
             "shrec": self.shrec.compute,
             "sde": self.sde.compute,
-            "axis_planes": lambda: {
-                key: value
-                for key, value in self.axis_metric.compute().items()
-                if key in self.metric.bin_keys
-            },
+            "axis_planes": lambda: self._table(self.metric.bin_keys, self.axis_metric.compute()),
             "axes": lambda: {
                 key: value for key, value in self.axes.compute().items() if key != "curves"
             },
@@ -327,7 +336,9 @@ def print_table(
         title=f"{heading} at d_th = {d_th} m, 20 deg (P, R at the threshold "
         f"maximising P x R){variant}{paper}"
     )
-    for column in ("occlusion", "P", "R", "PxR", "AP", f"GT {items}"):
+    confident = items == "planes"
+    columns = ("occlusion", "P", "R", "PxR", "AP", *(("confident P",) if confident else ()))
+    for column in (*columns, f"GT {items}"):
         table.add_column(column, justify="right")
     # Table 1's order: the occlusion bins, then all.
     for key in (*list(labels)[1:], "all"):
@@ -340,7 +351,11 @@ def print_table(
             if paper is not None:
                 cell += f" [{paper[name]:.3f}]"
             cells.append(cell)
-        table.add_row(label, *cells, f"{row['ap']:.3f}", str(row["num_gt"]))
+        cells.append(f"{row['ap']:.3f}")
+        if confident:
+            value = row.get("confident_precision")
+            cells.append("-" if value is None else f"{value:.3f}")
+        table.add_row(label, *cells, str(row["num_gt"]))
     console.print(table)
 
 

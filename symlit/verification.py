@@ -23,7 +23,9 @@ Batched over objects ``B`` and candidates ``H`` (CPU or GPU). Per object:
 4. a calibrated confidence, ``sigmoid(bias + sum_k w_k feature_k)``: a logistic model
    fitted on candidates of a synthetic validation split labelled by Table 1's matching
    rule (``benchmarks/calibrate_verification.py``; the weights live in
-   ``conf/verification/default.yaml``), times, for a candidate that agrees with a posed
+   ``conf/verification/default.yaml``), one for the objects a class model poses planes for
+   and one, fitted on their candidates alone, for the others (no class model: the
+   network's votes and the frame decide), times, for a candidate that agrees with a posed
    model plane, that plane's consensus (:attr:`TemplateCandidates.consensus`): the share
    of the poses that explain the view about as well that pose it too, 1 where the view
    decides and less where it cannot (a mug whose handle is hidden); any other candidate
@@ -122,8 +124,11 @@ class VerificationConfig:
         templates: the class prior, or None for none.
         axes: the rotation axis of an object no class model poses one for, searched in
             the frame (:func:`frame_axes`), or None for none.
-        calibration: the logistic model, ``bias`` and one weight per
-            :class:`CandidateFeatures` field.
+        calibration: the logistic model of the candidates of an object a class model
+            poses planes for, ``bias`` and one weight per :class:`CandidateFeatures` field.
+        calibration_without_model: the same for the candidates of every other object
+            (``templates`` None, or a class without a model), fitted on such candidates
+            alone: their features lack the model's evidence.
         merge_angle: kept planes closer than this (degrees) ...
         merge_distance: ... and this (metres, offsets at the centroid) are duplicates.
         orthogonal_tolerance: kept planes are perpendicular within this, degrees.
@@ -158,6 +163,7 @@ class VerificationConfig:
     templates: TemplateConfig | None
     axes: AxisSearchConfig | None
     calibration: Mapping[str, float]
+    calibration_without_model: Mapping[str, float]
     merge_angle: float
     merge_distance: float
     orthogonal_tolerance: float
@@ -167,12 +173,13 @@ class VerificationConfig:
 
     def __post_init__(self) -> None:
         expected = {"bias", *CandidateFeatures.names()}
-        given = set(self.calibration)
-        if given != expected:
-            raise ValueError(
-                f"verification.calibration needs exactly the keys {sorted(expected)}, got "
-                f"{sorted(given)}"
-            )
+        for name in ("calibration", "calibration_without_model"):
+            given = set(getattr(self, name))
+            if given != expected:
+                raise ValueError(
+                    f"verification.{name} needs exactly the keys {sorted(expected)}, got "
+                    f"{sorted(given)}"
+                )
         if self.surface_directions < 0 or not 0 <= self.snap_angle <= 90:
             raise ValueError(
                 "verification needs surface_directions >= 0 and snap_angle in 0..90 degrees, "
@@ -370,9 +377,8 @@ def verify_planes(
     # object whose class keeps no plane).
     limits = plane_limits if config.class_prior else None
     model = (sources == TEMPLATE) | (sources == TEMPLATE_LATER)
-    unposed = ~(candidate_mask & model).any(1, keepdim=True)
-    if limits is not None:
-        unposed = unposed & (limits[:, None] > 0)
+    without_model = ~(candidate_mask & model).any(1, keepdim=True)  # (B, 1): no posed plane
+    unposed = without_model if limits is None else without_model & (limits[:, None] > 0)
     if config.surface_directions > 0 and bool(unposed.any()):
         directions = surface_directions(normals, config.surface_directions, config.cluster_angle)
         if config.surface_directions >= 2:
@@ -448,7 +454,12 @@ def verify_planes(
         is_template=((sources == TEMPLATE) | (sources == TEMPLATE_LATER)).to(dtype),
         is_refined=refined,
     )
-    confidence = calibrated_confidence(features, config.calibration) * held
+    confidence = torch.where(
+        without_model,
+        calibrated_confidence(features, config.calibration_without_model),
+        calibrated_confidence(features, config.calibration),
+    )
+    confidence = confidence * held
     confidence = torch.where(candidate_mask, confidence, torch.zeros_like(confidence))
     normals_out, closest = plane_normal_point(planes)
     # Every candidate, refined and scored, its point the plane's nearest to the centroid

@@ -137,6 +137,9 @@ def test_scoring_a_predictions_file_of_the_gt_itself(ycb_root, tmp_path, capsys)
             assert row["axes"]["recall"] == 1.0 and row["axes"]["num_gt"] == 1
     assert set(metrics) == WRITTEN_WITH_AXES
     assert metrics["skipped"] == []
+    # Every given plane (confidence 0.9) is right, overall and in each bin that has one.
+    assert metrics["all"]["0.01"]["confident_precision"] == 1.0
+    assert all(metrics[key]["0.05"]["confident_precision"] in (1.0, None) for key in PAPER_BIN_KEYS)
     axes = metrics["axes"]["all"]["0.01"]
     assert axes["num_gt"] == sum(e["axis"] is not None for e in entries) > 0
     assert (axes["precision"], axes["recall"]) == (1.0, 1.0)

@@ -175,7 +175,8 @@ def test_calibrated_confidence_is_higher_for_matching_candidates():
         candidates = torch.cat(candidates)
         _, scored, features = verify(points, window, camera, candidates, config)
         real = scored.mask[0]  # the padded slots (modes and turns not found) score nothing
-        confidence = calibrated_confidence(features, config.calibration)[0]
+        # No class model poses a plane of the box: its candidates take the other calibration.
+        confidence = calibrated_confidence(features, config.calibration_without_model)[0]
         assert torch.allclose(confidence[real], scored.confidence[0, real])
         assert not scored.confidence[0, ~real].any()
         _, matched = match_planes(
@@ -249,11 +250,44 @@ def test_default_inference_keeps_perpendicular_confident_planes():
         assert float(best) < 5.0
 
 
-def test_a_calibration_without_every_feature_is_refused():
+@pytest.mark.parametrize("block", ["calibration", "calibration_without_model"])
+def test_a_calibration_without_every_feature_is_refused(block):
     config = inference_config("default").verification
-    broken = {**config.__dict__, "calibration": {"bias": 0.0, "fit": 1.0}}
-    with pytest.raises(ValueError, match=r"verification\.calibration needs exactly the keys"):
+    broken = {**config.__dict__, block: {"bias": 0.0, "fit": 1.0}}
+    with pytest.raises(ValueError, match=rf"verification\.{block} needs exactly the keys"):
         VerificationConfig(**broken)
+
+
+def test_an_object_with_posed_model_planes_takes_the_model_calibration():
+    """The same candidates score by ``calibration`` where one of them is a posed model
+    plane and by ``calibration_without_model`` where none is: two calibrations that differ
+    in their bias alone move the confidences by it, each on its own kind of object."""
+    config = inference_config("default").verification
+    points, window, camera, planes = box_view(2)
+    candidates = torch.stack([planes[0], tilted(planes[1], 20.0, 0.0)])
+    neutral = {name: 0.0 for name in config.calibration} | {"fit": 4.0}
+    low, high = neutral | {"bias": -2.0}, neutral | {"bias": 1.0}
+    for sources, model_calibrated in (([TEMPLATE, PROPOSAL], True), ([PROPOSAL] * 2, False)):
+        confidences = {}
+        for name, (with_model, without_model) in {"low": (low, high), "high": (high, low)}.items():
+            settings = VerificationConfig(
+                **{
+                    **config.__dict__,
+                    "calibration": with_model,
+                    "calibration_without_model": without_model,
+                }
+            )
+            _, scored, features = verify(
+                points, window, camera, candidates, settings, torch.tensor(sources)
+            )
+            real = scored.mask[0]
+            expected = calibrated_confidence(
+                features, with_model if model_calibrated else without_model
+            )
+            torch.testing.assert_close(scored.confidence[0, real], expected[0, real])
+            confidences[name] = scored.confidence[0, real]
+        # The bias each object's calibration gives decides which run scores higher.
+        assert bool((confidences["high"] > confidences["low"]).all()) == model_calibrated
 
 
 @pytest.mark.parametrize(("key", "value"), [("surface_directions", -1), ("snap_angle", 120.0)])

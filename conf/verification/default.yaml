@@ -74,7 +74,7 @@ axes:                        # the rotation axis of an object no class model pos
   line_residual: 0.002       # m: the confidence times the share of the points whose normal lines pass this close to the axis,
   line_sine: 0.5             # of those whose normal is 30 deg or more from it (a surface of revolution: all; a box: a strip)
 # confidence = sigmoid(bias + sum w_k feature_k), fitted on the validation split of
-# experiment=ycb's renders for its checkpoint:
+# experiment=ycb's renders for its checkpoint; for the objects a class model poses planes for:
 #   python benchmarks/calibrate_verification.py --ckpt <experiment=ycb run>/checkpoints/best.ckpt \
 #       data.models_root=../shared/ycb/models data.symmetries=../shared/ycb/symmetries.txt
 calibration:
@@ -94,6 +94,29 @@ calibration:
   is_pair: -0.421
   is_template: 0.285
   is_refined: -0.123
+# ... and for every other object (no class model: the network's votes and the frame decide),
+# fitted on their candidates alone, the same command with inference.verification.templates=null
+# (the network alone on the renders' validation split 0.616 against 0.600 with the weights above),
+# its bias (fitted: -3.308) then lowered until the planes of confidence >= 0.5 there are right
+# 9 times in 10 (0.912; -4.5: 0.899), which moves no plane's rank: python -m symlit.evaluate
+# split=validate [the renders' overrides] inference.verification.templates=null
+calibration_without_model:
+  bias: -4.6
+  fit: 0.852
+  violation: -1.928
+  informative: 0.154
+  onplane: 4.928
+  support: 3.149
+  ransac_score: 0.598
+  template_inliers: 0.000
+  template_violation: 0.000
+  template_agreement: 0.000
+  is_ransac: 0.324
+  is_proposal: 0.316
+  is_principal: 0.000
+  is_pair: -0.640
+  is_template: 0.000
+  is_refined: 0.016
 merge_angle: 10.0            # deg and m: near-duplicates of a more confident plane are dropped
 merge_distance: 0.01
 orthogonal_tolerance: 10.0   # deg: kept planes are perpendicular within this
