@@ -10,8 +10,10 @@ rule (1 cm, 20 degrees to the GT plane of closest normal) and fits the logistic 
 the ``calibration:`` block of ``conf/verification/default.yaml`` (the objects whose class
 model is registered), or with ``inference.verification.templates=null`` as its
 ``calibration_without_model:`` block (the objects without one), and the candidates' AP
-under the current and the fitted weights. Never run it on real validation frames: they
-choose settings, they do not train them.
+under the current and the fitted weights. The second block's bias is then lowered until
+the planes of confidence >= 0.5 on the same split are right 9 times in 10 (its comment in
+the config gives the command); that moves no plane's rank. Never run it on real
+validation frames: they choose settings, they do not train them.
 """
 
 from __future__ import annotations
@@ -31,8 +33,12 @@ from symlit.progress import with_progress
 from symlit.verification import CandidateFeatures, calibrated_confidence
 
 
-def collect(cfg, ckpt: str, split: str, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """Features (C, F) and match labels (C,) of every real candidate of the split."""
+def collect(
+    cfg, ckpt: str, split: str, seed: int, with_model: bool
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Features (C, F) and match labels (C,) of every real candidate of the split's objects
+    that a class model poses planes for (``with_model``) or of the others: the candidates
+    each block of the calibration scores (:func:`symlit.verification.verify_planes`)."""
     device = torch.device("cpu")
     module, overrides = load_module(ckpt, device)
     datamodule = hydra.utils.instantiate(cfg.data, **overrides)
@@ -68,7 +74,9 @@ def collect(cfg, ckpt: str, split: str, seed: int) -> tuple[torch.Tensor, torch.
             float(cfg.metric.angle_threshold),
             torch.tensor([float(cfg.metric.distance_thresholds[0])]),
         )
+        posed = (candidates.mask & (candidate_features.is_template > 0)).any(1, keepdim=True)
         usable = candidates.mask & batch["plane_mask"].any(dim=1, keepdim=True)
+        usable = usable & (posed == with_model)
         features.append(candidate_features.stack()[usable])
         labels.append(matched[..., 0][usable].float())
     return torch.cat(features), torch.cat(labels)
@@ -113,8 +121,9 @@ def main() -> None:
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose("evaluate", overrides=["data.num_workers=0", *overrides])
     names = CandidateFeatures.names()
-    features, labels = collect(cfg, args.ckpt, args.split, args.seed)
-    block = "calibration" if cfg.inference.verification.templates else "calibration_without_model"
+    with_model = cfg.inference.verification.templates is not None
+    block = "calibration" if with_model else "calibration_without_model"
+    features, labels = collect(cfg, args.ckpt, args.split, args.seed, with_model)
     current = OmegaConf.to_container(cfg.inference.verification[block])
     as_features = CandidateFeatures(*features.unbind(-1))
     before = calibrated_confidence(as_features, current)
