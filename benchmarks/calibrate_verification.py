@@ -30,7 +30,11 @@ from symlit.metrics import match_planes
 from symlit.network_planes import verify_network_planes
 from symlit.paths import CONFIG_DIR
 from symlit.progress import with_progress
-from symlit.verification import CandidateFeatures, calibrated_confidence
+from symlit.verification import (
+    CandidateFeatures,
+    calibrated_confidence,
+    without_model_planes,
+)
 
 
 def collect(
@@ -74,9 +78,9 @@ def collect(
             float(cfg.metric.angle_threshold),
             torch.tensor([float(cfg.metric.distance_thresholds[0])]),
         )
-        posed = (candidates.mask & (candidate_features.is_template > 0)).any(1, keepdim=True)
+        unposed = without_model_planes(candidate_features.is_template > 0, candidates.mask)
         usable = candidates.mask & batch["plane_mask"].any(dim=1, keepdim=True)
-        usable = usable & (posed == with_model)
+        usable = usable & (unposed != with_model)
         features.append(candidate_features.stack()[usable])
         labels.append(matched[..., 0][usable].float())
     return torch.cat(features), torch.cat(labels)

@@ -241,6 +241,12 @@ class CandidateFeatures:
         return torch.stack([getattr(self, name) for name in self.names()], dim=-1)
 
 
+def without_model_planes(is_model_plane: Tensor, candidate_mask: Tensor) -> Tensor:
+    """(B, 1) bool: the objects none of whose candidates (B, H) is a posed model plane,
+    whose candidates ``calibration_without_model`` scores."""
+    return ~(candidate_mask & is_model_plane).any(1, keepdim=True)
+
+
 def calibrated_confidence(features: CandidateFeatures, calibration: Mapping[str, float]) -> Tensor:
     """``sigmoid(bias + sum_k w_k f_k)``: (B, H) in (0, 1)."""
     logit = torch.full_like(features.fit, float(calibration["bias"]))
@@ -377,7 +383,7 @@ def verify_planes(
     # object whose class keeps no plane).
     limits = plane_limits if config.class_prior else None
     model = (sources == TEMPLATE) | (sources == TEMPLATE_LATER)
-    without_model = ~(candidate_mask & model).any(1, keepdim=True)  # (B, 1): no posed plane
+    without_model = without_model_planes(model, candidate_mask)
     unposed = without_model if limits is None else without_model & (limits[:, None] > 0)
     if config.surface_directions > 0 and bool(unposed.any()):
         directions = surface_directions(normals, config.surface_directions, config.cluster_angle)
